@@ -1,0 +1,1 @@
+"""Rig definitions and analytic IK (numpy and scipy only; never imports torch)."""

@@ -1,0 +1,63 @@
+"""Shared fixtures.
+
+Tests that need the shared data set (real mocap and video beside the repository, in
+``../shared/data``), Blender's ``bpy`` or ``node`` skip with a visible reason when these are
+absent, and fail instead when ``MOCANET_REQUIRE_SHARED=1`` (as CI sets).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("MOCANET_SHARED_DATA", REPO.parent / "shared" / "data"))
+REQUIRE = os.environ.get("MOCANET_REQUIRE_SHARED") == "1"
+
+
+def missing(reason: str) -> None:
+    """Skip (or fail under MOCANET_REQUIRE_SHARED=1) because a needed resource is missing."""
+    if REQUIRE:
+        pytest.fail(f"{reason} (MOCANET_REQUIRE_SHARED=1 turns this skip into a failure)", pytrace=False)
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Path of ``../shared/data`` (real mocap and video)."""
+    if not (SHARED_DATA / "mocap").is_dir():
+        missing(f"shared data not found at {SHARED_DATA}")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def bpy_module():
+    """Blender's Python module (the ``bpy`` wheel, CPython 3.11 only)."""
+    try:
+        import bpy  # noqa: PLC0415
+    except ImportError as exc:
+        missing(f"bpy (Blender as a Python module) is not importable: {exc}")
+    return bpy
+
+
+@pytest.fixture(scope="session")
+def node_exe() -> str:
+    """Path of the ``node`` executable."""
+    exe = shutil.which("node")
+    if exe is None:
+        missing("node is not on PATH")
+    return exe
+
+
+@pytest.fixture
+def cli_runner():
+    """A click CliRunner keeping stdout and stderr apart."""
+    from click.testing import CliRunner
+
+    try:
+        return CliRunner(mix_stderr=False)
+    except TypeError:  # click >= 8.2 always keeps them apart
+        return CliRunner()
