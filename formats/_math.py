@@ -125,27 +125,44 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, matrix_to_quat(r), s
 
 
-def local_matrices(anim: Animation, rest: bool = False) -> np.ndarray:
-    """Local joint matrices: ``(T, B, 4, 4)``, or ``(B, 4, 4)`` for the rest pose when ``rest``."""
-    if rest:
-        return trs_matrix(anim.rest_translations, anim.rest_rotations)
-    t = np.broadcast_to(anim.rest_translations, anim.rotations.shape[:-1] + (3,)).copy()
-    t[:, 0] = anim.root_translation
-    return trs_matrix(t, anim.rotations)
+def rest_animation(anim: Animation) -> Animation:
+    """A one-frame animation holding ``anim``'s rest pose (rest rotations, rest root translation)."""
+    return Animation(
+        anim.joint_names,
+        anim.parents,
+        anim.rest_translations,
+        anim.rest_rotations,
+        anim.rest_rotations[None],
+        anim.rest_translations[:1],
+        anim.fps,
+    )
 
 
 def world_matrices(anim: Animation, rest: bool = False) -> np.ndarray:
     """World joint matrices by the design's formula ``W_b = W_parent · T · R``.
 
+    Uses the rig layer's :func:`~mocanet_anim.rigs.forward_kinematics`.
+
     Returns:
         ``(T, B, 4, 4)`` (or ``(B, 4, 4)`` for the rest pose when ``rest``), in the animation's
         world frame (metres, Y up).
     """
-    local = local_matrices(anim, rest)
-    world = np.empty_like(local)
-    for b, p in enumerate(anim.parents.tolist()):
-        world[..., b, :, :] = local[..., b, :, :] if p < 0 else world[..., p, :, :] @ local[..., b, :, :]
-    return world
+    from mocanet_anim.rigs import forward_kinematics
+
+    pos, rot = forward_kinematics(rest_animation(anim) if rest else anim)
+    m = np.zeros(pos.shape[:2] + (4, 4))
+    m[..., :3, :3] = rot
+    m[..., :3, 3] = pos
+    m[..., 3, 3] = 1.0
+    return m[0] if rest else m
+
+
+def animated_joints(anim: Animation) -> list[int]:
+    """Joints whose rotation differs from their rest rotation in some frame; the root always."""
+    dots = np.abs(np.sum(quat_normalize(anim.rotations) * quat_normalize(anim.rest_rotations)[None], axis=-1))
+    moving = np.any(dots < 1.0 - 1e-12, axis=0)  # (B,)
+    moving[0] = True
+    return [int(b) for b in np.flatnonzero(moving)]
 
 
 def rest_world_rotations(anim: Animation) -> np.ndarray:

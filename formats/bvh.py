@@ -112,8 +112,14 @@ class BvhData:
 
     @property
     def fps(self) -> float:
-        """Frames per second (1 / frame time)."""
-        return 1.0 / self.frame_time
+        """Frames per second: 1 / frame time, snapped to a whole number within 0.01 %.
+
+        Headers round the frame time (``0.00833333`` for 120 fps, ``0.0333333`` for 30 fps); the
+        snap keeps frame grids exact when resampling and trimming.
+        """
+        rate = 1.0 / self.frame_time
+        whole = round(rate)
+        return float(whole) if whole > 0 and abs(rate - whole) <= 1e-4 * whole else rate
 
     def index(self, name: str) -> int:
         """Index of the joint called ``name`` (``KeyError`` if absent)."""
@@ -169,14 +175,19 @@ class BvhData:
         return sorted(keep)
 
     def forward_kinematics(
-        self, joints: list[int] | None = None, frames: slice | np.ndarray | None = None
+        self,
+        joints: list[int] | None = None,
+        frames: slice | np.ndarray | None = None,
+        rotations_of: list[int] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """World positions and rotations of the joints, vectorised over frames.
 
         Args:
-            joints: only these joints (and their ancestors) are computed; all when ``None``. Rows
-                of the other joints are left NaN.
+            joints: only the positions of these joints (and their ancestors) are computed; all when
+                ``None``. Rows of the other joints are left NaN.
             frames: a subset of frames (slice or index array); all when ``None``.
+            rotations_of: with ``joints`` given, the joints whose world rotation is wanted besides
+                the ancestors (a leaf's own rotation is not needed for its position).
 
         Returns:
             ``(positions, rotations)``: ``(F, J, 3)`` float64 world positions in file units and
@@ -185,16 +196,18 @@ class BvhData:
         n = self.motion.shape[0] if frames is None else self.motion[frames].shape[0]
         pos = np.full((n, self.num_joints, 3), np.nan)
         rot = np.full((n, self.num_joints, 3, 3), np.nan)
-        for j in self._needed(joints):
+        needed = self._needed(joints)
+        if joints is None:
+            with_rot = set(needed)
+        else:
+            with_rot = {int(self.parents[j]) for j in needed} | set(rotations_of or ())
+        for j in needed:
             t = self.local_translations(j, frames)
-            r = self.local_rotations(j, frames)
             p = int(self.parents[j])
-            if p < 0:
-                pos[:, j] = t
-                rot[:, j] = r
-            else:
-                pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", rot[:, p], t)
-                rot[:, j] = rot[:, p] @ r
+            pos[:, j] = t if p < 0 else pos[:, p] + np.einsum("fij,fj->fi", rot[:, p], t)
+            if j in with_rot:
+                r = self.local_rotations(j, frames)
+                rot[:, j] = r if p < 0 else rot[:, p] @ r
         return pos, rot
 
     def world_positions(self, end_sites: bool = False, frames: slice | np.ndarray | None = None) -> np.ndarray:
@@ -234,22 +247,25 @@ def estimate_height(bvh: BvhData) -> float:
     """Estimated standing height of the figure in file units, from the skeleton alone.
 
     The measure is the longest path between two joints or End Sites along the bones (the tree's
-    diameter): head to foot, or fingertip to fingertip, both close to a person's stature. Bones of
-    joints whose position channels change over time (root motion) are not counted.
+    diameter, typically hand to foot), divided by 1.4, its ratio to stature on human skeletons
+    (1.43 on the CMU cgspeed figure). Bones of joints whose position channels move over time (root
+    motion) are not counted; constant position channels count as the bone.
     """
     j = bvh.num_joints
     n = j + len(bvh.end_site_parents)
     parent = np.concatenate([bvh.parents, bvh.end_site_parents])
-    length = np.concatenate(
-        [np.linalg.norm(bvh.offsets, axis=1), np.linalg.norm(bvh.end_site_offsets, axis=1)]
-    )
-    length[:j][bvh.parents < 0] = 0.0
-    if bvh.num_frames > 1:
-        for k in range(j):
-            if any(ch.endswith("position") for ch in bvh.channels[k]):
-                vals = bvh.channel_values(k)
-                if np.ptp(vals, axis=0).max() > 1e-6:
-                    length[k] = 0.0
+    local = bvh.offsets.copy()
+    moving = np.zeros(j, dtype=bool)
+    for k in range(j):
+        cols = [i for i, ch in enumerate(bvh.channels[k]) if ch.endswith("position")]
+        if cols and bvh.num_frames:
+            vals = bvh.channel_values(k)[:, cols]
+            mean = vals.mean(axis=0)
+            for c, ch_i in enumerate(cols):
+                local[k, _AXIS[bvh.channels[k][ch_i][0]]] = mean[c]
+            moving[k] = bool(np.any(np.ptp(vals, axis=0) > 1e-3 * (1.0 + np.abs(mean))))
+    length = np.concatenate([np.linalg.norm(local, axis=1), np.linalg.norm(bvh.end_site_offsets, axis=1)])
+    length[:j][(bvh.parents < 0) | moving] = 0.0
     # Tree diameter: for each node, the two deepest paths into distinct children.
     depth = np.zeros(n)
     best = 0.0
@@ -266,7 +282,7 @@ def estimate_height(bvh: BvhData) -> float:
                 top2[p, 0] = d
             elif d > top2[p, 1]:
                 top2[p, 1] = d
-    return float(best)
+    return float(best) / 1.4
 
 
 def infer_units(height: float) -> str:
@@ -467,7 +483,7 @@ def _parse_motion(lines: list[str], first: int, n_channels: int, where: str) -> 
     try:
         motion = np.array(rows, dtype=np.float64).reshape(n_frames, n_channels)
     except ValueError:
-        motion = None
+        # Slow path, only for a bad file: find the first value that is not a number.
         for i, row in enumerate(rows):
             for c, v in enumerate(row):
                 try:
@@ -476,7 +492,7 @@ def _parse_motion(lines: list[str], first: int, n_channels: int, where: str) -> 
                     raise InputError(
                         f"{where}: line {start + i + 1}: value {c + 1} is not a number ('{_short(v)}')"
                     ) from None
-        raise  # pragma: no cover - numpy refused something float() accepts
+        raise  # pragma: no cover - numpy refused a value that float() accepts
     if not np.all(np.isfinite(motion)):
         i, c = (int(x) for x in np.argwhere(~np.isfinite(motion))[0])
         raise InputError(f"{where}: line {start + i + 1}: value {c + 1} is not finite ('{rows[i][c]}')")
@@ -541,3 +557,295 @@ def read_bvh(path: PathLike, units: str | None = None) -> BvhData:
         source=where,
     )
     return bvh.with_units(units if units is not None else infer_units(estimate_height(bvh)))
+
+
+# -------------------------------------------------------------------------------------------- writer
+#
+# Writing an Animation (metres, Y up, facing +Z, local rotations relative to the rig's rest frames)
+# as BVH. BVH has no rest rotations: in its rest pose (all angles zero) every joint frame is
+# parallel to the world axes. With G_b the rest world rotation of joint b and L_b(t) its local
+# rotation, the BVH rotation of b relative to its parent's world-aligned frame is
+#     R'_b(t) = G_parent(b) · L_b(t) · G_bᵀ      (G_parent = I for the root),
+# and its OFFSET is the rest translation expressed in that frame, G_parent(b) · t_b. World
+# positions are unchanged. Angles are Euler degrees in the one order ``ROTATION_ORDER`` (intrinsic:
+# ``Zrotation Xrotation Yrotation`` means R = Rz · Rx · Ry), unwrapped over time.
+
+#: The rotation channel order written for every joint (the classic BVH order).
+ROTATION_ORDER = "ZXY"
+#: Factor from metres to each unit the writer accepts.
+WRITE_UNITS: dict[str, float] = {"m": 1.0, "cm": 100.0}
+
+
+def matrix_to_euler_zxy(r: np.ndarray) -> np.ndarray:
+    """Intrinsic Z, X, Y angles in degrees ``(..., 3)`` with ``R = Rz(a) · Rx(b) · Ry(c)``.
+
+    Args:
+        r: rotation matrices ``(..., 3, 3)``.
+
+    Returns:
+        ``(..., 3)`` = (a, b, c), b in [-90, 90]; at gimbal lock (|b| = 90) c is 0.
+    """
+    sb = np.clip(r[..., 2, 1], -1.0, 1.0)
+    b = np.arcsin(sb)
+    lock = np.abs(sb) > 1.0 - 1e-12
+    a = np.where(lock, np.arctan2(r[..., 1, 0], r[..., 0, 0]), np.arctan2(-r[..., 0, 1], r[..., 1, 1]))
+    c = np.where(lock, 0.0, np.arctan2(-r[..., 2, 0], r[..., 2, 2]))
+    return np.degrees(np.stack([a, b, c], axis=-1))
+
+
+def bvh_joint_name(name: str) -> str:
+    """A joint name BVH tokenisers accept: whitespace replaced by ``_`` (``mixamorig:`` kept)."""
+    return re.sub(r"\s+", "_", name.strip()) or "joint"
+
+
+def _rest_world_rotations(anim) -> np.ndarray:
+    """``(B, 3, 3)`` rest world rotations of an Animation."""
+    from mocanet_anim.formats._math import world_matrices
+
+    return world_matrices(anim, rest=True)[:, :3, :3]
+
+
+def animation_to_bvh(anim, units: str = "cm") -> BvhData:
+    """Express an :class:`~mocanet_anim.types.Animation` as BVH data (world-aligned rest frames).
+
+    Args:
+        anim: the animation (metres, Y up, facing +Z).
+        units: ``"cm"`` or ``"m"`` for the file's lengths.
+
+    Returns:
+        A :class:`BvhData` whose root has 6 channels (``Xposition Yposition Zposition`` then the
+        rotation order) and every other joint 3; joints without children get an End Site.
+    """
+    from mocanet_anim.errors import FormatError
+    from mocanet_anim.formats._math import animated_joints, quat_to_matrix
+
+    if units not in WRITE_UNITS:
+        raise FormatError(f"BVH: unknown units '{units}'; use m or cm")
+    anim.validate()
+    k = WRITE_UNITS[units]
+    parents = anim.parents
+    num_frames, num_bones = anim.num_frames, anim.num_bones
+    g = _rest_world_rotations(anim)  # (B, 3, 3)
+    g_par = np.where((parents < 0)[:, None, None], np.eye(3), g[np.maximum(parents, 0)])  # (B, 3, 3)
+    offsets = k * np.einsum("bij,bj->bi", g_par, anim.rest_translations)
+    # a joint that keeps its rest rotation has R' = G_b · G_bᵀ = I: zero angles, nothing to compute
+    moving = animated_joints(anim)
+    local = quat_to_matrix(anim.rotations[:, moving])  # (T, M, 3, 3)
+    bvh_rot = g_par[moving][None] @ local @ np.swapaxes(g[moving], -1, -2)[None]  # (T, M, 3, 3)
+    angles = np.zeros((num_frames, num_bones, 3))
+    angles[:, moving] = np.unwrap(matrix_to_euler_zxy(bvh_rot), period=360.0, axis=0)  # degrees
+    rot_channels = tuple(f"{a}rotation" for a in ROTATION_ORDER)
+    channels = [("Xposition", "Yposition", "Zposition") + rot_channels] + [rot_channels] * (num_bones - 1)
+    motion = np.concatenate([k * anim.root_translation, angles.reshape(num_frames, -1)], axis=1)
+    # a BVH file lists joints depth first: put them in that order (channels follow the hierarchy)
+    order = _depth_first(parents)
+    new_index = np.empty(num_bones, dtype=np.int64)
+    new_index[order] = np.arange(num_bones)
+    new_parents = np.array([-1 if parents[b] < 0 else new_index[parents[b]] for b in order], dtype=np.int64)
+    cols = np.concatenate([[0, 1, 2], (3 + 3 * np.asarray(order)[:, None] + np.arange(3)).reshape(-1)])
+    offsets = offsets[order]
+    motion = motion[:, cols]
+    has_child = np.zeros(num_bones, dtype=bool)
+    has_child[new_parents[new_parents >= 0]] = True
+    leaves = np.flatnonzero(~has_child)
+    ends = []
+    for b in leaves:
+        d = offsets[b]
+        n = np.linalg.norm(d)
+        # continue the incoming bone by a quarter of its length (straight up when it has none)
+        ends.append(0.25 * d if n > 1e-9 * k else np.array([0.0, 0.05 * k, 0.0]))
+    return BvhData(
+        joint_names=tuple(bvh_joint_name(anim.joint_names[b]) for b in order),
+        parents=new_parents,
+        offsets=offsets,
+        channels=tuple(channels),
+        end_site_parents=leaves.astype(np.int64),
+        end_site_offsets=np.array(ends, dtype=np.float64).reshape(-1, 3),
+        motion=motion,
+        frame_time=1.0 / float(anim.fps),
+        units=units,
+        scale_to_m=1.0 / k,
+    )
+
+
+def _depth_first(parents: np.ndarray) -> list[int]:
+    """Joint indices in depth-first order from the root, children in index order."""
+    children: list[list[int]] = [[] for _ in range(len(parents))]
+    for j, p in enumerate(parents.tolist()):
+        if p >= 0:
+            children[p].append(j)
+    order, stack = [], [0]
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children[j]))
+    return order
+
+
+def _fmt(values: np.ndarray) -> str:
+    return " ".join(f"{v:.6f}" for v in values)
+
+
+def format_bvh(data: BvhData) -> str:
+    """The text of a BVH file for ``data`` (tabs for indentation, ``\\n`` line ends, 6 decimals)."""
+    children: list[list[int]] = [[] for _ in range(data.num_joints)]
+    for j, p in enumerate(data.parents.tolist()):
+        if p >= 0:
+            children[p].append(j)
+    ends: dict[int, list[np.ndarray]] = {}
+    for p, off in zip(data.end_site_parents.tolist(), data.end_site_offsets):
+        ends.setdefault(p, []).append(off)
+    out = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        pad = "\t" * depth
+        kind = "ROOT" if data.parents[j] < 0 else "JOINT"
+        out.append(f"{pad}{kind} {data.joint_names[j]}")
+        out.append(f"{pad}{{")
+        out.append(f"{pad}\tOFFSET {_fmt(data.offsets[j])}")
+        out.append(f"{pad}\tCHANNELS {len(data.channels[j])} {' '.join(data.channels[j])}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        for off in ends.get(j, []):
+            out.append(f"{pad}\tEnd Site")
+            out.append(f"{pad}\t{{")
+            out.append(f"{pad}\t\tOFFSET {_fmt(off)}")
+            out.append(f"{pad}\t}}")
+        out.append(f"{pad}}}")
+
+    emit(0, 0)
+    out.append("MOTION")
+    out.append(f"Frames: {data.num_frames}")
+    out.append(f"Frame Time: {data.frame_time:.8f}")
+    out.extend(_motion_lines(data.motion))
+    return "\n".join(out) + "\n"
+
+
+def _motion_lines(motion: np.ndarray) -> list[str]:
+    """One text line per frame, 6 decimals.
+
+    Columns that never change (joints keeping their rest pose) are written into a per-line
+    template once; each line is then one ``%`` formatting of the moving values.
+    """
+    motion = np.round(motion, 6) + 0.0  # + 0.0 turns -0.0 into 0.0
+    if motion.shape[0] == 0:
+        return []
+    still = np.all(motion == motion[:1], axis=0)
+    template = " ".join(f"{motion[0, c]:.6f}" if still[c] else "%.6f" for c in range(motion.shape[1]))
+    moving = motion[:, ~still]
+    if moving.shape[1] == 0:
+        return [template] * motion.shape[0]
+    return [template % tuple(row) for row in moving.tolist()]
+
+
+def write_bvh(anim, *, units: str = "cm", **_: object) -> str:
+    """Serialise an :class:`~mocanet_anim.types.Animation` as BVH text.
+
+    Args:
+        anim: the animation (metres, Y up, facing +Z).
+        units: ``"cm"`` or ``"m"`` (the writer's edge is the only place lengths are scaled).
+
+    Returns:
+        The file's text: the rig's hierarchy and OFFSETs, root with 6 channels and the others with 3,
+        ``Zrotation Xrotation Yrotation`` throughout, ``Frame Time`` = 1 / fps.
+    """
+    return format_bvh(animation_to_bvh(anim, units=units))
+
+
+def bvh_to_animation(data: BvhData):
+    """Turn parsed BVH data into an :class:`~mocanet_anim.types.Animation` in metres.
+
+    The rest pose is BVH's: every rest rotation is the identity (joint frames parallel to the
+    world) and the rest translations are the OFFSETs. The root translation is the root's position
+    channels (its OFFSET where it has none). Position channels of other joints are not kept (an
+    Animation moves only its root). End Sites are not joints and are dropped.
+    """
+    from mocanet_anim.formats._math import matrix_to_quat, quat_continuous
+    from mocanet_anim.types import Animation
+
+    s = data.scale_to_m
+    num_frames = data.num_frames
+    if num_frames == 0:
+        raise InputError(f"{data.source}: the BVH file has no frames")
+    rots = np.stack([data.local_rotations(j) for j in range(data.num_joints)], axis=1)  # (T, J, 3, 3)
+    quats = quat_continuous(matrix_to_quat(rots))
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (data.num_joints, 1))
+    anim = Animation(
+        joint_names=data.joint_names,
+        parents=data.parents,
+        rest_translations=s * data.offsets,
+        rest_rotations=identity,
+        rotations=quats,
+        root_translation=s * data.local_translations(0),
+        fps=data.fps,
+        meta={"format": "BVH", "units": data.units},
+    )
+    return anim.validate(data.source)
+
+
+def read_bvh_animation(path: PathLike, units: str | None = None):
+    """Read a BVH file as an :class:`~mocanet_anim.types.Animation` (see :func:`bvh_to_animation`).
+
+    Args:
+        path: the ``.bvh`` file.
+        units: the file's units; inferred from the figure's size when ``None``.
+    """
+    return bvh_to_animation(read_bvh(path, units=units))
+
+
+def rebase_rest(anim, like):
+    """Re-express ``anim`` (e.g. read from BVH, any rest rotations) on the rest rotations of ``like``.
+
+    World poses are unchanged; local rotations and rest translations are rewritten so that the
+    rest rotations are ``like.rest_rotations``. Joints are matched by name (BVH names have their
+    spaces replaced) and put in ``like``'s order.
+
+    Raises:
+        InputError: the two skeletons have different joints or parents.
+    """
+    from mocanet_anim.formats._math import matrix_to_quat, quat_continuous, quat_to_matrix
+    from mocanet_anim.types import Animation
+
+    if anim.num_bones != like.num_bones:
+        raise InputError("rebase_rest: the two animations have different skeletons (joint counts differ)")
+    names = list(anim.joint_names)
+    try:
+        perm = [names.index(n) if n in names else names.index(bvh_joint_name(n)) for n in like.joint_names]
+    except ValueError:
+        raise InputError("rebase_rest: the two animations have different joint names") from None
+    inverse = np.empty(len(perm), dtype=np.int64)
+    inverse[perm] = np.arange(len(perm))
+    remapped = np.array([-1 if anim.parents[b] < 0 else inverse[anim.parents[b]] for b in perm])
+    if not np.array_equal(remapped, like.parents):
+        raise InputError("rebase_rest: the two animations have different skeletons (parents differ)")
+    anim = Animation(
+        like.joint_names,
+        like.parents,
+        anim.rest_translations[perm],
+        anim.rest_rotations[perm],
+        anim.rotations[:, perm],
+        anim.root_translation,
+        anim.fps,
+        meta=dict(anim.meta),
+    )
+    parents = like.parents
+    g_old = _rest_world_rotations(anim)
+    g_new = _rest_world_rotations(like)
+    par = np.maximum(parents, 0)
+    is_root = (parents < 0)[:, None, None]
+    # world-aligned -> new rest: L_new = Gn_pᵀ · Go_p · L_old · Go_bᵀ · Gn_b
+    a = np.where(is_root, np.eye(3), np.swapaxes(g_new[par], -1, -2) @ g_old[par])  # (B, 3, 3)
+    b = np.swapaxes(g_old, -1, -2) @ g_new
+    local = a[None] @ quat_to_matrix(anim.rotations) @ b[None]
+    rest_t = np.einsum("bij,bj->bi", a, anim.rest_translations)
+    out = Animation(
+        joint_names=like.joint_names,
+        parents=parents,
+        rest_translations=rest_t,
+        rest_rotations=like.rest_rotations,
+        rotations=quat_continuous(matrix_to_quat(local)),
+        root_translation=anim.root_translation,
+        fps=anim.fps,
+        meta=dict(anim.meta),
+    )
+    return out.validate()

@@ -19,8 +19,8 @@ _EPS = 1e-8
 def rotation_6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     """Turn 6D rotation codes into rotation matrices by Gram–Schmidt on the columns.
 
-    Any 6D input gives an orthonormal, right-handed R (degenerate inputs, a zero or a pair of
-    parallel vectors, are kept finite by a small epsilon in the normalisation).
+    Any 6D input gives an orthonormal, right-handed R: a zero first vector is replaced by +X, and a
+    second vector parallel to the first by ``b1 x`` (the world axis least aligned with ``b1``).
 
     Args:
         d6: ``(..., 6)``: the first column of R in ``[..., :3]``, the second in ``[..., 3:]``.
@@ -31,8 +31,18 @@ def rotation_6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     if d6.shape[-1] != 6:
         raise ValueError(f"Invalid 6D rotation shape {tuple(d6.shape)}.")
     a1, a2 = d6[..., :3], d6[..., 3:]
+    # degenerate inputs (a zero first vector, or a second vector parallel to it) fall back to a
+    # fixed axis, so every input gives a rotation
+    ex = torch.zeros_like(a1)
+    ex[..., 0] = 1.0
+    a1 = torch.where(a1.norm(dim=-1, keepdim=True) > _EPS, a1, ex)
     b1 = F.normalize(a1, dim=-1, eps=_EPS)
-    b2 = F.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1, eps=_EPS)
+    u = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    # fallback second axis: b1 x (the world axis least aligned with b1)
+    least = F.one_hot(b1.abs().argmin(dim=-1), 3).to(b1.dtype)
+    fallback = torch.cross(b1, least, dim=-1)
+    u = torch.where(u.norm(dim=-1, keepdim=True) > _EPS * (1.0 + a2.norm(dim=-1, keepdim=True)), u, fallback)
+    b2 = F.normalize(u, dim=-1, eps=_EPS)
     b3 = torch.cross(b1, b2, dim=-1)
     return torch.stack((b1, b2, b3), dim=-1)  # columns
 

@@ -1,1 +1,8 @@
-"""pose"""
+"""Video → 2D pose track: streaming decode, MediaPipe BlazePose, 15-joint mapping, cleaning.
+
+The main entry point is :func:`extract_track`; ``mocanet-anim extract`` is its command line.
+"""
+
+from mocanet_anim.pose.extract import ExtractOptions, ExtractReport, extract_track, write_preview
+
+__all__ = ["ExtractOptions", "ExtractReport", "extract_track", "write_preview"]

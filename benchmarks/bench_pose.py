@@ -1,0 +1,181 @@
+"""Benchmark of the pose stage: decode, MediaPipe and whole-``extract`` throughput, and peak memory.
+
+For each resolution (640x360, 1280x720, 1920x1080) a clip of the cartoon person is rendered, then
+timed in the same run:
+
+* bare decode: ``imageio.v2.get_reader`` (imageio-ffmpeg), every frame;
+* bare decode + MediaPipe: the same reader feeding ``mp.solutions.pose.Pose(model_complexity=1)``
+  (construction included) — the baseline;
+* pose: the MediaPipe share of that loop (time inside ``Pose.process``);
+* ours, decode only: :func:`mocanet_anim.pose.video.iter_frames`;
+* ours, whole extract: :func:`mocanet_anim.pose.extract_track` (probe, decode, MediaPipe,
+  mapping, cleaning, smoothing), and its ratio to the baseline (target ≥ 0.95).
+
+Then peak RSS of ``mocanet-anim extract`` in a child process on 1080p clips of 20 s and 5 min
+(made by looping a short clip with ``-stream_loop``, no re-encode), to show memory is bounded and
+flat in video length (target ≤ 1 GB). The 5-minute clip is at 10 fps by default to keep the run in
+minutes (3000 frames); ``--full`` makes it 30 fps (9000 frames).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_pose.py            # about 5-6 minutes on 2 cores
+    .venv/bin/python benchmarks/bench_pose.py --quick    # fewer frames, no 5-minute clip
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mocanet_anim import render
+from mocanet_anim.pose import extract_track
+from mocanet_anim.pose.preview import write_mp4
+from mocanet_anim.pose.video import ffmpeg_exe, iter_frames, probe
+
+RESOLUTIONS = [(640, 360), (1280, 720), (1920, 1080)]
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def make_clip(path: Path, size: tuple[int, int], frames: int, fps: float = 30.0) -> Path:
+    motion = render.synthetic_motion("walk", frames, fps, turn=40.0)
+    cam = render.fit_camera(motion.joints, size[0], size[1], yaw=15.0)
+    write_mp4(path, render.render_frames(motion, cam), size, fps)
+    return path
+
+
+def bare_decode(path: Path) -> tuple[int, float]:
+    import imageio.v2 as iio
+
+    t0 = time.perf_counter()
+    reader = iio.get_reader(str(path), "ffmpeg")
+    n = sum(1 for _ in reader)
+    reader.close()
+    return n, time.perf_counter() - t0
+
+
+def bare_decode_pose(path: Path) -> tuple[int, float, float, int]:
+    import imageio.v2 as iio
+    import mediapipe as mp
+
+    t0 = time.perf_counter()
+    pose = mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=False)
+    reader = iio.get_reader(str(path), "ffmpeg")
+    n = found = 0
+    in_pose = 0.0
+    for frame in reader:
+        t = time.perf_counter()
+        res = pose.process(frame)
+        in_pose += time.perf_counter() - t
+        found += res.pose_landmarks is not None
+        n += 1
+    reader.close()
+    pose.close()
+    return n, time.perf_counter() - t0, in_pose, found
+
+
+def our_decode(path: Path) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    n = sum(1 for _ in iter_frames(probe(path)))
+    return n, time.perf_counter() - t0
+
+
+def our_extract(path: Path) -> tuple[int, float, int]:
+    t0 = time.perf_counter()
+    track, report = extract_track(path)
+    return report.frames_decoded, time.perf_counter() - t0, report.frames_detected
+
+
+CHILD = """
+import resource, sys, time
+from mocanet_anim.cli import main
+t0 = time.perf_counter()
+try:
+    main(["extract", sys.argv[1], "-o", sys.argv[2]])
+except SystemExit as e:
+    rc = e.code
+print("RESULT", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+      resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, time.perf_counter() - t0, file=sys.stderr)
+sys.exit(rc)
+"""
+
+
+def peak_rss(path: Path, out: Path) -> tuple[float, float, float]:
+    """(python MB, ffmpeg MB, seconds) of ``mocanet-anim extract`` on ``path`` in a child process."""
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(path), str(out)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    line = [ln for ln in proc.stderr.splitlines() if ln.startswith("RESULT")][-1].split()
+    return int(line[1]) / 1024, int(line[2]) / 1024, float(line[3])
+
+
+def loop_clip(src: Path, dst: Path, seconds: float, fps: float) -> Path:
+    """Repeat ``src`` (re-timed to ``fps``) to ``seconds`` long without re-encoding the loops."""
+    base = dst.with_name(dst.stem + "_base.mp4")
+    subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", "-i", str(src), "-r", f"{fps:g}",
+                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(base)], check=True)
+    subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", "-stream_loop", "-1", "-i", str(base),
+                    "-t", f"{seconds:g}", "-c", "copy", str(dst)], check=True)
+    return dst
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=150, help="frames per resolution clip (default 150 = 5 s)")
+    ap.add_argument("--quick", action="store_true", help="60 frames per clip and no 5-minute clip")
+    ap.add_argument("--full", action="store_true", help="5-minute clip at 30 fps (9000 frames) instead of 10 fps")
+    args = ap.parse_args()
+    frames = 60 if args.quick else args.frames
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}")
+    print(f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time\n")
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        head = f"{'size':>10} | {'bare decode':>11} | {'bare dec+MP':>11} | {'pose (MP)':>9} | {'our decode':>10} | {'extract':>8} | {'extract/bare':>12} | detected"
+        print(head)
+        print("-" * len(head))
+        clips = {}
+        for w, h in RESOLUTIONS:
+            clip = make_clip(tmp / f"c{w}x{h}.mp4", (w, h), frames)
+            clips[(w, h)] = clip
+            bare_decode_pose(clip)  # warm the page cache and MediaPipe's first load
+            n_d, t_d = bare_decode(clip)
+            n_b, t_b, t_p, found_b = bare_decode_pose(clip)
+            n_o, t_o = our_decode(clip)
+            n_e, t_e, found_e = our_extract(clip)
+            bare_fps, ext_fps = n_b / t_b, n_e / t_e
+            print(
+                f"{f'{w}x{h}':>10} | {n_d / t_d:11.1f} | {bare_fps:11.1f} | {n_b / t_p:9.1f} | {n_o / t_o:10.1f} | "
+                f"{ext_fps:8.1f} | {ext_fps / bare_fps:12.3f} | {found_e}/{n_e} (bare {found_b}/{n_b})"
+            )
+        print()
+        src = clips[(1920, 1080)]
+        rows = [("20 s", 20.0, 30.0)]
+        if not args.quick:
+            rows.append(("5 min", 300.0, 30.0 if args.full else 10.0))
+        print(f"{'1080p clip':>12} | {'frames':>6} | {'python peak RSS':>15} | {'ffmpeg peak RSS':>15} | {'wall s':>7} | {'fps':>5}")
+        for label, seconds, fps in rows:
+            clip = loop_clip(src, tmp / f"long{int(seconds)}.mp4", seconds, fps)
+            n = probe(clip).expected_frames
+            py_mb, ff_mb, wall = peak_rss(clip, tmp / "t.npz")
+            print(f"{label + f' @{fps:g}fps':>12} | {n:6d} | {py_mb:12.0f} MB | {ff_mb:12.0f} MB | {wall:7.1f} | {n / wall:5.1f}")
+        print("\ntargets: extract/bare >= 0.95; peak RSS <= 1 GB and flat in video length")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""Conformance checks run on written files: the Khronos glTF validator and OpenUSD's validators.
+
+The glTF validator is the ``gltf-validator`` npm package installed in ``formats/conformance``
+(``npm ci --prefix formats/conformance``) and run by ``validate_gltf.js`` with node. USD files are
+checked with every validator registered in ``pxr.UsdValidation`` (usd-core 26 has no
+``usdchecker`` command).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+#: The folder holding the validator's package.json, lockfile and runner script.
+CONFORMANCE_DIR = Path(__file__).resolve().parent / "conformance"
+VALIDATOR_SCRIPT = CONFORMANCE_DIR / "validate_gltf.js"
+
+
+class ValidatorUnavailable(RuntimeError):
+    """node or the npm package is not installed."""
+
+
+def validate_gltf(path: str | Path, node: str | None = None, timeout: float = 120.0) -> dict[str, Any]:
+    """Validate a ``.gltf``/``.glb`` with the Khronos validator.
+
+    Args:
+        path: the file (a ``.gltf``'s buffers are read from beside it).
+        node: the node executable (default: the one on PATH).
+        timeout: seconds before giving up.
+
+    Returns:
+        The validator's JSON report (``report["issues"]["numErrors"]`` etc.).
+
+    Raises:
+        ValidatorUnavailable: node or ``formats/conformance/node_modules`` is missing.
+    """
+    node = node or shutil.which("node")
+    if node is None:
+        raise ValidatorUnavailable("node is not on PATH")
+    if not (CONFORMANCE_DIR / "node_modules" / "gltf-validator").is_dir():
+        raise ValidatorUnavailable(f"gltf-validator is not installed: run npm ci --prefix {CONFORMANCE_DIR}")
+    proc = subprocess.run(
+        [node, str(VALIDATOR_SCRIPT), str(path)], capture_output=True, text=True, timeout=timeout, check=False
+    )
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"validator failed on {path}: {proc.stderr.strip()}")
+    return json.loads(proc.stdout)
+
+
+def gltf_messages(report: dict[str, Any], severity: int | None = None) -> list[tuple[str, str, str]]:
+    """``(code, message, pointer)`` of the report's messages (severity 0 error, 1 warning, 2 info, 3 hint)."""
+    out = []
+    for m in report.get("issues", {}).get("messages", []):
+        if severity is None or m.get("severity") == severity:
+            out.append((m.get("code", ""), m.get("message", ""), m.get("pointer", "")))
+    return out
+
+
+def validate_usd(path: str | Path) -> list[str]:
+    """Errors from every registered ``pxr.UsdValidation`` validator (empty when the file passes).
+
+    Returns:
+        One ``"<validator>: <message>"`` line per error.
+    """
+    from mocanet_anim.formats.usd import validate_stage
+
+    return validate_stage(path)

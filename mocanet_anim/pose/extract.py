@@ -1,0 +1,267 @@
+"""Video file → clean 15-joint 2D pose track (the ``extract`` stage).
+
+:func:`extract_track` streams the video (:mod:`~mocanet_anim.pose.video`), runs MediaPipe on each
+frame (:mod:`~mocanet_anim.pose.detect`), and cleans the result
+(:mod:`~mocanet_anim.pose.clean`). The returned :class:`~mocanet_anim.types.PoseTrack2D` has
+keypoints ``(T, 15, 2)`` in pixels of the displayed video (x right, y down, rotation applied,
+full resolution even when frames were downscaled for detection), confidences ``(T, 15)`` (0 where
+nobody was detected and the pose was filled in), the video's nominal fps and its displayed
+``(width, height)``. Everything that could not be seen is in the :class:`ExtractReport`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError
+from mocanet_anim.pose import clean
+from mocanet_anim.pose.detect import PoseDetector, landmarks_to_canonical
+from mocanet_anim.pose.video import DecodeStats, VideoInfo, iter_frames, output_size, probe
+from mocanet_anim.types import PoseTrack2D
+
+PathLike = str | os.PathLike[str]
+#: ``progress(frames_done, frames_expected, seconds_elapsed)``.
+ProgressFn = Callable[[int, int, float], None]
+
+
+@dataclass(frozen=True)
+class ExtractOptions:
+    """Settings of :func:`extract_track` (defaults are what ``mocanet-anim extract`` uses).
+
+    Attributes:
+        start: first second of the video to use (None: the beginning).
+        end: second to stop at (None: the end).
+        max_side: frames whose longer side exceeds this are downscaled for detection (pixels);
+            keypoints are still given in full-resolution pixels.
+        smooth_window: Savitzky–Golay window in seconds (0 turns smoothing off).
+        smooth_order: Savitzky–Golay polynomial order.
+        max_gap: gaps up to this many seconds are filled silently; longer ones are reported.
+        min_detection_confidence: MediaPipe person-detector threshold.
+        min_tracking_confidence: MediaPipe tracking threshold.
+    """
+
+    start: float | None = None
+    end: float | None = None
+    max_side: int = 1920
+    smooth_window: float = 0.15
+    smooth_order: int = 2
+    max_gap: float = 0.5
+    min_detection_confidence: float = 0.5
+    min_tracking_confidence: float = 0.5
+
+
+@dataclass
+class ExtractReport:
+    """What happened during extraction (all frame numbers index the written track).
+
+    Attributes:
+        video: the input path.
+        frames: track length T.
+        frames_decoded: frames read from the file.
+        frames_detected: track frames where a person was found.
+        fps: track frame rate. image_size: (width, height) of the displayed video.
+        processed_size: (width, height) the detector saw.
+        rotation: display rotation applied, degrees.
+        gaps: long gaps ``[start, end]`` (inclusive frames) where nobody was found.
+        short_gaps: number of short gaps filled by interpolation.
+        jumps: frames where tracking jumped to another person.
+        truncated: the file ended early (cut or damaged); the frames before were used.
+        problem: ffmpeg's message about the damage, if any.
+        seconds: wall-clock time of the decode + detection pass.
+    """
+
+    video: str
+    frames: int = 0
+    frames_decoded: int = 0
+    frames_detected: int = 0
+    fps: float = 0.0
+    image_size: tuple[int, int] = (0, 0)
+    processed_size: tuple[int, int] = (0, 0)
+    rotation: int = 0
+    start: float = 0.0
+    gaps: list[tuple[int, int]] = field(default_factory=list)
+    short_gaps: int = 0
+    jumps: list[dict[str, float]] = field(default_factory=list)
+    truncated: bool = False
+    problem: str = ""
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["image_size"] = list(self.image_size)
+        d["processed_size"] = list(self.processed_size)
+        d["gaps"] = [list(g) for g in self.gaps]
+        return d
+
+    def warnings(self) -> list[str]:
+        """One-line warnings for the user (empty when everything was seen)."""
+        out: list[str] = []
+        if self.truncated:
+            msg = f"the video ends early (cut or damaged): used the {self.frames_decoded} frames before the damage"
+            out.append(msg + (f" ({self.problem})" if self.problem else ""))
+        for s, e in self.gaps:
+            out.append(
+                f"nobody detected in frames {s}-{e} ({(e - s + 1) / self.fps:.2f} s); "
+                "the pose there is interpolated and has confidence 0"
+            )
+        for j in self.jumps:
+            out.append(
+                f"tracking jumped at frame {int(j['frame'])} (from frame {int(j['before'])}: moved "
+                f"{j['displacement']:.1f} body sizes, size x{j['size_ratio']:.2f}); another person may be tracked from there"
+            )
+        return out
+
+
+def _check_range(info: VideoInfo, start: float | None, end: float | None) -> None:
+    for name, value in (("--start", start), ("--end", end)):
+        if value is not None and (not np.isfinite(value) or value < 0):
+            raise InputError(f"{name} must be a non-negative number of seconds, got {value}")
+    if start is not None and end is not None and end <= start:
+        raise InputError(f"--end ({end:g} s) must be after --start ({start:g} s)")
+    if start is not None and info.duration > 0 and start >= info.duration:
+        raise InputError(f"--start {start:g} s is past the end of {info.path.name} ({info.duration:.2f} s long)")
+
+
+def extract_track(
+    video: PathLike,
+    options: ExtractOptions | None = None,
+    progress: ProgressFn | None = None,
+) -> tuple[PoseTrack2D, ExtractReport]:
+    """Extract the 2D pose track of the person in a video.
+
+    Args:
+        video: path of the video file.
+        options: see :class:`ExtractOptions`.
+        progress: called after each frame with (frames done, frames expected, seconds elapsed).
+
+    Returns:
+        The track (``meta`` holds the report as a dict) and the report.
+
+    Raises:
+        InputError: the file cannot be read, has no frames in the range, or nobody is in it.
+    """
+    opts = options or ExtractOptions()
+    info = probe(video)
+    _check_range(info, opts.start, opts.end)
+    proc_w, proc_h = output_size(info, opts.max_side)
+    sx, sy = info.size[0] / proc_w, info.size[1] / proc_h
+    span = (min(opts.end, info.duration) if (opts.end is not None and info.duration > 0) else (opts.end or info.duration)) - (opts.start or 0.0)
+    expected = max(int(round(span * info.fps)), 0)
+    stats = DecodeStats()
+    times: list[float] = []
+    pts: list[np.ndarray] = []
+    conf: list[np.ndarray] = []
+    found: list[bool] = []
+    empty_p = np.zeros((skeleton.NUM_JOINTS, 2))
+    empty_c = np.zeros(skeleton.NUM_JOINTS)
+    t0 = time.perf_counter()
+    with PoseDetector(opts.min_detection_confidence, opts.min_tracking_confidence) as detector:
+        for frame in iter_frames(info, opts.start, opts.end, opts.max_side, stats):
+            res = detector.process(frame.image)
+            times.append(frame.time)
+            if res is None:
+                pts.append(empty_p)
+                conf.append(empty_c)
+                found.append(False)
+            else:
+                p, c = landmarks_to_canonical(res[0], res[1])
+                pts.append(p * (sx, sy))
+                conf.append(c)
+                found.append(True)
+            if progress is not None:
+                progress(frame.index + 1, max(expected, frame.index + 1), time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    where = info.path
+    if not times:
+        rng = "" if opts.start is None and opts.end is None else " in the chosen --start/--end range"
+        raise InputError(f"{where}: no video frames could be decoded{rng}")
+    points_g, conf_g, det_g = clean.resample_to_grid(
+        np.array(times), np.stack(pts), np.stack(conf), np.array(found), info.fps
+    )
+    if not det_g.any():
+        raise InputError(
+            f"{where}: nobody was detected in any of its {len(times)} frames; "
+            "the person must be in view (whole body, not too small)"
+        )
+    jumps = clean.find_identity_jumps(points_g, det_g, info.fps)
+    smoothed = clean.savgol_smooth(points_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
+    filled, conf_f, gaps = clean.fill_gaps(smoothed, conf_g, det_g)
+    max_gap_frames = max(1, int(round(opts.max_gap * info.fps)))
+    long_gaps = [(g.start, g.end) for g in gaps if g.length > max_gap_frames]
+    report = ExtractReport(
+        video=str(where),
+        frames=int(len(det_g)),
+        frames_decoded=len(times),
+        frames_detected=int(det_g.sum()),
+        fps=float(info.fps),
+        image_size=info.size,
+        processed_size=(proc_w, proc_h),
+        rotation=info.rotation,
+        start=float(opts.start or 0.0),
+        gaps=long_gaps,
+        short_gaps=len(gaps) - len(long_gaps),
+        jumps=[
+            {"frame": j.frame, "before": j.before, "displacement": round(j.displacement, 3), "size_ratio": round(j.size_ratio, 3)}
+            for j in jumps
+        ],
+        truncated=stats.truncated,
+        problem=stats.problem if stats.truncated else "",
+        seconds=seconds,
+    )
+    track = PoseTrack2D(
+        keypoints=filled.astype(np.float32),
+        confidence=np.clip(conf_f, 0.0, 1.0).astype(np.float32),
+        fps=info.fps,
+        image_size=info.size,
+        meta={"report": report.to_dict(), "detected": det_g},
+    )
+    return track, report
+
+
+def write_preview(
+    video: PathLike,
+    track: PoseTrack2D,
+    path: PathLike,
+    options: ExtractOptions | None = None,
+    progress: ProgressFn | None = None,
+) -> Path:
+    """Write an mp4 of the video with the track's skeleton and confidences drawn over it.
+
+    The video is decoded a second time (at the detector's resolution); each frame shows the track
+    sample nearest its timestamp.
+
+    Args:
+        video: the video the track was extracted from.
+        track: the extracted track (full-resolution pixels).
+        path: the ``.mp4`` to write (atomically).
+        options: the same options as for extraction (range and ``max_side``).
+        progress: as for :func:`extract_track`.
+    """
+    from mocanet_anim.pose.preview import draw_skeleton, write_mp4  # noqa: PLC0415
+
+    opts = options or ExtractOptions()
+    info = probe(video)
+    size = output_size(info, opts.max_side)
+    scale = np.array([size[0] / info.size[0], size[1] / info.size[1]])
+    detected = track.meta.get("detected")
+    t_total = track.num_frames if hasattr(track, "num_frames") else len(track.keypoints)
+    t0 = time.perf_counter()
+
+    def frames():
+        for frame in iter_frames(info, opts.start, opts.end, opts.max_side):
+            k = int(np.clip(np.rint(frame.time * track.fps), 0, t_total - 1))
+            det = True if detected is None else bool(detected[k])
+            label = f"{(opts.start or 0.0) + frame.time:.2f}s  frame {k}"
+            yield draw_skeleton(frame.image, track.keypoints[k] * scale, track.confidence[k], det, label)
+            if progress is not None:
+                progress(frame.index + 1, t_total, time.perf_counter() - t0)
+
+    return write_mp4(path, frames(), size, track.fps)

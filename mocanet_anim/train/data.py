@@ -1,0 +1,380 @@
+"""Training data: mocap folders and pose-track folders turned into batches of 2D windows.
+
+Mocap pipeline, per sample (numpy, vectorised over the batch):
+canonical 3D joints (:func:`mocanet_anim.mocap.load_mocap`, metres, Y up, resampled to ``fps``)
+-> a random window of T frames -> 3D augmentation (left/right mirror, whole-body scale)
+-> a random camera (yaw uniform over the full circle, small pitch and roll; constant over the
+window) -> camera-frame 3D ``(B, T, 15, 3)`` -> orthographic 2D (keep x, y) -> limb scaling (one
+global and 8 group factors, constant in time, root fixed) for ``x_s``.
+
+Pose tracks (``.npz`` from ``extract``): pixels (y down) are flipped to y up, centred and scaled so
+the figure's 2D height (neck + spine + thigh + shin) equals :data:`REFERENCE_HEIGHT` metres,
+resampled to ``fps``; only limb scaling is applied (the camera is already in the data).
+
+Batches are a pure function of ``(seed, step, rank)``: resuming a run reproduces them exactly.
+
+Splits: files are grouped (a CMU subject; a Bandai Namco content x style, all its takes; else the
+parent folder, i.e. one performer per folder) and whole groups go to ``test``/``val``/``train``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim._fsutil import write_text_atomic
+from mocanet_anim.errors import InputError, MocanetError
+
+#: 2D figure height (neck + spine + thigh + shin) that pose tracks are scaled to, in metres; the
+#: median 3D height of the shared mocap training clips.
+REFERENCE_HEIGHT = 1.37
+SPLIT_FORMAT = "mocanet-anim split"
+#: The split of the default model's run on the shared mocap (paths relative to the mocap folder).
+BUILTIN_SPLIT = Path(__file__).resolve().parents[1] / "data" / "mocap_split.json"
+
+
+@dataclass
+class Clip:
+    """One sequence of canonical joints."""
+
+    name: str  # path relative to its data folder (or the file name)
+    joints: np.ndarray  # (T, 15, 3) metres, world frame; (T, 15, 2) for pose tracks
+    group: str  # subject / performer / take group used by the split
+
+
+# ------------------------------------------------------------------------------------ loading
+
+
+def split_group(rel: str) -> str:
+    """The split group of a file path relative to its data folder.
+
+    CMU: the subject (``cmu/przestr_motion-capture/07/07_01.bvh`` -> ``cmu-07``; the acLSTM salsa
+    clips are subject 60, its martial-arts clips one group). Bandai Namco: dataset + content +
+    style, so every take of that content x style stays together. Otherwise: the parent folder.
+    """
+    parts = Path(rel).parts
+    stem = Path(rel).stem
+    if "przestr_motion-capture" in parts:
+        return "cmu-" + parts[parts.index("przestr_motion-capture") + 1]
+    if "aclstm" in parts:
+        sub = parts[parts.index("aclstm") + 1]
+        return "cmu-60" if sub == "salsa" else f"cmu-{sub}"
+    if stem.startswith("dataset-") and stem.count("_") >= 3:
+        dataset, content, style, _take = stem.split("_")[:4]
+        return f"bandai-{dataset}-{content}-{style}"
+    return "/".join(parts[:-1]) or "."
+
+
+def _corpus(rel: str) -> str:
+    return Path(rel).parts[0] if len(Path(rel).parts) > 1 else "."
+
+
+def make_split(frames: dict[str, int], val_fraction: float, test_fraction: float) -> dict:
+    """Assign whole groups to test, val and train, per corpus (top-level folder), by frame share.
+
+    Groups are visited in the order of a hash of their name (deterministic, independent of the
+    file order); test is filled first, then val. Every corpus keeps at least one training group.
+
+    Args:
+        frames: file path (relative to the data folder) -> number of frames at the training fps.
+
+    Returns:
+        The split table: ``{"format", "version", "groups": {group: split}, "files": {split: [paths]}}``.
+    """
+    by_corpus: dict[str, dict[str, int]] = {}
+    for rel, n in frames.items():
+        by_corpus.setdefault(_corpus(rel), {}).setdefault(split_group(rel), 0)
+        by_corpus[_corpus(rel)][split_group(rel)] += n
+    assign: dict[str, str] = {}
+    for corpus, groups in sorted(by_corpus.items()):
+        total = sum(groups.values())
+        target = {"test": test_fraction * total, "val": val_fraction * total}
+        taken = {"test": 0, "val": 0}
+        for g in sorted(groups, key=lambda g: hashlib.sha1(g.encode()).hexdigest()):
+            # the held-out split furthest below its share takes the group, if the group does not
+            # push it past 1.5 times its share
+            fits = [k for k in ("test", "val") if taken[k] < target[k] and taken[k] + groups[g] <= 1.5 * target[k]]
+            name = min(fits, key=lambda k: taken[k] / target[k], default="train")
+            assign[g] = name
+            if name != "train":
+                taken[name] += groups[g]
+        if all(assign[g] != "train" for g in groups):  # keep at least one training group
+            assign[max(groups, key=groups.get)] = "train"
+    files: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    for rel in sorted(frames):
+        files[assign[split_group(rel)]].append(rel)
+    return {"format": SPLIT_FORMAT, "version": 1, "groups": dict(sorted(assign.items())), "files": files}
+
+
+def write_split(path: str | Path, split: dict) -> Path:
+    """Write a split table as JSON, atomically."""
+    return write_text_atomic(path, json.dumps(split, indent=1) + "\n")
+
+
+def read_split(path: str | Path) -> dict:
+    """Read a split file written by :func:`write_split`."""
+    path = Path(path)
+    try:
+        split = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"split file '{path}' not found") from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"split file '{path}' is not readable JSON ({exc})") from None
+    if not isinstance(split, dict) or split.get("format") != SPLIT_FORMAT or not isinstance(split.get("files"), dict):
+        raise InputError(f"'{path}' is not a mocanet-anim split file")
+    return split
+
+
+def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Clip]:
+    """Load every BVH file under ``folders`` as canonical joints at ``fps``.
+
+    Files that cannot be read or mapped onto the canonical skeleton are skipped with a warning
+    naming them; clips shorter than ``min_frames`` are skipped with one summary warning.
+
+    Raises:
+        InputError: a folder is missing, or no usable file remains.
+    """
+    from mocanet_anim.mocap import iter_mocap_files, load_mocap
+
+    clips: list[Clip] = []
+    skipped: list[str] = []
+    short: list[str] = []
+    n_files = 0
+    for folder in folders:
+        root = Path(folder)
+        if not root.is_dir():
+            raise InputError(f"data folder '{root}' not found: check 'data' in the config")
+        for path in iter_mocap_files(root):
+            n_files += 1
+            rel = path.relative_to(root).as_posix()
+            try:
+                j = load_mocap(path, fps=fps)
+            except MocanetError as exc:
+                skipped.append(rel)
+                warnings.warn(f"skipped {path}: {str(exc).splitlines()[0]}", stacklevel=2)
+                continue
+            if j.joints.shape[0] < min_frames:
+                short.append(rel)
+                continue
+            joints = skeleton.recompute_neck_and_hip(j.joints.astype(np.float32))
+            clips.append(Clip(rel, joints, split_group(rel)))
+    if short:
+        warnings.warn(f"skipped {len(short)} clip(s) shorter than {min_frames} frames at {fps:g} fps: "
+                      + ", ".join(short[:5]) + (", ..." if len(short) > 5 else ""), stacklevel=2)  # fmt: skip
+    if not clips:
+        where = ", ".join(folders) or "(none)"
+        if n_files == 0:
+            raise InputError(f"no .bvh files found in {where}: point 'data' at a folder of BVH files")
+        raise InputError(f"none of the {n_files} BVH files in {where} could be used ({len(skipped)} unmappable); see the warnings above")
+    return clips
+
+
+def track_to_metres(keypoints: np.ndarray) -> np.ndarray:
+    """Pixels ``(T, 15, 2)`` (y down) -> model units (y up, metres-like, hip of frame 0 at 0).
+
+    The scale makes the track's 2D height (:func:`mocanet_anim.skeleton.height` on 2D, which takes
+    the longest observed limbs) equal :data:`REFERENCE_HEIGHT`.
+    """
+    xy = np.asarray(keypoints, dtype=np.float64) * np.array([1.0, -1.0])
+    xy = skeleton.recompute_neck_and_hip(xy)
+    h = skeleton.height(xy)
+    if not np.isfinite(h) or h <= 0:
+        raise InputError("pose track has no body extent (all joints at one point); check the track")
+    xy = (xy - xy[0, skeleton.ROOT]) * (REFERENCE_HEIGHT / h)
+    return xy.astype(np.float32)
+
+
+def resample(seq: np.ndarray, src_fps: float, fps: float) -> np.ndarray:
+    """Linear resampling in time of ``(T, ...)`` from ``src_fps`` to ``fps`` (grid ``t = k/fps``)."""
+    if abs(src_fps - fps) < 1e-6:
+        return seq
+    T = seq.shape[0]
+    t = np.arange(0.0, (T - 1) / src_fps + 1e-9, 1.0 / fps) * src_fps
+    i0 = np.clip(np.floor(t).astype(int), 0, T - 1)
+    i1 = np.minimum(i0 + 1, T - 1)
+    w = (t - i0).reshape((-1,) + (1,) * (seq.ndim - 1))
+    return (1 - w) * seq[i0] + w * seq[i1]
+
+
+def load_track_clips(folders: list[str], fps: float, min_frames: int) -> list[Clip]:
+    """Load every pose-track ``.npz`` under ``folders`` (2D, model units, at ``fps``).
+
+    Unreadable tracks are skipped with a warning naming them.
+
+    Raises:
+        InputError: a folder is missing, or no usable track remains.
+    """
+    from mocanet_anim.types import PoseTrack2D
+
+    clips: list[Clip] = []
+    n_files = 0
+    for folder in folders:
+        root = Path(folder)
+        if not root.is_dir():
+            raise InputError(f"pose-track folder '{root}' not found: check 'pose_tracks' in the config")
+        for path in sorted(root.rglob("*.npz")):
+            n_files += 1
+            rel = path.relative_to(root).as_posix()
+            try:
+                track = PoseTrack2D.load(path)
+                xy = resample(track_to_metres(track.keypoints), float(track.fps), fps).astype(np.float32)
+            except MocanetError as exc:
+                warnings.warn(f"skipped {path}: {str(exc).splitlines()[0]}", stacklevel=2)
+                continue
+            if xy.shape[0] < min_frames:
+                warnings.warn(f"skipped {path}: {xy.shape[0]} frames at {fps:g} fps, fewer than {min_frames}", stacklevel=2)
+                continue
+            clips.append(Clip(rel, xy, split_group(rel)))
+    if not clips:
+        raise InputError(f"no usable pose tracks (.npz) in {', '.join(folders)} ({n_files} files found)")
+    return clips
+
+
+# ------------------------------------------------------------------------------------ sampling
+
+
+def yaw_pitch_roll_np(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """Camera rotations ``Rz(roll) @ Rx(pitch) @ Ry(yaw)``, ``(B,)`` -> ``(B, 3, 3)`` (numpy twin of
+    :func:`mocanet_anim.model.net.yaw_pitch_roll`)."""
+    def rot(axis: int, a: np.ndarray) -> np.ndarray:
+        c, s = np.cos(a), np.sin(a)
+        R = np.zeros(a.shape + (3, 3))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        R[..., axis, axis] = 1.0
+        R[..., i, i], R[..., i, j], R[..., j, i], R[..., j, j] = c, -s, s, c
+        return R
+
+    return rot(2, roll) @ rot(0, pitch) @ rot(1, yaw)
+
+
+def random_limb_scales(rng: np.random.Generator, n: int, low: float, high: float) -> np.ndarray:
+    """``(n, 14)`` limb factors: one global factor times the factor of the limb's group, each ~ U(low, high)."""
+    g = rng.uniform(low, high, size=(n, 1))
+    groups = rng.uniform(low, high, size=(n, skeleton.NUM_SCALE_GROUPS))
+    return skeleton.group_scales_to_limb_scales(groups) * g
+
+
+def mirror(joints: np.ndarray) -> np.ndarray:
+    """Left/right mirror of world joints ``(..., 15, 3)``: x -> -x and left/right joints swapped."""
+    out = joints[..., list(skeleton.MIRROR), :].copy()
+    out[..., 0] *= -1.0
+    return out
+
+
+class WindowSampler:
+    """Random T-frame windows of a list of clips, drawn uniformly over all window starts."""
+
+    def __init__(self, clips: list[Clip], seq_len: int):
+        self.clips = [c for c in clips if c.joints.shape[0] >= seq_len]
+        if not self.clips:
+            raise InputError(f"no clip has {seq_len} frames or more; lower seq_len or add longer clips")
+        self.seq_len = seq_len
+        counts = np.array([c.joints.shape[0] - seq_len + 1 for c in self.clips])
+        self.offsets = np.concatenate(([0], np.cumsum(counts)))
+        self.num_windows = int(self.offsets[-1])
+
+    def windows(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``(n, T, 15, D)`` float64 windows."""
+        idx = rng.integers(0, self.num_windows, size=n)
+        ci = np.searchsorted(self.offsets, idx, side="right") - 1
+        starts = idx - self.offsets[ci]
+        return np.stack([self.clips[c].joints[s : s + self.seq_len] for c, s in zip(ci, starts)]).astype(np.float64)
+
+
+def random_cameras(rng: np.random.Generator, n: int, pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """``(n, 3, 3)`` camera rotations: yaw ~ U[0, 2pi), pitch ~ U(+-pitch), roll ~ U(+-roll)."""
+    yaw = rng.uniform(0.0, 2.0 * math.pi, size=n)
+    pitch = np.radians(rng.uniform(-pitch_deg, pitch_deg, size=n))
+    roll = np.radians(rng.uniform(-roll_deg, roll_deg, size=n))
+    return yaw_pitch_roll_np(yaw, pitch, roll)
+
+
+def augment_3d(rng: np.random.Generator, joints: np.ndarray, scale: tuple[float, float], mirror_prob: float) -> np.ndarray:
+    """Random mirror and whole-body scale of world windows ``(n, T, 15, 3)``."""
+    flip = rng.uniform(size=joints.shape[0]) < mirror_prob
+    out = joints.copy()
+    if flip.any():
+        out[flip] = mirror(joints[flip])
+    s = rng.uniform(scale[0], scale[1], size=(joints.shape[0], 1, 1, 1))
+    return out * s
+
+
+def to_camera(joints: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """World windows ``(n, T, 15, 3)`` -> camera frame with per-window rotations ``(n, 3, 3)``."""
+    return np.einsum("nij,ntkj->ntki", R, joints)
+
+
+class BatchSource:
+    """Batches of 2D windows (``x``, its limb-scaled twin ``x_s``, and the camera-frame 3D when known).
+
+    Args:
+        clips: mocap clips (3D) and/or pose-track clips (2D).
+        cfg: the training config (``seq_len``, augmentation and view ranges, ``limb_scale``).
+        seed: base seed; a batch is a pure function of ``(seed, step, rank)``.
+    """
+
+    def __init__(self, clips: list[Clip], cfg, seed: int):
+        self.cfg = cfg
+        self.seed = seed
+        mocap = [c for c in clips if c.joints.shape[-1] == 3]
+        tracks = [c for c in clips if c.joints.shape[-1] == 2]
+        self.mocap = WindowSampler(mocap, cfg.seq_len) if mocap else None
+        self.tracks = WindowSampler(tracks, cfg.seq_len) if tracks else None
+        if self.mocap is None and self.tracks is None:
+            raise InputError("no training clips")
+
+    def rng(self, step: int, rank: int = 0, stream: int = 0) -> np.random.Generator:
+        return np.random.default_rng([self.seed, stream, step, rank])
+
+    def camera_3d(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``(n, T, 15, 3)`` augmented camera-frame mocap windows."""
+        assert self.mocap is not None
+        joints = augment_3d(rng, self.mocap.windows(rng, n), tuple(self.cfg.aug_scale), self.cfg.mirror_prob)
+        return to_camera(joints, random_cameras(rng, n, self.cfg.pitch_deg, self.cfg.roll_deg))
+
+    def batch(self, step: int, n: int, rank: int = 0, stream: int = 0) -> dict[str, np.ndarray]:
+        """One batch: ``x2d``, ``x2d_s`` ``(n, T, 15, 2)`` and ``x3d`` ``(n_mocap, T, 15, 3)``.
+
+        Mocap and pose-track windows are mixed in proportion to their window counts.
+        """
+        rng = self.rng(step, rank, stream)
+        n_mocap = n
+        if self.mocap is not None and self.tracks is not None:
+            share = self.mocap.num_windows / (self.mocap.num_windows + self.tracks.num_windows)
+            n_mocap = int(rng.binomial(n, share))
+        elif self.mocap is None:
+            n_mocap = 0
+        parts, x3d = [], np.zeros((0, self.cfg.seq_len, skeleton.NUM_JOINTS, 3))
+        if n_mocap:
+            x3d = self.camera_3d(rng, n_mocap)
+            parts.append(x3d[..., :2])
+        if n - n_mocap:
+            assert self.tracks is not None
+            parts.append(self.tracks.windows(rng, n - n_mocap))
+        x2d = np.concatenate(parts)
+        scales = random_limb_scales(rng, n, *self.cfg.limb_scale)
+        x2d_s = skeleton.scale_limbs(x2d, scales[:, None, :])
+        return {"x2d": x2d.astype(np.float32), "x2d_s": x2d_s.astype(np.float32), "x3d": x3d.astype(np.float32)}
+
+    def stats_sample(self, n: int) -> np.ndarray:
+        """``(n, T, 15, 3)`` camera-frame windows for the learning-space statistics.
+
+        Pose tracks have no depth: their x is repeated as depth (the official widening of 2D statistics).
+        """
+        rng = self.rng(0, 0, stream=99)
+        out = []
+        n_mocap = n if self.tracks is None else (0 if self.mocap is None else n // 2)
+        if n_mocap:
+            out.append(self.camera_3d(rng, n_mocap))
+        if n - n_mocap:
+            assert self.tracks is not None
+            xy = self.tracks.windows(rng, n - n_mocap)
+            out.append(np.concatenate((xy, xy[..., :1]), axis=-1))
+        return np.concatenate(out).astype(np.float32)

@@ -1,0 +1,191 @@
+"""MoCaNet losses: reconstruction, adversarial (LSGAN), view and structure canonicalization, triplet.
+
+Notation follows the paper: ``x`` the input 2D, ``x_s`` its limb-scaled twin, ``m, s, v`` the codes
+of ``x``, ``X = G(m, s)`` the canonical-view 3D, ``X_rec = r(X, g(v))``, ``x_r^(k) = o(r(X_rec,
+Omega_k))`` the K randomly rotated reprojections. All "L1" terms are means over elements, so the
+paper's sums over k become means over the K-expanded batch (as in the official code).
+Every term and its weight is listed in ``docs/method.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from mocanet_anim.model.net import Discriminator, MoCaNet
+from mocanet_anim.model.rotations import axis_rotation
+
+
+def l1(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Mean absolute difference."""
+    return (a - b).abs().mean()
+
+
+def lsgan_d(real_logits: torch.Tensor, fake_logits: torch.Tensor) -> torch.Tensor:
+    """Discriminator LSGAN loss ``mean((D(real) - 1)^2) + mean(D(fake)^2)``; zero when D is perfect."""
+    return ((real_logits - 1.0) ** 2).mean() + (fake_logits**2).mean()
+
+
+def lsgan_g(fake_logits: torch.Tensor) -> torch.Tensor:
+    """Generator LSGAN loss ``mean((D(fake) - 1)^2)``; zero when D takes every fake for real."""
+    return ((fake_logits - 1.0) ** 2).mean()
+
+
+def triplet_structure(a: torch.Tensor, b: torch.Tensor, margin: float = 0.2, keep: float = 0.5) -> torch.Tensor:
+    """Triplet loss on structure sequences (official ``triplet_margin_loss``).
+
+    Windows of one sequence should be more similar (cosine) to each other than to the windows of
+    its limb-scaled twin: for anchors in ``a``, ``relu(cos(a_i, b_j) - cos(a_i, a_j) + margin)``,
+    and symmetrically with ``b`` as anchor; per sample the hardest ``keep`` share is averaged.
+    It is zero when the two bodies are far apart in structure space (all margins met) and at its
+    largest, ``margin``, for identical sequences.
+
+    Args:
+        a, b: ``(B, C, L)`` structure sequences of ``x`` and ``x_s``.
+    """
+    a_n = F.normalize(a, dim=1)
+    b_n = F.normalize(b, dim=1)
+    aa = torch.einsum("bci,bcj->bij", a_n, a_n)  # (B, L, L)
+    bb = torch.einsum("bci,bcj->bij", b_n, b_n)
+    ab = torch.einsum("bci,bcj->bij", a_n, b_n)
+    terms = torch.cat((F.relu(ab - aa + margin).flatten(1), F.relu(ab.transpose(1, 2) - bb + margin).flatten(1)), dim=1)
+    n_keep = max(1, round(keep * terms.shape[1]))
+    return terms.topk(n_keep, dim=1).values.mean()
+
+
+def random_rotations(B: int, K: int, T: int, knots: int, spread_deg: float, device=None) -> torch.Tensor:
+    """K smooth random rotations per sample about the camera's vertical axis: ``(B*K, T, 3, 3)``.
+
+    Each trajectory draws a base yaw uniformly over the full circle and ``knots`` knot yaws within
+    ``spread_deg`` of it, linearly interpolated over the T frames (``align_corners``, in time, not
+    the official batch-size factor). Order is sample-major: row ``b*K + k``. Uses torch's global RNG.
+    """
+    base = torch.rand(B * K, 1, device=device) * (2 * math.pi)
+    offsets = (torch.rand(B * K, knots, device=device) * 2 - 1) * math.radians(spread_deg)
+    yaw = F.interpolate((base + offsets)[:, None, :], size=T, mode="linear", align_corners=True)[:, 0]  # (B*K, T)
+    return axis_rotation("y", yaw)
+
+
+@dataclass
+class LossWeights:
+    rec: float = 15.0
+    rec_aux: float = 15.0
+    adv: float = 2.0
+    trip: float = 10.0
+    vc_X: float = 5.0
+    vc_m: float = 2.0
+    vc_s: float = 2.0
+    sc_X: float = 5.0
+    sc_m: float = 2.0
+    sc_v: float = 2.0
+
+
+def weights_from_config(cfg) -> LossWeights:
+    return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
+                       cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v)  # fmt: skip
+
+
+def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
+                     s_mean_fn=None) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:  # fmt: skip
+    """All autoencoder loss terms for one batch.
+
+    Args:
+        model: the autoencoder (its ``s_cano`` is updated with this batch's mean structure code).
+        disc: the discriminator, or ``None`` when the adversarial loss is off.
+        x, x_s: ``(B, 30, T)`` normalised inputs and their limb-scaled twins.
+        cfg: the training config (weights, K, switches).
+        s_mean_fn: maps the batch mean structure code to the one folded into ``s_cano`` (the
+            data-parallel loop averages it over processes).
+
+    Returns:
+        ``(total, terms, fakes)``: the weighted total, the unweighted terms (detached), and the
+        rotated reprojections ``x_r`` ``(B*K, 30, T)`` for the discriminator step (``None`` when
+        neither the adversarial loss nor view canonicalization is on).
+    """
+    w = weights_from_config(cfg)
+    K = cfg.K
+    B, _, T = x.shape
+    terms: dict[str, torch.Tensor] = {}
+    # independent passes are batched together (one call per network and stage) for speed
+
+    # encode x and x_s
+    m_all, s_all, s_seq_all, v_all = model.encode(torch.cat((x, x_s)))
+    m, m_s = m_all.split(B)
+    s, s_s = s_all.split(B)
+    v, v_s = v_all.split(B)
+    s_seq, s_seq_s = s_seq_all.split(B)
+    terms["trip"] = triplet_structure(s_seq, s_seq_s, cfg.triplet_margin, cfg.triplet_keep)
+
+    # decode: X = G(m, s), X_s = G(m_s, s_s), and with s_cano for structure canonicalization
+    if cfg.use_sc:
+        s_batch = s.detach().mean(dim=0)
+        model.update_s_cano(s_mean_fn(s_batch) if s_mean_fn else s_batch)
+        s_c = model.s_cano.expand(B, -1)
+        dec = model.decode(torch.cat((m, m_s, m, m_s)), torch.cat((s, s_s, s_c, s_c)))
+    else:
+        dec = model.decode(torch.cat((m, m_s)), torch.cat((s, s_s)))
+    R, R_s = model.view_matrices(v), model.view_matrices(v_s)  # (B, T, 3, 3)
+    n_dec = dec.shape[0] // B
+    rot = model.rotate(dec, torch.cat((R, R_s) * (n_dec // 2)))  # each decode in its own input's view
+    X = dec[:B]  # canonical view
+    X_rec, X_s_rec = rot[:B], rot[B : 2 * B]
+    terms["rec"] = l1(model.project(X_rec), x)
+    rec_aux = [l1(model.project(X_s_rec), x_s)]
+
+    x_r = None
+    if cfg.use_adv or cfg.use_vc:
+        # x_r^(k) = o(r(X_rec, Omega_k)), the same fakes for D and G (paper; see docs/method.md)
+        Omega = random_rotations(B, K, T, cfg.rot_knots, cfg.rot_spread_deg, x.device)
+        x_r = model.project(model.rotate(X_rec.repeat_interleave(K, 0), Omega))  # (B*K, 30, T)
+        if cfg.use_adv and disc is not None:
+            terms["adv"] = lsgan_g(disc(x_r))
+
+    # re-encode: x_r (view canonicalization), x_vc = o(X), x_sc = o(phi_sc(x))
+    to_motion, to_structure, to_view = [], [], []
+    if cfg.use_vc:
+        assert x_r is not None
+        x_vc = model.project(X)
+        to_motion += [x_r, x_vc]
+        to_structure += [x_r, x_vc]
+        to_view += [x_r]
+    if cfg.use_sc:
+        X_sc, X_sc_s = rot[2 * B : 3 * B], rot[3 * B :]  # phi_sc(x), phi_sc(x_s), in their own views
+        terms["sc_X"] = l1(X_sc, X_sc_s)
+        x_sc = model.project(X_sc)
+        to_motion += [x_sc]
+        to_view += [x_sc]
+    if to_motion:
+        m_re = model.encode_motion(torch.cat(to_motion))
+        v_re = model.encode_view(torch.cat(to_view))
+    if cfg.use_vc:
+        s_re, _ = model.encode_structure(torch.cat(to_structure))
+        BK = B * K
+        m_r, m_vc = m_re[:BK], m_re[BK : BK + B]
+        s_r, s_vc = s_re[:BK], s_re[BK:]
+        v_r = v_re[:BK]
+        X_vc_r = model.decode(m_r, s_r)  # phi_vc(x_r)
+        terms["vc_X"] = l1(X_vc_r, X.repeat_interleave(K, 0))
+        rec_aux.append(l1(model.project(model.rotate(X_vc_r, model.view_matrices(v_r))), x_r))
+        terms["vc_m"] = l1(m_vc, m) + l1(m_r, m.repeat_interleave(K, 0))
+        terms["vc_s"] = l1(s_vc, s) + l1(s_r, s.repeat_interleave(K, 0))
+    if cfg.use_sc:
+        m_sc, v_sc = m_re[-B:], v_re[-B:]
+        terms["sc_m"] = l1(m_sc, m) + l1(m_s, m)
+        terms["sc_v"] = l1(v_sc, v) + l1(v_s, v)
+    terms["rec_aux"] = sum(rec_aux) / len(rec_aux)
+
+    total = sum(getattr(w, k) * t for k, t in terms.items())
+    return total, {k: t.detach() for k, t in terms.items()}, x_r
+
+
+def discriminator_loss(disc: Discriminator, x: torch.Tensor, fakes: torch.Tensor) -> torch.Tensor:
+    """LSGAN loss of D on reals ``x`` ``(B, 30, T)`` and detached fakes ``(B*K, 30, T)``."""
+    return lsgan_d(disc(x), disc(fakes.detach()))
+
+
+def reconstruction_loss(model: MoCaNet, x: torch.Tensor) -> torch.Tensor:
+    """The plain autoencoder loss ``L1(o(r(G(m, s), g(v))), x)`` (the benchmark's baseline step)."""
+    return l1(model.reconstruct(x)[1], x)

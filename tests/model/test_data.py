@@ -1,0 +1,120 @@
+"""Training data: limb scaling, cameras, batches, splits, pose tracks, validation protocol."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError
+from mocanet_anim.train import data as tdata
+from mocanet_anim.train import evaluate
+from mocanet_anim.train.config import TrainConfig
+from mocanet_anim.types import PoseTrack2D
+
+
+def _clip(seed: int, T: int = 80) -> tdata.Clip:
+    rng = np.random.default_rng(seed)
+    base = np.array([[0, 1.6, 0.1], [0, 1.45, 0], [-0.2, 1.45, 0], [-0.25, 1.2, 0], [-0.3, 0.95, 0],
+                     [0.2, 1.45, 0], [0.25, 1.2, 0], [0.3, 0.95, 0], [0, 0.95, 0], [-0.1, 0.95, 0],
+                     [-0.1, 0.5, 0], [-0.1, 0.08, 0], [0.1, 0.95, 0], [0.1, 0.5, 0], [0.1, 0.08, 0]])  # fmt: skip
+    wobble = 0.05 * np.sin(np.arange(T)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
+    joints = skeleton.recompute_neck_and_hip(base[None] + wobble)
+    return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")
+
+
+def test_limb_scaling_keeps_the_root_and_scales_each_limb_by_its_factor():
+    rng = np.random.default_rng(0)
+    scales = tdata.random_limb_scales(rng, 16, 0.5, 2.0)
+    assert scales.shape == (16, 14)
+    assert (scales >= 0.25 - 1e-9).all() and (scales <= 4.0 + 1e-9).all()
+    for left, right in ((1, 4), (2, 5), (3, 6), (8, 11), (9, 12), (10, 13)):  # symmetric groups share a factor
+        assert np.allclose(scales[:, left], scales[:, right])
+    x2d = np.stack([_clip(i).joints[:64, :, :2] for i in range(16)]).astype(np.float64)
+    out = skeleton.scale_limbs(x2d, scales[:, None, :])
+    assert np.allclose(out[..., skeleton.ROOT, :], x2d[..., skeleton.ROOT, :])
+    assert np.allclose(skeleton.limb_vectors(out), scales[:, None, :, None] * skeleton.limb_vectors(x2d))
+
+
+def test_batches_are_a_pure_function_of_seed_and_step():
+    cfg = TrainConfig(seq_len=64)
+    src = tdata.BatchSource([_clip(0), _clip(1)], cfg, seed=5)
+    a, b, c = src.batch(3, 8), src.batch(3, 8), src.batch(4, 8)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(a["x2d"], c["x2d"])
+    assert a["x2d"].shape == (8, 64, 15, 2) and a["x3d"].shape == (8, 64, 15, 3)
+    assert np.array_equal(a["x2d"], a["x3d"][..., :2])  # orthographic: x, y of the camera frame
+    assert not np.allclose(a["x2d"], a["x2d_s"])
+
+
+def test_cameras_cover_the_full_circle_with_small_pitch():
+    rng = np.random.default_rng(0)
+    R = tdata.random_cameras(rng, 2000, pitch_deg=20.0, roll_deg=5.0)
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-9)
+    forward = R @ np.array([0.0, 0.0, 1.0])  # the body's +Z in camera coordinates
+    yaw = np.degrees(np.arctan2(forward[:, 0], forward[:, 2]))
+    assert yaw.min() < -170 and yaw.max() > 170
+    up = R @ np.array([0.0, 1.0, 0.0])
+    assert np.degrees(np.arccos(np.clip(up[:, 1], -1, 1))).max() < 21.0
+
+
+def test_mirror_swaps_sides_and_flips_x():
+    j = _clip(0).joints[:2]
+    m = tdata.mirror(j)
+    assert np.allclose(m[:, skeleton.L_WRIST, 0], -j[:, skeleton.R_WRIST, 0])
+    assert np.allclose(tdata.mirror(m), j)
+
+
+def test_split_keeps_whole_groups_and_round_trips(tmp_path):
+    frames = {f"cmu/przestr_motion-capture/{s:02d}/{s:02d}_{c:02d}.bvh": 300 for s in range(1, 11) for c in range(3)}
+    frames.update({f"bandai_namco/dataset-1/data/dataset-1_walk_{st}_00{t}.bvh": 100 for st in "abcdefghij" for t in (1, 2)})
+    split = tdata.make_split(frames, 0.1, 0.1)
+    assert split == tdata.make_split(dict(reversed(list(frames.items()))), 0.1, 0.1)  # order-independent
+    where = {rel: name for name, files in split["files"].items() for rel in files}
+    for rel in frames:
+        assert split["groups"][tdata.split_group(rel)] == where[rel]
+    for name in ("test", "val"):
+        assert any(f.startswith("cmu/") for f in split["files"][name])
+        assert any(f.startswith("bandai") for f in split["files"][name])
+    assert tdata.split_group("bandai_namco/dataset-1/data/dataset-1_walk_a_002.bvh") == "bandai-dataset-1-walk-a"
+    assert tdata.split_group("cmu/aclstm/salsa/01.bvh") == "cmu-60"
+    tdata.write_split(tmp_path / "split.json", split)
+    assert tdata.read_split(tmp_path / "split.json") == split
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(InputError, match="not a mocanet-anim split"):
+        tdata.read_split(tmp_path / "bad.json")
+
+
+def test_pose_tracks_become_metre_sized_y_up_sequences(tmp_path):
+    j = _clip(3, T=90).joints
+    px = np.stack((400 + 200 * j[..., 0], 900 - 200 * j[..., 1]), axis=-1).astype(np.float32)  # pixels, y down
+    track = PoseTrack2D(keypoints=px, confidence=np.ones(px.shape[:2], np.float32), fps=60.0,
+                        image_size=np.array([800, 1000]))  # fmt: skip
+    track.save(tmp_path / "t.npz")
+    (tmp_path / "broken.npz").write_bytes(b"not a zip")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        clips = tdata.load_track_clips([str(tmp_path)], fps=30.0, min_frames=32)
+    assert any("broken.npz" in str(w.message) for w in caught)
+    (clip,) = clips
+    assert clip.joints.shape == (45, 15, 2)  # 90 frames at 60 fps -> 45 at 30 fps
+    assert skeleton.height(clip.joints) == pytest.approx(tdata.REFERENCE_HEIGHT, rel=1e-4)
+    assert clip.joints[0, skeleton.NOSE, 1] > clip.joints[0, skeleton.L_ANKLE, 1]  # y up
+    src = tdata.BatchSource(clips, TrainConfig(seq_len=32), seed=0)
+    b = src.batch(0, 4)
+    assert b["x2d"].shape == (4, 32, 15, 2) and b["x3d"].shape[0] == 0
+
+
+def test_validation_pairs_and_baselines():
+    cfg = TrainConfig()
+    pairs = evaluate.make_pairs([_clip(0, 100), _clip(1, 100)], cfg, 6)
+    assert pairs.src2d.shape == (6, 64, 15, 2) and pairs.gt3d.shape == (6, 64, 15, 3)
+    perfect = evaluate.retarget_errors(pairs.gt3d, pairs.gt3d, pairs.height)
+    assert perfect == {"mpjpe": 0.0, "mse": 0.0}
+    base = evaluate.baseline_errors(pairs)
+    assert base["copy_mpjpe"] > 0.01  # other proportions
+    assert base["copy_ik_mpjpe"] < base["copy_mpjpe"]  # the IK copy fixes the proportions (exact for rigid limbs)
+    shifted = pairs.gt3d + np.array([1.0, 2.0, 3.0])  # hip alignment removes a translation
+    assert evaluate.retarget_errors(shifted, pairs.gt3d, pairs.height)["mpjpe"] < 1e-9

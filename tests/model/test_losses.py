@@ -1,0 +1,94 @@
+"""Loss terms: zero for identical inputs, positive otherwise; the full loss on a batch."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mocanet_anim.model import Discriminator, MoCaNet
+from mocanet_anim.train.config import TrainConfig
+from mocanet_anim.train.losses import (
+    discriminator_loss,
+    generator_losses,
+    l1,
+    lsgan_d,
+    lsgan_g,
+    random_rotations,
+    reconstruction_loss,
+    triplet_structure,
+)
+
+
+def test_l1_is_zero_only_for_identical_inputs():
+    a = torch.randn(4, 30, 64)
+    assert l1(a, a.clone()) == 0
+    assert l1(a, a + 1e-3 * torch.randn_like(a)) > 0
+
+
+def test_lsgan_terms_are_zero_at_their_optimum_and_positive_otherwise():
+    ones, zeros = torch.ones(4, 8), torch.zeros(4, 8)
+    assert lsgan_d(ones, zeros) == 0  # D tells reals (1) from fakes (0)
+    assert lsgan_d(ones, ones) > 0 and lsgan_d(zeros, zeros) > 0
+    assert lsgan_g(ones) == 0  # fakes taken for real
+    assert lsgan_g(zeros) > 0
+
+
+def test_triplet_is_zero_for_separated_bodies_and_positive_for_identical_ones():
+    torch.manual_seed(0)
+    base = torch.randn(2, 256, 1)
+    a = base + 0.01 * torch.randn(2, 256, 6)  # windows of one body: nearly identical codes
+    b = -base + 0.01 * torch.randn(2, 256, 6)  # the other body: far away
+    assert triplet_structure(a, b) == 0
+    assert triplet_structure(a, a.clone()) == pytest.approx(0.2, abs=1e-5)  # the margin
+    assert triplet_structure(a, a + 0.5 * torch.randn_like(a)) > 0
+
+
+def test_random_rotations_are_smooth_yaw_trajectories():
+    torch.manual_seed(0)
+    R = random_rotations(5, 3, 64, knots=4, spread_deg=45.0)
+    assert R.shape == (15, 64, 3, 3)
+    up = torch.tensor([0.0, 1.0, 0.0])
+    assert torch.allclose(R @ up, up.expand(15, 64, 3), atol=1e-6)  # about the vertical axis only
+    step = torch.linalg.matrix_norm(R[:, 1:] - R[:, :-1])  # frame-to-frame change
+    assert step.max() < 0.2
+    assert not torch.allclose(R[0], R[1])  # K different trajectories per sample
+
+
+@pytest.fixture(scope="module")
+def nets():
+    torch.manual_seed(0)
+    model = MoCaNet().eval()  # eval: no dropout, so identical inputs give identical passes
+    return model, Discriminator(model.cfg)
+
+
+def test_generator_losses_give_every_term(nets):
+    model, disc = nets
+    cfg = TrainConfig()
+    x, x_s = torch.randn(4, 30, 64), torch.randn(4, 30, 64)
+    total, terms, fakes = generator_losses(model, disc, x, x_s, cfg)
+    assert set(terms) == {"rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v"}
+    assert all(torch.isfinite(t) and t > 0 for t in terms.values())
+    assert fakes.shape == (4 * cfg.K, 30, 64)
+    assert torch.isfinite(total) and total > 0
+    assert discriminator_loss(disc, x, fakes) > 0
+    assert reconstruction_loss(model, x) > 0
+
+
+def test_structure_terms_vanish_when_the_limb_scaled_twin_is_identical(nets):
+    model, disc = nets
+    cfg = TrainConfig()
+    x = torch.randn(4, 30, 64)
+    _, same, _ = generator_losses(model, disc, x, x.clone(), cfg)
+    _, diff, _ = generator_losses(model, disc, x, x + 0.3 * torch.randn_like(x), cfg)
+    assert same["sc_X"] == 0 and diff["sc_X"] > 0
+    assert same["trip"] == pytest.approx(cfg.triplet_margin, abs=1e-5)
+
+
+def test_ablation_switches_drop_their_terms(nets):
+    model, disc = nets
+    cfg = TrainConfig(use_adv=False, use_vc=False, use_sc=False)
+    x = torch.randn(2, 30, 64)
+    _, terms, fakes = generator_losses(model, None, x, x + 0.1, cfg)
+    assert set(terms) == {"rec", "rec_aux", "trip"} and fakes is None
+    _, terms, fakes = generator_losses(model, disc, x, x + 0.1, TrainConfig(use_adv=False))
+    assert "adv" not in terms and "vc_X" in terms and fakes is not None
