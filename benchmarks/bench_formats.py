@@ -9,7 +9,7 @@ animation (BVH, glTF/GLB, USD), so the baseline comes from this machine. Import 
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_formats.py [--frames 18000] [--repeat 1] [--no-blender]
+    .venv/bin/python benchmarks/bench_formats.py [--frames 18000] [--repeat 3] [--no-blender]
 
 Targets (issue 3): each writer <= 2 s and >= 10x faster than Blender's exporter.
 """
@@ -68,22 +68,26 @@ def long_animation(frames: int, fps: float = 30.0, seed: int = 0) -> tuple[Anima
     return anim.validate(), rig
 
 
-def time_ours(anim: Animation, rig: object, folder: Path, repeat: int) -> dict[str, tuple[float, int]]:
-    """Best-of-``repeat`` seconds and file size (bytes, .gltf + .bin together) for each writer."""
+def _timed(fn) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) of ``fn()``."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def time_ours(anim: Animation, rig: object, folder: Path, repeat: int) -> dict[str, tuple[float, float, int]]:
+    """Best-of-``repeat`` wall and CPU seconds, and file size (bytes, .gltf + .bin together), per writer."""
     out = {}
     for ext in EXTS:
-        best = np.inf
-        for _ in range(repeat):
-            path = folder / f"ours{ext}"
-            t0 = time.perf_counter()
-            written = formats.write(anim, path, rig=rig)
-            best = min(best, time.perf_counter() - t0)
-        out[ext] = (best, sum(p.stat().st_size for p in written))
+        path = folder / f"ours{ext}"
+        runs = [_timed(lambda: formats.write(anim, path, rig=rig)) for _ in range(repeat)]
+        files = [path] + ([path.with_suffix(".bin")] if ext == ".gltf" else [])
+        out[ext] = (min(r[0] for r in runs), min(r[1] for r in runs), sum(p.stat().st_size for p in files))
     return out
 
 
-def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, tuple[float, int]]:
-    """Seconds and size for Blender's exporters, after importing ``glb`` (not timed)."""
+def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, tuple[float, float, int]]:
+    """Wall and CPU seconds and size for Blender's exporters, after importing ``glb`` (not timed)."""
     import bpy  # noqa: PLC0415 - optional, and slow to import
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -92,22 +96,17 @@ def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, 
     bpy.ops.import_scene.gltf(filepath=str(glb))
     scene.frame_start, scene.frame_end = 0, frames - 1
     arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    for o in bpy.data.objects:
+        o.select_set(o == arm)
+    bpy.context.view_layer.objects.active = arm
     out = {}
 
     def run(ext: str, fn) -> None:
         path = folder / f"blender{ext}"
-        t0 = time.perf_counter()
-        fn(str(path))
-        dt = time.perf_counter() - t0
+        wall, cpu = _timed(lambda: fn(str(path)))
         size = path.stat().st_size + (path.with_suffix(".bin").stat().st_size if ext == ".gltf" else 0)
-        out[ext] = (dt, size)
+        out[ext] = (wall, cpu, size)
 
-    def select_armature() -> None:
-        for o in bpy.data.objects:
-            o.select_set(o == arm)
-        bpy.context.view_layer.objects.active = arm
-
-    select_armature()
     run(".bvh", lambda p: bpy.ops.export_anim.bvh(filepath=p, frame_start=0, frame_end=frames - 1))
     run(".gltf", lambda p: bpy.ops.export_scene.gltf(filepath=p, export_format="GLTF_SEPARATE", export_animations=True))
     run(".glb", lambda p: bpy.ops.export_scene.gltf(filepath=p, export_format="GLB", export_animations=True))
@@ -119,7 +118,7 @@ def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=18000, help="animation length in frames (default 18000)")
-    parser.add_argument("--repeat", type=int, default=1, help="runs per writer; the best is reported")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per writer; the best is reported (default 3)")
     parser.add_argument("--no-blender", action="store_true", help="skip Blender's exporters (no baseline)")
     args = parser.parse_args(argv)
 
@@ -136,20 +135,23 @@ def main(argv: list[str] | None = None) -> None:
         theirs = {} if args.no_blender else time_blender(folder / "ours.glb", anim.num_frames, anim.fps, folder)
 
     print()
-    print(f"{'format':<7} {'ours s':>8} {'ours MB':>8} {'Blender s':>10} {'Blender MB':>11} {'speed-up':>9}  targets (<= 2 s, >= 10x)")
+    print("seconds: wall clock (CPU time of the process in brackets); ours = best of --repeat runs")
+    print(f"{'format':<7} {'ours s':>14} {'MB':>6} {'Blender s':>16} {'MB':>6} {'speed-up wall (cpu)':>20}  targets: <= 2 s, >= 10x")
     for ext in EXTS:
-        t, size = ours[ext]
+        t, c, size = ours[ext]
+        mine = f"{t:6.2f} ({c:5.2f})"
         if ext in theirs:
-            bt, bsize = theirs[ext]
-            ratio = bt / t
+            bt, bc, bsize = theirs[ext]
+            ratio, cratio = bt / t, bc / max(c, 1e-9)
             verdict = "met" if t <= 2.0 and ratio >= 10.0 else "NOT met"
-            print(f"{ext:<7} {t:8.2f} {size / 1e6:8.1f} {bt:10.2f} {bsize / 1e6:11.1f} {ratio:8.1f}x  {verdict}")
+            print(f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {bt:7.2f} ({bc:6.2f}) {bsize / 1e6:6.1f} {ratio:9.1f}x ({cratio:5.1f}x)  {verdict}")
         else:
             verdict = "<= 2 s met" if t <= 2.0 else "<= 2 s NOT met"
-            print(f"{ext:<7} {t:8.2f} {size / 1e6:8.1f} {'-':>10} {'-':>11} {'-':>9}  {verdict}")
+            print(f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {'-':>16} {'-':>6} {'-':>20}  {verdict}")
     print()
     print("ours: mocanet_anim.formats.write (body mesh included); Blender: bpy 5.0.1 exporters, defaults plus")
     print("export_animations / export_animation, armature and mesh imported from our GLB (import not timed).")
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the machine slows both sides)")
 
 
 if __name__ == "__main__":

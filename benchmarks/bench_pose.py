@@ -33,7 +33,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from mocanet_anim import render
 from mocanet_anim.pose import extract_track
@@ -139,11 +138,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=150, help="frames per resolution clip (default 150 = 5 s)")
     ap.add_argument("--quick", action="store_true", help="60 frames per clip and no 5-minute clip")
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is kept (default 2)")
     ap.add_argument("--full", action="store_true", help="5-minute clip at 30 fps (9000 frames) instead of 10 fps")
     args = ap.parse_args()
     frames = 60 if args.quick else args.frames
+    if args.quick:
+        args.repeats = 1
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}")
-    print(f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time\n")
+    print(f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time, best of {args.repeats}\n")
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         head = f"{'size':>10} | {'bare decode':>11} | {'bare dec+MP':>11} | {'pose (MP)':>9} | {'our decode':>10} | {'extract':>8} | {'extract/bare':>12} | detected"
@@ -154,10 +156,17 @@ def main() -> None:
             clip = make_clip(tmp / f"c{w}x{h}.mp4", (w, h), frames)
             clips[(w, h)] = clip
             bare_decode_pose(clip)  # warm the page cache and MediaPipe's first load
-            n_d, t_d = bare_decode(clip)
-            n_b, t_b, t_p, found_b = bare_decode_pose(clip)
-            n_o, t_o = our_decode(clip)
-            n_e, t_e, found_e = our_extract(clip)
+            # best of `repeats`, baseline and ours interleaved, so both see the same machine load
+            best: dict[str, tuple] = {}
+            for _ in range(args.repeats):
+                for name, fn in (("dec", bare_decode), ("bare", bare_decode_pose), ("ours", our_decode), ("ext", our_extract)):
+                    r = fn(clip)
+                    if name not in best or r[1] < best[name][1]:
+                        best[name] = r
+            n_d, t_d = best["dec"]
+            n_b, t_b, t_p, found_b = best["bare"]
+            n_o, t_o = best["ours"]
+            n_e, t_e, found_e = best["ext"]
             bare_fps, ext_fps = n_b / t_b, n_e / t_e
             print(
                 f"{f'{w}x{h}':>10} | {n_d / t_d:11.1f} | {bare_fps:11.1f} | {n_b / t_p:9.1f} | {n_o / t_o:10.1f} | "

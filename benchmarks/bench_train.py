@@ -86,12 +86,15 @@ def _measure(mode: str, threads: int, iters: int, warmup: int) -> dict:
 
     for _ in range(warmup):
         step()
-    t0 = time.perf_counter()
+    times = []
     for _ in range(iters):
+        t0 = time.perf_counter()
         step()
-    dt = time.perf_counter() - t0
+        times.append(time.perf_counter() - t0)
     rss_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
-    return {"mode": mode, "per_s": iters / dt, "frames_per_s": iters * B * T / dt, "rss_gb": rss_gb}
+    med, best = sorted(times)[len(times) // 2], min(times)
+    return {"mode": mode, "per_s": 1.0 / med, "best_per_s": 1.0 / best, "frames_per_s": B * T / med,
+            "best_frames_per_s": B * T / best, "rss_gb": rss_gb}  # fmt: skip
 
 
 def main() -> None:
@@ -120,14 +123,15 @@ def main() -> None:
     print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; torch {torch.__version__}, {args.threads} threads")
     print(f"load average (1 min) before / after: {load_before[0]:.2f} / {load_after[0]:.2f} "
           f"(the machine is shared: a load above {args.threads} means other jobs took CPU time)")  # fmt: skip
-    print(f"{args.iters} timed iterations after {args.warmup} warm-up, batch 64, T = 64 (inference: batch 256)")
+    print(f"{args.iters} timed iterations after {args.warmup} warm-up, batch 64, T = 64 (inference: batch 256), "
+          "each measurement in its own process")
     print()
-    print(f"{'measurement':<44} {'value':>12} {'peak RSS':>10}")
-    print(f"{'baseline: reconstruction-only step':<44} {recon['per_s']:>9.2f} it/s {recon['rss_gb']:>8.2f} GB")
-    print(f"{'full training iteration (G + D, K = 3)':<44} {full['per_s']:>9.2f} it/s {full['rss_gb']:>8.2f} GB")
-    print(f"{'  ratio full / reconstruction-only':<44} {full['per_s'] / recon['per_s']:>12.2f}")
-    print(f"{'  ratio full / official (1.1 it/s, issue)':<44} {full['per_s'] / OFFICIAL_IT_S:>12.2f}")
-    print(f"{'inference cross(src, tgt, src), batch 256':<44} {infer['frames_per_s']:>7.0f} frames/s {infer['rss_gb']:>6.2f} GB")
+    print(f"{'measurement (median of the timed iterations; best)':<52} {'median':>14} {'best':>14} {'peak RSS':>9}")
+    print(f"{'baseline: reconstruction-only step':<52} {recon['per_s']:>9.2f} it/s {recon['best_per_s']:>9.2f} it/s {recon['rss_gb']:>6.2f} GB")
+    print(f"{'full training iteration (G + D, K = 3)':<52} {full['per_s']:>9.2f} it/s {full['best_per_s']:>9.2f} it/s {full['rss_gb']:>6.2f} GB")
+    print(f"{'  ratio full / reconstruction-only':<52} {full['per_s'] / recon['per_s']:>14.2f} {full['best_per_s'] / recon['best_per_s']:>14.2f}")
+    print(f"{'  ratio full / official (1.1 it/s, from the issue)':<52} {full['per_s'] / OFFICIAL_IT_S:>14.2f} {full['best_per_s'] / OFFICIAL_IT_S:>14.2f}")
+    print(f"{'inference cross(src, tgt, src), batch 256, T = 64':<52} {infer['frames_per_s']:>7.0f} frames/s {infer['best_frames_per_s']:>7.0f} frames/s {infer['rss_gb']:>4.2f} GB")
     ok = full["per_s"] >= TARGET_IT_S and full["rss_gb"] <= TARGET_RSS_GB
     print()
     print(f"target >= {TARGET_IT_S} it/s and <= {TARGET_RSS_GB} GB: {'met' if ok else 'NOT met'}")

@@ -9,8 +9,9 @@ What is written (glTF's own frame: right-handed, +Y up, metres, the character fa
 * unless ``mesh=False``, a ``Body`` mesh node at the scene root: one capsule per bone, rigidly
   skinned (``JOINTS_0``/``WEIGHTS_0``), so a viewer shows a character;
 * one animation: a LINEAR rotation channel per animated joint and a LINEAR translation channel for
-  the root, keyed at ``frame / fps`` seconds, quaternion signs made continuous; the source fps is
-  kept in the animation's ``extras`` (``{"fps": ...}``).
+  the root, keyed at ``frame / fps`` seconds, quaternion signs made continuous, every accessor of
+  the animation with ``min``/``max``; the source fps is kept in the animation's ``extras``
+  (``{"fps": ...}``).
 
 Floats are stored as float32. Output depends only on the input (byte-identical re-runs).
 """
@@ -154,10 +155,10 @@ def _build(anim: Animation, mesh: bool, buffer_uri: str | None) -> tuple[g.GLTF2
     for b in animated_joints(anim):
         xyzw = rots[:, b][:, [1, 2, 3, 0]].astype(np.float32)
         xyzw /= np.linalg.norm(xyzw, axis=-1, keepdims=True)
-        out = builder.add(xyzw, "VEC4", _FLOAT)
+        out = builder.add(xyzw, "VEC4", _FLOAT, bounds=True)
         samplers.append(g.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
         channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=b, path="rotation")))
-    out = builder.add(anim.root_translation.astype(np.float32), "VEC3", _FLOAT)
+    out = builder.add(anim.root_translation.astype(np.float32), "VEC3", _FLOAT, bounds=True)
     samplers.append(g.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
     channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=0, path="translation")))
     clip_name = str(anim.meta.get("name") or "Take")

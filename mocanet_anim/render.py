@@ -17,7 +17,6 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -423,7 +422,6 @@ def synthetic_motion(kind: str = "walk", frames: int = 60, fps: float = 30.0, tu
         f, o = np.radians(forward_deg), np.radians(out_deg)
         return np.stack([side * np.sin(o) * np.cos(f), -np.cos(o) * np.cos(f), np.sin(f)], axis=-1)
 
-    hip_h = np.full_like(t, 0.95)
     swing = np.zeros_like(t)
     knee_r = np.zeros_like(t)
     knee_l = np.zeros_like(t)
@@ -436,7 +434,6 @@ def synthetic_motion(kind: str = "walk", frames: int = 60, fps: float = 30.0, tu
         knee_r = 35.0 * np.clip(np.sin(phase + np.pi / 2), 0, None)
         knee_l = 35.0 * np.clip(np.sin(phase - np.pi / 2), 0, None)
         arm_r_f, arm_l_f = -25.0 * np.sin(phase) + 5, 25.0 * np.sin(phase) + 5
-        hip_h = hip_h - 0.02 + 0.02 * np.cos(2 * phase)
     elif kind == "wave":
         arm_r_o = np.full_like(t, 150.0)
         elbow_r = 25.0 + 25.0 * np.sin(2.5 * phase)

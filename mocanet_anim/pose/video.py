@@ -47,7 +47,8 @@ class VideoInfo:
         path: the file.
         size: displayed ``(width, height)`` in pixels (after rotation).
         coded_size: ``(width, height)`` as stored in the stream (before rotation).
-        fps: nominal frame rate (frames per second), the rate of the written track.
+        fps: frame rate of the written track: the stream's average rate, or for variable frame rate
+            video its base rate (ffmpeg's ``tbr``) when that is at most twice the average.
         duration: container duration in seconds (0 when unknown).
         rotation: display rotation in degrees, counter-clockwise (0, 90, 180 or 270).
         codec: the stream's codec description.
@@ -160,13 +161,11 @@ def probe(path: PathLike) -> VideoInfo:
     if size_m is None:
         raise InputError(f"{path}: the video stream has no frame size; the file is damaged")
     coded = (int(size_m.group(1)), int(size_m.group(2)))
-    fps = 0.0
-    for m in _FPS.finditer(stream):
-        value = float(m.group(1)) * (1000.0 if m.group(2) else 1.0)
-        if value > 0 and (m.group(3) == "fps" or fps == 0.0):
-            fps = value
-            if m.group(3) == "fps":
-                break
+    rates = {m.group(3): float(m.group(1)) * (1000.0 if m.group(2) else 1.0) for m in _FPS.finditer(stream)}
+    avg, tbr = rates.get("fps", 0.0), rates.get("tbr", 0.0)
+    # variable frame rate: the average rate is below the base rate the timestamps are on; the track
+    # uses the base rate (ffmpeg's tbr) when it is at most twice the average, else the average
+    fps = tbr if (avg > 0 and avg < tbr <= 2.0 * avg) or avg <= 0 else avg
     if not (0 < fps < 1000):
         fps = 30.0
     dm = _DURATION.search(text)

@@ -2,7 +2,8 @@
 
 For every format: the official checker passes (Khronos glTF validator: 0 errors, 0 warnings,
 0 infos; every registered ``pxr.UsdValidation`` validator: 0 errors), our own reader gives back the
-local rotations within 1e-5 and the root translation within 1e-5 m, writing twice gives
+local rotations within 1e-5 and the root translation within 1e-5 m (for BVH, which has no rest
+rotations, after :func:`~mocanet_anim.formats.bvh.rebase_rest` puts the rig's back), writing twice gives
 byte-identical files, and Blender's importer (default options) reproduces every joint's world
 position on every frame within 0.5 % of the character's height, head above hips, facing -Y.
 Clips are cut to 1.5 s at 30 fps to stay fast.
@@ -10,10 +11,8 @@ Clips are cut to 1.5 s at 30 fps to stay fast.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from mocanet_anim import formats
@@ -33,11 +32,6 @@ LANDMARKS = {
     "smpl": ("head", "pelvis", "left_hip", "right_hip"),
 }
 EXTS = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
-#: Which format Blender imports for each (clip, rig): every format on every rig, on one clip or the other.
-BLENDER_CASES = {
-    "cmu": {"mixamo": (".glb", ".usdc", ".bvh"), "ue5_mannequin": (".gltf", ".usda", ".bvh"), "smpl": (".glb", ".usdz", ".bvh")},
-    "bandai": {"mixamo": (".gltf", ".usda", ".usdz"), "ue5_mannequin": (".glb", ".usdc", ".usdz"), "smpl": (".gltf", ".usdc", ".usda", ".bvh")},
-}
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +108,7 @@ def test_writing_twice_gives_identical_bytes(animations, written, tmp_path, clip
 def test_blender_imports_match(animations, written, bpy_module, blender_check, clip, rig_name):
     anim, rig = animations[clip, rig_name]
     done = 0
-    for ext in BLENDER_CASES[clip][rig_name]:
+    for ext in EXTS:  # every format, every rig, both clips
         scale = 0.01 if ext == ".bvh" and rig.units == "cm" else None
         names, got, rest = blender_check.round_trip(bpy_module, anim, written[clip, rig_name, ext], bvh_scale=scale)
         head, hips, left, right = LANDMARKS[rig_name]
@@ -123,4 +117,4 @@ def test_blender_imports_match(animations, written, bpy_module, blender_check, c
         idx = {anim.joint_names[i]: k for k, i in enumerate(blender_check.our_index(anim, names))}
         assert got[0, idx[head], 2] > got[0, idx[hips], 2]
         done += 1
-    assert done >= 2
+    assert done == len(EXTS)

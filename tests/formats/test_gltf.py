@@ -62,6 +62,9 @@ def test_structure_follows_the_spec_and_the_rig(anim):
         (0, "translation")
     }
     assert all(s["interpolation"] == "LINEAR" for s in doc["animations"][0]["samplers"])
+    for smp in doc["animations"][0]["samplers"]:
+        for acc in (doc["accessors"][smp["input"]], doc["accessors"][smp["output"]]):
+            assert "min" in acc and "max" in acc
     time_acc = doc["accessors"][doc["animations"][0]["samplers"][0]["input"]]
     assert time_acc["min"] == [0.0]
     assert time_acc["max"][0] == pytest.approx((anim.num_frames - 1) / anim.fps, rel=1e-6)

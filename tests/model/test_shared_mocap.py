@@ -32,11 +32,12 @@ def test_the_shipped_split_holds_out_whole_subjects_and_takes(shared_data):
 
 
 def test_real_cmu_clips_make_batches(shared_data):
-    folder = shared_data / "mocap" / "cmu" / "przestr_motion-capture" / "07"
+    folder = shared_data / "mocap" / "cmu"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clips = tdata.load_mocap_clips([str(folder)], fps=30.0, min_frames=64)
-    assert len(clips) >= 6 and all(c.group == "cmu-07" for c in clips)
+    groups = {c.group for c in clips}
+    assert {"cmu-07", "cmu-13", "cmu-60", "cmu-martial"} <= groups
     h = np.median([skeleton.height(c.joints) for c in clips])
     assert 1.1 < h < 1.6  # metres: neck + spine + thigh + shin of an adult
     b = tdata.BatchSource(clips, TrainConfig(), seed=0).batch(0, 8)

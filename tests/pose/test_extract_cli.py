@@ -186,3 +186,16 @@ def test_identity_jump_is_reported(tmp_path, cli_runner, kit):
     assert len(jumps) == 1 and jumps[0] in (20, 21), summary  # the tracker may need a frame to re-detect
     assert summary["jumps"][0]["size_ratio"] < 0.8
     assert any(f"tracking jumped at frame {jumps[0]}" in w for w in summary["warnings"])
+
+
+def test_variable_frame_rate_track_is_on_the_regular_grid(tmp_path, cli_runner, walk_clip, kit):
+    """Every third frame dropped with timestamps kept: the track still has one pose per 1/30 s."""
+    vfr = tmp_path / "vfr.mp4"
+    kit.ffmpeg("-i", str(walk_clip.path), "-vf", "select='not(eq(mod(n\\,3)\\,2))'", "-fps_mode", "vfr", "-c:v", "libx264", str(vfr))
+    res = invoke(cli_runner, ["extract", vfr, "-o", tmp_path / "t.npz", "--json"])
+    summary = json.loads(res.stdout)
+    assert summary["frames_decoded"] == 27 and summary["frames"] in (kit.FRAMES - 1, kit.FRAMES)
+    track = PoseTrack2D.load(tmp_path / "t.npz")
+    n = track.num_frames
+    err = np.median(np.linalg.norm(track.keypoints - walk_clip.truth.keypoints[:n], axis=-1), axis=0)
+    assert np.all(err < 0.05 * skeleton.height(walk_clip.truth.keypoints)), err
