@@ -159,8 +159,9 @@ def world_matrices(anim: Animation, rest: bool = False) -> np.ndarray:
 
 def animated_joints(anim: Animation) -> list[int]:
     """Joints whose rotation differs from their rest rotation in some frame; the root always."""
-    dots = np.abs(np.sum(quat_normalize(anim.rotations) * quat_normalize(anim.rest_rotations)[None], axis=-1))
-    moving = np.any(dots < 1.0 - 1e-12, axis=0)  # (B,)
+    # |q · rest| = 1 exactly when q = ±rest (unit quaternions); anything else counts as moving
+    dots = np.einsum("tbi,bi->tb", anim.rotations, quat_normalize(anim.rest_rotations))  # (T, B)
+    moving = np.abs(dots).min(axis=0) < 1.0 - 1e-12  # (B,)
     moving[0] = True
     return [int(b) for b in np.flatnonzero(moving)]
 

@@ -149,11 +149,12 @@ def _build(anim: Animation, mesh: bool, buffer_uri: str | None) -> tuple[g.GLTF2
 
     times = (np.arange(anim.num_frames, dtype=np.float64) / anim.fps).astype(np.float32)
     time_acc = builder.add(times, "SCALAR", _FLOAT, bounds=True)
-    rots = quat_continuous(quat_normalize(anim.rotations))  # (T, B, 4) wxyz
+    moving = animated_joints(anim)
+    rots = quat_continuous(quat_normalize(anim.rotations[:, moving]))  # (T, M, 4) wxyz
     samplers: list[g.AnimationSampler] = []
     channels: list[g.AnimationChannel] = []
-    for b in animated_joints(anim):
-        xyzw = rots[:, b][:, [1, 2, 3, 0]].astype(np.float32)
+    for m, b in enumerate(moving):
+        xyzw = rots[:, m][:, [1, 2, 3, 0]].astype(np.float32)
         xyzw /= np.linalg.norm(xyzw, axis=-1, keepdims=True)
         out = builder.add(xyzw, "VEC4", _FLOAT, bounds=True)
         samplers.append(g.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))

@@ -165,11 +165,12 @@ def build_stage(anim: Animation, *, units: str = "m", up_axis: str = "Y", mesh: 
     r_attr = skel_anim.CreateRotationsAttr()
     s_attr = skel_anim.CreateScalesAttr()
     ones = Vt.Vec3hArray.FromNumpy(np.ones((len(moving), 3), dtype=np.float16))
-    with Sdf.ChangeBlock():
+    t_path, r_path, s_path = t_attr.GetPath(), r_attr.GetPath(), s_attr.GetPath()
+    with Sdf.ChangeBlock():  # samples go straight into the layer (Sdf), much faster than Usd's Set
         for f in range(num_frames):
-            t_attr.Set(Vt.Vec3fArray.FromNumpy(trans32[f]), float(f))
-            r_attr.Set(Vt.QuatfArray.FromNumpy(xyzw[f]), float(f))
-            s_attr.Set(ones, float(f))
+            layer.SetTimeSample(t_path, float(f), Vt.Vec3fArray.FromNumpy(trans32[f]))
+            layer.SetTimeSample(r_path, float(f), Vt.QuatfArray.FromNumpy(xyzw[f]))
+            layer.SetTimeSample(s_path, float(f), ones)
     binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
     binding.CreateAnimationSourceRel().SetTargets([Sdf.Path(_ANIM)])
 

@@ -26,6 +26,7 @@ EXIT_INTERNAL = 123
 LAZY_COMMANDS: dict[str, str] = {
     "rigs": "mocanet_anim.commands:rigs_command",
     "convert": "mocanet_anim.commands:convert_command",
+    "inspect": "mocanet_anim.formats.command:inspect_command",
     "extract": "mocanet_anim.pose.command:extract_command",
     "train": "mocanet_anim.train.command:train_command",
 }
