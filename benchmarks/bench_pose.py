@@ -109,7 +109,9 @@ try:
     main(["extract", sys.argv[1], "-o", sys.argv[2]])
 except SystemExit as e:
     rc = e.code
-print("RESULT", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+# VmHWM: this process's own peak (ru_maxrss would include the parent's peak, kept over exec)
+hwm = int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1])
+print("RESULT", hwm,
       resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, time.perf_counter() - t0, file=sys.stderr)
 sys.exit(rc)
 """

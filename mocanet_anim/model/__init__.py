@@ -1,7 +1,8 @@
 """MoCaNet: the 2D-to-3D canonicalization autoencoder (torch).
 
-``net`` holds the networks, ``rotations`` the torch rotation conversions and ``space`` the
-learning-space representation (root-relative joints + root velocity, z-scored).
+``net`` holds the networks, ``rotations`` the torch rotation conversions, ``space`` the
+learning-space representation (root-relative joints + root velocity, z-scored) and ``infer``
+retargeting of whole sequences of any length.
 """
 
 from mocanet_anim.model.net import (

@@ -73,7 +73,9 @@ def split_group(rel: str) -> str:
 
 
 def _corpus(rel: str) -> str:
-    return Path(rel).parts[0] if len(Path(rel).parts) > 1 else "."
+    """The top-level folder when files sit below a group folder (``corpus/.../group/file``), else ``.``."""
+    parts = Path(rel).parts
+    return parts[0] if len(parts) > 2 else "."
 
 
 def make_split(frames: dict[str, int], val_fraction: float, test_fraction: float) -> dict:

@@ -240,6 +240,39 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int,
         say(f"warning: {w.message}")
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)  # only once the data is usable
+        _take_lock(run_dir)
+    try:
+        return _run(cfg, run_dir, resume, rank, world, say, clips, model, disc, opt_g, opt_d, start, local_batch)
+    finally:
+        if rank == 0:
+            (run_dir / LOCK).unlink(missing_ok=True)
+
+
+LOCK = "train.lock"
+
+
+def _take_lock(run_dir: Path) -> None:
+    """Refuse to train into a folder another live process is training into; then claim it."""
+    lock = run_dir / LOCK
+    try:
+        pid = int(lock.read_text().strip())
+    except (OSError, ValueError):
+        pid = None
+    if pid is not None and pid != os.getpid():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            pid = None  # a stale lock of a killed run
+        except PermissionError:
+            pass
+        if pid is not None:
+            raise InputError(f"run folder '{run_dir}' is in use by training process {pid}; wait for it or stop it first")
+    write_text_atomic(lock, f"{os.getpid()}\n")
+
+
+def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, say: Callable[[str], None],
+         clips: list[tdata.Clip], model: MoCaNet, disc: Discriminator | None, opt_g: torch.optim.Optimizer,
+         opt_d: torch.optim.Optimizer | None, start: int, local_batch: int) -> dict[str, Any]:  # fmt: skip
     parts = _split_clips(cfg, clips, run_dir, resume, rank)
     source = tdata.BatchSource(parts["train"], cfg, cfg.seed)
     val_mocap = [c for c in parts["val"] if c.joints.shape[-1] == 3]

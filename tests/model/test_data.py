@@ -80,6 +80,9 @@ def test_split_keeps_whole_groups_and_round_trips(tmp_path):
         assert any(f.startswith("bandai") for f in split["files"][name])
     assert tdata.split_group("bandai_namco/dataset-1/data/dataset-1_walk_a_002.bvh") == "bandai-dataset-1-walk-a"
     assert tdata.split_group("cmu/aclstm/salsa/01.bvh") == "cmu-60"
+    # one performer per folder directly under the data folder: whole folders are held out
+    flat = tdata.make_split({f"person{p}/clip{c}.npz": 100 for p in range(10) for c in range(2)}, 0.1, 0.1)
+    assert len(flat["files"]["test"]) == 2 and len(flat["files"]["val"]) == 2
     tdata.write_split(tmp_path / "split.json", split)
     assert tdata.read_split(tmp_path / "split.json") == split
     (tmp_path / "bad.json").write_text("{}")

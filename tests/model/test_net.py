@@ -134,3 +134,32 @@ def test_loading_a_corrupt_or_foreign_file_is_a_model_error(tmp_path, model):
     save_file({"a": torch.zeros(1)}, str(tmp_path / "other.safetensors"))
     with pytest.raises(ModelError, match="not a mocanet-anim model"):
         load_model(tmp_path / "other.safetensors")
+
+
+@pytest.mark.parametrize("T", [5, 64, 77, 130])
+def test_retarget_whole_sequences_of_any_length(model, T):
+    from mocanet_anim.model.infer import retarget
+
+    rng = np.random.default_rng(T)
+    src = rng.normal(0, 0.3, (T, 15, 2)).astype(np.float32)
+    tgt = rng.normal(0, 0.3, (50, 15, 2)).astype(np.float32)
+    out = retarget(model, src, tgt)
+    assert out.shape == (T, 15, 3) and out.dtype == np.float32 and np.isfinite(out).all()
+    assert np.allclose(out[0, skeleton.ROOT, :2], src[0, skeleton.ROOT], atol=1e-4)  # starts at the source's root
+    if T % 8 == 0:  # no padding: the same as the batched cross-decoding
+        xa = model.joints_to_input(torch.from_numpy(src)[None])
+        xb = model.joints_to_input(torch.from_numpy(np.concatenate((tgt, tgt[-1:].repeat(6, 0))))[None])
+        with torch.no_grad():
+            ref = model.output_to_joints(model.cross(xa, xb, xa))[0].numpy()
+        assert np.allclose(out - out[:, 8:9], ref - ref[:, 8:9], atol=1e-4)
+    assert retarget(model, src, canonical_view=True, canonical_structure=True).shape == (T, 15, 3)
+
+
+def test_retarget_rejects_bad_shapes(model):
+    from mocanet_anim.errors import InputError
+    from mocanet_anim.model.infer import retarget
+
+    with pytest.raises(InputError, match="expected"):
+        retarget(model, np.zeros((10, 15, 3)))
+    with pytest.raises(InputError, match="too short"):
+        retarget(model, np.zeros((1, 15, 2)))

@@ -181,3 +181,19 @@ def test_torchrun_data_parallel_with_two_cpu_processes(tiny_config, tmp_path):
     assert "data-parallel: 2 processes, weights identical" in result.stderr
     assert latest_step(run) == 4
     assert len(_rows(run)) == 2  # only rank 0 logs
+
+
+def test_a_run_folder_in_use_by_a_live_process_is_refused(cli_runner, tiny_config, tmp_path):
+    run = tmp_path / "run"
+    invoke(cli_runner, ["train", "--config", tiny_config, "-o", run, "--set", "max_steps=2"])
+    assert not (run / "train.lock").exists()  # released at the end
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run / "train.lock").write_text(f"{other.pid}\n")
+        result = invoke(cli_runner, ["train", "--resume", run, "--set", "max_steps=4"], exit_code=1)
+        assert f"in use by training process {other.pid}" in result.stderr
+    finally:
+        other.kill()
+        other.wait()
+    invoke(cli_runner, ["train", "--resume", run, "--set", "max_steps=4"])  # a stale lock is taken over
+    assert latest_step(run) == 4

@@ -100,7 +100,8 @@ def test_4k_decodes_with_bounded_memory(tmp_path, kit):
         f"    main(['extract', {str(clip)!r}, '-o', {str(out)!r}, '--json'])\n"
         "except SystemExit as e:\n"
         "    rc = e.code\n"
-        "self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        # VmHWM is this process's own peak; ru_maxrss would carry the forking parent's peak over exec
+        "self_kb = int([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])\n"
         "kids_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
         "print('RSS', self_kb, kids_kb, file=sys.stderr)\n"
         "sys.exit(rc)\n"
