@@ -20,6 +20,10 @@ Layout of a written stage (``defaultPrim`` = ``/Character``)::
   only here, at the writer's edge; the reader undoes them.
 
 USD matrices use row vectors (translation in the last row); they are transposed at this edge.
+
+Authoring onto an existing stage instead (a SkelAnimation bound to a character's Skeleton, takes as
+variants, a shot's time codes): :func:`author` and :func:`add_animation_layer`, defined in
+:mod:`mocanet_anim.formats.usd_author` and re-exported here.
 """
 
 from __future__ import annotations
@@ -414,3 +418,14 @@ def validate_stage(path: str | Path) -> list[str]:
         if err.GetType() == UsdValidation.ValidationErrorType.Error:
             out.append(f"{err.GetValidator().GetMetadata().name if err.GetValidator() else '?'}: {err.GetMessage()}")
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# authoring onto existing stages (see formats/usd_author.py)
+
+from mocanet_anim.formats.usd_author import (  # noqa: E402  (re-exported; pxr is imported lazily there too)
+    AuthoredAnimation,
+    add_animation_layer,
+    author,
+    joint_key,
+)

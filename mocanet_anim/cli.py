@@ -28,6 +28,7 @@ LAZY_COMMANDS: dict[str, str] = {
     "convert": "mocanet_anim.commands:convert_command",
     "inspect": "mocanet_anim.formats.command:inspect_command",
     "extract": "mocanet_anim.pose.command:extract_command",
+    "export": "mocanet_anim.export_command:export_command",
     "train": "mocanet_anim.train.command:train_command",
 }
 

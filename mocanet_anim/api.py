@@ -1,0 +1,503 @@
+"""The public Python API: one function per stage, typed dataclasses in and out.
+
+Everything here is re-exported from :mod:`mocanet_anim`, so scripts write::
+
+    import mocanet_anim as ma
+
+    joints = ma.load_mocap("walk.bvh")                  # Joints3D (T, 15, 3) metres, Y up, facing +Z
+    anim = ma.fit(joints, "mixamo")                     # Animation on the rig
+    ma.write(anim, "walk.usda")                         # or .bvh .gltf .glb .usdc .usdz
+    ma.author(anim, stage, take="walk")                 # onto an existing USD stage
+
+The stages and their data (``docs/api.md`` has runnable examples):
+
+* :func:`extract`: a video -> :class:`~mocanet_anim.types.PoseTrack2D` (``(T, 15, 2)`` pixels,
+  x right, y down; MediaPipe).
+* :func:`lift`: a pose track -> :class:`~mocanet_anim.types.Joints3D` (``(T, 15, 3)`` metres,
+  world frame: Y up, facing +Z, ground at y = 0), through the trained model.
+* :func:`fit`: 3D joints -> :class:`~mocanet_anim.types.Animation` on a rig (analytic IK).
+* :func:`write` / :func:`read` / :func:`inspect`: BVH, glTF/GLB and USD files.
+* :func:`author` / :func:`add_animation_layer`: USD stage authoring (takes as variants, shot
+  time codes); see :mod:`mocanet_anim.formats.usd_author`.
+* :func:`load_rig`, :func:`load_mocap`, :func:`load_model`.
+* :func:`canonicalize`, :func:`retarget`: the model's canonical views and motion retargeting on
+  camera-frame 2D joints (``(T, 15, 2)`` metres, y up).
+
+Errors a caller can cause are :class:`~mocanet_anim.errors.MocanetError` subclasses with a
+one-line message: :class:`~mocanet_anim.errors.InputError` (missing or malformed input),
+:class:`~mocanet_anim.errors.RigError` (unknown rig, joints that do not match),
+:class:`~mocanet_anim.errors.FormatError` (a file or layer that cannot be written or read),
+:class:`~mocanet_anim.errors.ModelError` (a missing or broken model),
+:class:`~mocanet_anim.errors.ConfigError` (an unknown option).
+
+Importing this module is light: numpy and the data types only. pxr, torch and mediapipe are
+imported by the functions that need them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from mocanet_anim.errors import ConfigError, InputError, ModelError
+from mocanet_anim.types import Animation, Joints3D, PoseTrack2D
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pxr import Sdf, Usd
+
+    from mocanet_anim.formats.usd_author import AuthoredAnimation
+    from mocanet_anim.model.net import MoCaNet
+    from mocanet_anim.rigs.rig import Rig
+
+PathLike = str | os.PathLike[str]
+#: A float32 array: ``(T, 15, 2)`` 2D or ``(T, 15, 3)`` 3D joints.
+FloatArray = npt.NDArray[np.float32]
+#: Any numeric array given as input (converted to float32 / float64 inside).
+ArrayIn = npt.NDArray[Any]
+#: The three canonical forms of :func:`canonicalize`.
+CanonicalMode = Literal["view", "structure", "dual"]
+
+__all__ = [
+    "ArrayIn",
+    "CanonicalMode",
+    "FloatArray",
+    "add_animation_layer",
+    "author",
+    "canonicalize",
+    "extract",
+    "fit",
+    "inspect",
+    "lift",
+    "load_mocap",
+    "load_model",
+    "load_rig",
+    "read",
+    "retarget",
+    "write",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# video -> 2D
+
+
+def extract(video: PathLike, **options: Any) -> PoseTrack2D:
+    """Extract the 2D pose track of the person in a video (MediaPipe BlazePose).
+
+    Args:
+        video: path of the video file (anything ffmpeg decodes).
+        **options: fields of :class:`mocanet_anim.pose.ExtractOptions`: ``start`` / ``end``
+            (seconds), ``max_side`` (pixels), ``smooth_window`` (seconds), ``smooth_order``,
+            ``max_gap`` (seconds), ``min_detection_confidence``, ``min_tracking_confidence``.
+
+    Returns:
+        The track: ``keypoints (T, 15, 2)`` float32 pixels of the full-resolution frame (x right,
+        y down), ``confidence (T, 15)`` in [0, 1], the video's ``fps`` and ``image_size``; ``meta``
+        holds the extraction report (frames decoded, gaps filled, ...).
+
+    Raises:
+        ConfigError: an option that :class:`~mocanet_anim.pose.ExtractOptions` does not have.
+        InputError: the video cannot be read, has no frames in the range, or nobody is in it.
+    """
+    from mocanet_anim.pose import ExtractOptions, extract_track
+
+    known = {f.name for f in dataclasses.fields(ExtractOptions)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ConfigError(f"extract: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    track, _report = extract_track(video, ExtractOptions(**options))
+    return track
+
+
+# --------------------------------------------------------------------------------------------
+# 2D -> 3D (model)
+
+
+def load_model(path: PathLike | None = None) -> MoCaNet:
+    """Load a trained model (``.safetensors``, as written by ``mocanet-anim train``), in eval mode.
+
+    Args:
+        path: the model file; the packaged default model when ``None``.
+
+    Returns:
+        The :class:`~mocanet_anim.model.MoCaNet` (torch module, CPU).
+
+    Raises:
+        ModelError: no default model is installed, or the file is missing, pickle-based, not a
+            mocanet-anim model or corrupt.
+    """
+    from mocanet_anim.model.net import MoCaNet
+    from mocanet_anim.pipeline import load_export_model
+
+    model = load_export_model(path)
+    if not isinstance(model, MoCaNet):  # pragma: no cover - load_export_model always gives one
+        raise ModelError(f"'{path}' did not load as a MoCaNet model")
+    return model
+
+
+def _model(model: MoCaNet | PathLike | None) -> MoCaNet:
+    from mocanet_anim.model.net import MoCaNet
+
+    if isinstance(model, MoCaNet):
+        model.eval()
+        return model
+    return load_model(model)
+
+
+def lift(
+    track: PoseTrack2D,
+    model: MoCaNet | PathLike | None = None,
+    target: Rig | str | PoseTrack2D | None = None,
+    **options: Any,
+) -> Joints3D:
+    """Lift a 2D pose track to 3D joints in the world frame with the trained model.
+
+    The model's motion and per-frame view come from ``track``, the body (structure) from
+    ``target``; the root path is recovered from the 2D hip track, the ground and facing are
+    found, planted feet are held and the result is smoothed (:mod:`mocanet_anim.pipeline`).
+
+    Args:
+        track: the source's pose track (pixels, x right, y down).
+        model: a loaded model, a model path, or ``None`` for the packaged default.
+        target: whose body proportions to use: a rig (:class:`~mocanet_anim.rigs.Rig` or rig name)
+            or another person's pose track; the ``canonical`` rig when ``None``.
+        **options: fields of :class:`mocanet_anim.pipeline.PipelineOptions` (``root_motion``,
+            ``foot_lock``, ``smooth``, ``window``, ``overlap``, ``fov``, ...).
+
+    Returns:
+        :class:`~mocanet_anim.types.Joints3D`: ``(T, 15, 3)`` float32, world frame (Y up, facing
+        +Z, ground at y = 0), in metres of the model's body, at the track's fps; ``meta`` holds
+        ``world`` (facts of the world-frame recovery) and ``contacts`` (``(T, 2)`` bool, right and
+        left foot planted).
+
+    Raises:
+        InputError: a malformed track or a bad option value.
+        ConfigError: an unknown option.
+        ModelError: no usable model.
+        RigError: an unknown rig.
+    """
+    from mocanet_anim.pipeline import PipelineOptions, run_pipeline
+
+    track.validate("lift")
+    known = {f.name for f in dataclasses.fields(PipelineOptions)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ConfigError(f"lift: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    opts = PipelineOptions(**options)
+    from mocanet_anim.rigs.rig import Rig
+
+    other = target if isinstance(target, PoseTrack2D) else None
+    if other is not None:
+        other.validate("lift target")
+    if isinstance(target, Rig):
+        rig = target
+    else:
+        rig = load_rig("canonical" if target is None or isinstance(target, PoseTrack2D) else target)
+    net = _model(model)
+    result = run_pipeline(track, net, rig, opts, target=other, ik=False)
+    joints = np.asarray(result.joints, dtype=np.float32)
+    return Joints3D(joints, float(result.fps), meta={"world": dict(result.world), "contacts": np.asarray(result.contacts)})
+
+
+def _model_input(joints2d: PoseTrack2D | ArrayIn, what: str) -> FloatArray:
+    """``(T, 15, 2)`` model units (metres-like, y up) from a pose track (pixels) or an array."""
+    if isinstance(joints2d, PoseTrack2D):
+        from mocanet_anim.train.data import track_to_metres
+
+        joints2d.validate(what)
+        return np.asarray(track_to_metres(joints2d.keypoints), dtype=np.float32)
+    arr = np.asarray(joints2d, dtype=np.float32)
+    if arr.ndim != 3 or arr.shape[1:] != (15, 2):
+        raise InputError(f"{what}: 2D joints have shape {tuple(arr.shape)}, expected (T, 15, 2)")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what}: 2D joints contain NaN or inf; fill or drop those frames first")
+    return arr
+
+
+def canonicalize(
+    joints2d: PoseTrack2D | ArrayIn,
+    mode: CanonicalMode = "view",
+    model: MoCaNet | PathLike | None = None,
+) -> FloatArray:
+    """The model's canonical 3D forms of a 2D sequence.
+
+    * ``"view"``: ``G(E_m(x), E_s(x))`` -- the person's own body and motion, seen from the
+      canonical (identity) view.
+    * ``"structure"``: ``r(G(E_m(x), s_cano), g(E_v(x)))`` -- the canonical body, in the input's
+      per-frame view.
+    * ``"dual"``: ``G(E_m(x), s_cano)`` -- canonical body and canonical view.
+
+    Args:
+        joints2d: a :class:`~mocanet_anim.types.PoseTrack2D` (pixels; converted to model units),
+            or ``(T, 15, 2)`` camera-frame joints in model units (metres, y up), ``T >= 2``.
+        mode: ``"view"``, ``"structure"`` or ``"dual"``.
+        model: a loaded model, a model path, or ``None`` for the packaged default.
+
+    Returns:
+        ``(T, 15, 3)`` float32 joints in metres, camera frame (x right, y up, z toward the viewer),
+        the root starting at the input's first root position (depth 0).
+
+    Raises:
+        InputError: wrong shape, non-finite values or fewer than 2 frames.
+        ConfigError: an unknown mode.
+        ModelError: no usable model.
+    """
+    if mode not in ("view", "structure", "dual"):
+        raise ConfigError(f"canonicalize: unknown mode '{mode}'; use view, structure or dual")
+    src = _model_input(joints2d, "canonicalize")
+    net = _model(model)
+    import torch
+
+    from mocanet_anim import skeleton
+    from mocanet_anim.model.infer import MIN_FRAMES
+
+    num_frames = src.shape[0]
+    if num_frames < 2:
+        raise InputError(f"canonicalize: a sequence of {num_frames} frame(s) is too short; give at least 2 frames")
+    padded = max(MIN_FRAMES, -(-num_frames // 8) * 8)
+    seq = np.concatenate((src, np.repeat(src[-1:], padded - num_frames, axis=0))) if padded > num_frames else src
+    with torch.no_grad():
+        x = net.joints_to_input(torch.from_numpy(seq)[None])
+        form = {"view": net.view_canonical, "structure": net.structure_canonical, "dual": net.dual_canonical}[mode]
+        out = form(x)
+        start = torch.zeros(1, 3)
+        start[0, :2] = torch.from_numpy(src[0, skeleton.ROOT])
+        joints = net.output_to_joints(out, start=start)[0, :num_frames]
+    return np.asarray(joints.numpy(), dtype=np.float32)
+
+
+def retarget(
+    source: PoseTrack2D | ArrayIn,
+    target: PoseTrack2D | ArrayIn | None = None,
+    model: MoCaNet | PathLike | None = None,
+    *,
+    canonical_view: bool = False,
+    canonical_structure: bool = False,
+) -> FloatArray:
+    """Motion of ``source`` on the body of ``target``, seen from the source's camera.
+
+    Args:
+        source: whose motion (and per-frame view): a pose track (pixels) or ``(T, 15, 2)``
+            camera-frame joints in model units (metres, y up).
+        target: whose body (structure), likewise (any length); the source's own when ``None``.
+        model: a loaded model, a model path, or ``None`` for the packaged default.
+        canonical_view: decode in the canonical view instead of the source's per-frame view.
+        canonical_structure: use the canonical body ``s_cano`` (``target`` is then ignored).
+
+    Returns:
+        ``(T, 15, 3)`` float32 joints in metres, camera frame (x right, y up, z toward the viewer).
+
+    Raises:
+        InputError: wrong shapes, non-finite values or fewer than 2 frames.
+        ModelError: no usable model.
+    """
+    from mocanet_anim.model.infer import retarget as _retarget
+
+    src = _model_input(source, "retarget source")
+    tgt = None if target is None else _model_input(target, "retarget target")
+    out = _retarget(_model(model), src, tgt, canonical_view=canonical_view, canonical_structure=canonical_structure)
+    return np.asarray(out, dtype=np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# 3D -> rig
+
+
+def load_rig(name_or_path: str | os.PathLike[str]) -> Rig:
+    """A built-in rig by name (``canonical``, ``mixamo``, ``smpl``, ``ue5_mannequin``) or a rig TOML file.
+
+    Returns:
+        The :class:`~mocanet_anim.rigs.Rig` (bone names, parents, rest offsets in metres, Y up).
+
+    Raises:
+        RigError: unknown name (the message lists the built-ins) or a malformed file.
+    """
+    from mocanet_anim.rigs import load_rig as _load_rig
+
+    return _load_rig(name_or_path)
+
+
+def fit(joints: Joints3D | ArrayIn, rig: Rig | str, fps: float | None = None) -> Animation:
+    """Fit canonical 3D joints to a rig: local joint rotations and a root path (analytic IK).
+
+    Args:
+        joints: a :class:`~mocanet_anim.types.Joints3D`, or a ``(T, 15, 3)`` array in metres,
+            world frame (Y up, facing +Z), canonical joint order.
+        rig: a :class:`~mocanet_anim.rigs.Rig` or a rig name / TOML path.
+        fps: frames per second (default: the Joints3D's, or 30 for an array).
+
+    Returns:
+        An :class:`~mocanet_anim.types.Animation`: ``rotations (T, B, 4)`` local (w, x, y, z),
+        ``root_translation (T, 3)`` metres, the input scaled to the rig's height (``meta["scale"]``).
+
+    Raises:
+        InputError: wrong shape, no frames, non-finite values or a zero-height pose.
+        RigError: an unknown rig.
+    """
+    from mocanet_anim.rigs import solve_ik
+
+    return solve_ik(joints, rig, fps=fps)
+
+
+def load_mocap(
+    path: PathLike,
+    fps: float | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    profile: str | None = None,
+    units: str | None = None,
+    center: bool = True,
+) -> Joints3D:
+    """Read a mocap BVH file as canonical 3D joints.
+
+    Args:
+        path: a ``.bvh`` file (CMU/cgspeed, Bandai Namco or Mixamo skeletons are recognised).
+        fps: resample to this rate (linear in time); the file's rate when ``None``.
+        start: first time kept, seconds from the first frame.
+        end: last time kept, seconds.
+        profile: ``"cmu_cgspeed"``, ``"bandai_namco"`` or ``"mixamo"``; detected when ``None``.
+        units: the file's length unit (``"cm"``, ``"in"``, ``"m"``, ``"mm"``); inferred when ``None``.
+        center: put the first frame's mid-hip above the origin (its height is kept).
+
+    Returns:
+        :class:`~mocanet_anim.types.Joints3D`: ``(T, 15, 3)`` float32 metres, Y up, facing +Z at
+        the first frame.
+
+    Raises:
+        InputError: the file is missing or malformed, or its skeleton is not recognised.
+    """
+    from mocanet_anim.mocap import load_mocap as _load_mocap
+
+    return _load_mocap(path, fps=fps, start=start, end=end, profile=profile, units=units, center=center)
+
+
+# --------------------------------------------------------------------------------------------
+# files and stages
+
+
+def write(
+    anim: Animation,
+    path: PathLike,
+    *,
+    rig: Rig | None = None,
+    units: str | None = None,
+    up_axis: str | None = None,
+    mesh: bool = True,
+) -> list[Path]:
+    """Write an animation to a file; the extension picks the format, the write is atomic.
+
+    Args:
+        anim: the animation (metres, Y up, facing +Z).
+        path: ``.bvh``, ``.gltf`` (with its ``.bin`` beside it), ``.glb``, ``.usda``, ``.usdc`` or
+            ``.usdz``.
+        rig: the animation's rig; its units and up axis are the defaults.
+        units: ``"m"`` or ``"cm"`` (BVH and USD).
+        up_axis: ``"Y"`` or ``"Z"`` (USD).
+        mesh: include the generated capsule body (glTF and USD).
+
+    Returns:
+        The paths written.
+
+    Raises:
+        FormatError: unknown extension, an option the format does not take, or a failed write.
+        InputError: the output folder is missing or not writable.
+    """
+    from mocanet_anim import formats
+
+    return formats.write(anim, path, rig=rig, units=units, up_axis=up_axis, mesh=mesh)
+
+
+def read(path: PathLike) -> Animation:
+    """Read an animation file (BVH, glTF/GLB, USD, or an animation ``.npz``).
+
+    Returns:
+        The :class:`~mocanet_anim.types.Animation` in the toolkit's frame (metres, Y up).
+
+    Raises:
+        FormatError: unknown extension, or a truncated, corrupt or foreign file.
+        InputError: the file is missing or unreadable.
+    """
+    from mocanet_anim import formats
+
+    return formats.read(path)
+
+
+def inspect(path: PathLike) -> dict[str, Any]:
+    """Summarise an animation file: format, joints, frames, fps, duration and root path length.
+
+    Raises:
+        FormatError, InputError: as :func:`read`.
+    """
+    from mocanet_anim import formats
+
+    return formats.inspect(path)
+
+
+def author(
+    anim: Animation,
+    stage_or_layer: Usd.Stage | Sdf.Layer,
+    skeleton_path: str | None = None,
+    animation_path: str | None = None,
+    *,
+    time_offset: float = 0.0,
+    time_scale: float = 1.0,
+    take: str | None = None,
+    variant_set: str = "take",
+    select: bool = True,
+    layer: Sdf.Layer | None = None,
+    strict: bool = True,
+    keep_rest_offsets: bool = False,
+    extend_time_range: bool = True,
+) -> AuthoredAnimation:
+    """Author ``anim`` onto an existing USD stage, bound to its Skeleton.
+
+    See :func:`mocanet_anim.formats.usd_author.author` for every argument. Frame ``i`` lands on
+    the stage time code ``time_offset + time_scale * i * timeCodesPerSecond / anim.fps``.
+
+    Raises:
+        InputError: no such Skeleton, or a bad path, name or time option.
+        RigError: joint names that do not match (the message lists them).
+        FormatError: a read-only layer.
+    """
+    from mocanet_anim.formats.usd_author import author as _author
+
+    return _author(anim, stage_or_layer, skeleton_path, animation_path, time_offset=time_offset,
+                   time_scale=time_scale, take=take, variant_set=variant_set, select=select, layer=layer,
+                   strict=strict, keep_rest_offsets=keep_rest_offsets, extend_time_range=extend_time_range)  # fmt: skip
+
+
+def add_animation_layer(
+    stage: Usd.Stage,
+    anim: Animation,
+    path: PathLike | None = None,
+    *,
+    mode: Literal["sublayer", "reference"] = "sublayer",
+    skeleton_path: str | None = None,
+    animation_path: str | None = None,
+    time_offset: float = 0.0,
+    time_scale: float = 1.0,
+    take: str | None = None,
+    variant_set: str = "take",
+    select: bool = True,
+    strict: bool = True,
+    keep_rest_offsets: bool = False,
+    extend_time_range: bool = True,
+) -> tuple[Sdf.Layer, AuthoredAnimation]:
+    """Save ``anim`` as an animation-only layer and add it to a shot as a sublayer or reference.
+
+    See :func:`mocanet_anim.formats.usd_author.add_animation_layer`.
+
+    Raises:
+        InputError, RigError, FormatError: as :func:`author`.
+    """
+    from mocanet_anim.formats.usd_author import add_animation_layer as _add
+
+    return _add(stage, anim, path, mode=mode, skeleton_path=skeleton_path, animation_path=animation_path,
+                time_offset=time_offset, time_scale=time_scale, take=take, variant_set=variant_set,
+                select=select, strict=strict, keep_rest_offsets=keep_rest_offsets,
+                extend_time_range=extend_time_range)  # fmt: skip
