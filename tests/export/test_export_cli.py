@@ -1,0 +1,247 @@
+"""``mocanet-anim export`` end to end on clips rendered at test time, and its bad-input cases."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _helpers import assert_clean_error, invoke, no_new_files
+
+from mocanet_anim import formats, pipeline, render, skeleton
+from mocanet_anim.rigs import animation_joints, load_rig
+from mocanet_anim.types import Animation, Joints3D
+
+
+def _files(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()}
+
+
+def _check_animation(anim: Animation, rig_name: str) -> None:
+    """Upright, finite, on the ground, facing +Z at the start."""
+    j = animation_joints(anim, load_rig(rig_name))
+    assert np.all(np.isfinite(j))
+    assert np.all(j[:, skeleton.NOSE, 1] > j[:, skeleton.MID_HIP, 1])
+    assert np.all(j[:, skeleton.MID_HIP, 1] > j[:, list(pipeline._ANKLES), 1].max(axis=1))
+    assert abs(np.percentile(j[:, list(pipeline._ANKLES), 1].min(axis=1), 5)) < 0.15  # near the floor
+    left = j[0, skeleton.L_HIP] - j[0, skeleton.R_HIP]
+    assert left[0] > 0.8 * np.linalg.norm(left)  # X to the character's left: facing +Z
+
+
+def test_video_to_glb_with_preview_report_and_json(tmp_path, cli_runner, model_file, walk_video):
+    video, _ = walk_video
+    out, prev, rep = tmp_path / "walk.glb", tmp_path / "walk_preview.mp4", tmp_path / "walk.json"
+    res = invoke(cli_runner, ["export", video, "--rig", "mixamo", "-o", out, "--model", model_file,
+                              "--preview", prev, "--report", rep, "--json"])  # fmt: skip
+    summary = json.loads(res.stdout)
+    assert summary["event"] == "done" and summary["frames"] == 60 and summary["files"] == [str(out)]
+    lines = [json.loads(ln) for ln in res.stderr.splitlines() if ln.strip()]
+    stages = [ln["stage"] for ln in lines]
+    assert "pose" in stages and {"model", "world", "ik", "write", "preview"} <= set(stages)
+    assert all(ln["event"] in ("progress", "stage") for ln in lines)
+    anim = formats.read(out)
+    assert anim.num_frames == 60 and anim.fps == 30.0
+    _check_animation(anim, "mixamo")
+    report = json.loads(rep.read_text())
+    q = report["quality"]
+    assert q["detection_coverage"] == 1.0 and q["nan_free"] and q["upright"]
+    assert q["checks"]["read_back"] == "ok"
+    for key in ("jitter_cm", "foot_skate_cm", "bone_length_drift", "max_rotation_step_deg"):
+        assert key in q
+    import imageio.v3 as iio
+
+    frame = iio.imread(prev, index=0)
+    assert frame.shape[0] == 320 and frame.shape[1] == 320 * 3  # input + camera view + side view
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".usda", ".npz"])
+def test_track_to_bvh_usd_npz(tmp_path, cli_runner, model_file, walk_track, ext):
+    out = tmp_path / f"squat{ext}"
+    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", out, "--model", model_file])
+    anim = Animation.load(out) if ext == ".npz" else formats.read(out)
+    assert anim.num_frames == 70
+    _check_animation(anim, "mixamo")
+
+
+def test_canonical_rig_writes_3d_joints(tmp_path, cli_runner, model_file, walk_track):
+    out = tmp_path / "j.npz"
+    invoke(cli_runner, ["export", walk_track, "--rig", "canonical", "-o", out, "--model", model_file])
+    j = Joints3D.load(out)
+    assert j.joints.shape == (70, 15, 3) and np.all(np.isfinite(j.joints))
+    assert abs(skeleton.height(j.joints) - load_rig("canonical").height) < 1e-3  # metres, rig-sized
+
+
+def test_root_motion_in_place_and_no_foot_lock(tmp_path, cli_runner, model_file, walk_track):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", a, "--model", model_file, "--root-motion", "in-place"])
+    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", b, "--model", model_file, "--no-foot-lock", "--smooth", "0"])
+    ja = animation_joints(Animation.load(a), "mixamo")
+    assert np.abs(ja[:, skeleton.MID_HIP][:, [0, 2]] - ja[0, skeleton.MID_HIP, [0, 2]]).max() < 1e-3
+    assert not np.allclose(Animation.load(a).rotations, Animation.load(b).rotations)
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_several_inputs_one_bad(tmp_path, cli_runner, model_file, walk_track, jobs):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    (folder / "good.npz").write_bytes(walk_track.read_bytes())
+    (folder / "broken.mp4").write_bytes(b"")
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    res = invoke(cli_runner, ["export", folder, "--rig", "mixamo", "-o", outdir, "--model", model_file, "--format", "bvh",
+                              "--jobs", jobs], exit_code=1)  # fmt: skip
+    assert _files(outdir) == {"good.bvh"}
+    assert formats.read(outdir / "good.bvh").num_frames == 70
+    err = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert any(ln.startswith("Error:") and "broken.mp4" in ln for ln in err)
+    assert err[-1] == "1 of 2 inputs exported; 1 failed: broken.mp4"
+    assert "Traceback" not in res.stderr + res.stdout
+
+
+def test_several_inputs_need_an_output_folder(tmp_path, cli_runner, model_file, walk_track):
+    res = invoke(cli_runner, ["export", walk_track, walk_track.parent, "--rig", "mixamo", "-o", tmp_path / "x.glb", "--model", model_file], exit_code=1)
+    assert_clean_error(res, "folder")
+
+
+@pytest.mark.parametrize(
+    "name, content, fragment",
+    [
+        ("missing.mp4", None, "not found"),
+        ("empty.mp4", b"", "empty"),
+        ("notes.mp4", b"Shopping list: eggs, milk, bread.\n" * 30, "not a video"),
+    ],
+)
+def test_unreadable_videos(tmp_path, cli_runner, model_file, name, content, fragment):
+    src = tmp_path / name
+    if content is not None:
+        src.write_bytes(content)
+    before = _files(tmp_path)
+    res = invoke(cli_runner, ["export", src, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file,
+                              "--preview", tmp_path / "p.mp4", "--report", tmp_path / "r.json"], exit_code=1)  # fmt: skip
+    assert_clean_error(res, fragment, name)
+    no_new_files(tmp_path, before)
+
+
+def test_video_with_nobody_and_target_video_with_nobody(tmp_path, cli_runner, model_file, walk_track):
+    from mocanet_anim.pose.preview import write_mp4
+
+    cam = render.Camera(256, 256)
+    empty = tmp_path / "room.mp4"
+    write_mp4(empty, [render.background(cam)] * 15, (256, 256), 30.0)
+    (tmp_path / "a.glb").write_bytes(b"the user's old file")
+    before = _files(tmp_path)
+    res = invoke(cli_runner, ["export", empty, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file], exit_code=1)
+    assert_clean_error(res, "nobody was detected")
+    res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file,
+                              "--target-video", empty], exit_code=1)  # fmt: skip
+    assert_clean_error(res, "nobody was detected", "room.mp4")
+    no_new_files(tmp_path, before)
+    assert (tmp_path / "a.glb").read_bytes() == b"the user's old file"
+
+
+def test_target_video_gives_the_body(tmp_path, cli_runner, model_file, walk_track, walk_video):
+    out = tmp_path / "t.npz"
+    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", out, "--model", model_file, "--target-video", walk_video[0]])
+    _check_animation(Animation.load(out), "mixamo")
+
+
+class _Boom:
+    """Unpickling this would create a marker file."""
+
+    def __init__(self, marker: str) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.marker),))
+
+
+@pytest.mark.parametrize("kind", ["missing", "corrupt", "truncated", "pickle", "torch_zip", "not_a_model"])
+def test_bad_model_files(tmp_path, cli_runner, walk_track, model_file, kind):
+    marker = tmp_path / "executed"
+    model = tmp_path / "m.safetensors"
+    if kind == "corrupt":
+        model.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json" + bytes(range(256)))
+    elif kind == "truncated":
+        data = model_file.read_bytes()
+        model.write_bytes(data[: len(data) // 2])
+    elif kind == "pickle":
+        model.write_bytes(pickle.dumps(_Boom(str(marker)), protocol=4))
+    elif kind == "torch_zip":
+        import torch
+
+        torch.save({"x": _Boom(str(marker))}, model)
+    elif kind == "not_a_model":
+        from safetensors.numpy import save_file
+
+        save_file({"w": np.zeros(3, np.float32)}, str(model))
+    work = tmp_path / "work"
+    work.mkdir()
+    res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", work / "a.glb", "--model", model], exit_code=1)
+    fragment = {"missing": "not found", "corrupt": "corrupt", "truncated": "corrupt", "pickle": "pickle", "torch_zip": "pickle", "not_a_model": "not a mocanet-anim model"}[kind]
+    assert_clean_error(res, fragment)
+    assert not marker.exists()
+    no_new_files(work, set())
+
+
+def test_no_default_model_asks_for_model(tmp_path, cli_runner, walk_track, monkeypatch):
+    monkeypatch.setattr(pipeline, "DEFAULT_MODEL", tmp_path / "none.safetensors")
+    res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb"], exit_code=1)
+    assert_clean_error(res, "--model")
+
+
+def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track):
+    from mocanet_anim.rigs import DATA_DIR
+
+    text = (DATA_DIR / "canonical.toml").read_text()
+    broken = tmp_path / "broken.toml"
+    broken.write_text(re.sub(r"(?m)^l_ankle\s*=.*\n", "", text).replace('name = "canonical"', 'name = "broken"'))
+    work = tmp_path / "work"
+    work.mkdir()
+    res = invoke(cli_runner, ["export", walk_track, "--rig", broken, "-o", work / "a.glb", "--model", model_file], exit_code=1)
+    assert_clean_error(res, "l_ankle")
+    no_new_files(work, set())
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--start", "1.0", "--end", "0.5"], "must be after"),
+        (["--preview", "p.gif"], "mp4"),
+        (["--report", "r.txt"], "json"),
+        (["-o", "a.fbx"], "unsupported output extension"),
+        (["--fps", "-3"], "--fps"),
+    ],
+)
+def test_bad_options(tmp_path, cli_runner, model_file, walk_track, args, fragment, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    base = ["export", walk_track, "--rig", "mixamo", "--model", model_file]
+    if "-o" not in args:
+        base += ["-o", "a.glb"]
+    res = invoke(cli_runner, base + args, exit_code=1)
+    assert_clean_error(res, fragment)
+    no_new_files(tmp_path, set())
+
+
+REAL_VIDEOS = ["mmhuman3d_single_person/single_person_demo.mp4", "tfjs_pose_squats/pose_squats.mp4"]
+
+
+@pytest.mark.parametrize("rel", REAL_VIDEOS)
+def test_real_video_to_glb_bvh_usd(shared_data, tmp_path, cli_runner, model_file, rel):
+    """The first 2.5 s of each real video: all three formats written and read back, upright, finite."""
+    video = shared_data / "video" / rel
+    track = tmp_path / "track.npz"
+    invoke(cli_runner, ["extract", video, "-o", track, "--end", "2.5"])
+    for ext in (".glb", ".bvh", ".usda"):
+        out = tmp_path / f"a{ext}"
+        extra = ["--report", tmp_path / "r.json"] if ext == ".glb" else []
+        invoke(cli_runner, ["export", track, "--rig", "mixamo", "-o", out, "--model", model_file, *extra])
+        anim = formats.read(out)
+        j = animation_joints(anim, load_rig("mixamo"))
+        assert np.all(np.isfinite(j)) and np.all(j[:, skeleton.NECK, 1] > j[:, skeleton.MID_HIP, 1])
+    q = json.loads((tmp_path / "r.json").read_text())["quality"]
+    assert q["checks"]["read_back"] == "ok" and q["upright"] and q["nan_free"]
+    # measured, not asserted: with a stand-in model the rotations say nothing about the trained one
+    assert isinstance(q["rotation_jumps"], list) and q["max_rotation_step_deg"]["degrees"] >= 0
