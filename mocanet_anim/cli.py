@@ -30,6 +30,8 @@ LAZY_COMMANDS: dict[str, str] = {
     "extract": "mocanet_anim.pose.command:extract_command",
     "export": "mocanet_anim.export_command:export_command",
     "train": "mocanet_anim.train.command:train_command",
+    "rig": "mocanet_anim.rig_command:rig_group",
+    "addon": "mocanet_anim.addon_command:addon_group",
 }
 
 
