@@ -60,3 +60,10 @@ def test_the_shipped_default_config_loads():
 
     cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "default.toml")
     assert cfg.num_threads == 1 and cfg.max_steps == 30000 and cfg.ckpt_every <= 500
+
+
+def test_the_smoke_config_loads():
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "smoke.toml")
+    assert cfg.max_steps == 100 and cfg.batch_size == 8
