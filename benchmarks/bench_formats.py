@@ -29,19 +29,11 @@ from scipy.spatial.transform import Rotation
 from mocanet_anim import formats
 from mocanet_anim.rigs import load_rig
 from mocanet_anim.types import Animation
+from _common import cpu_model
 
 EXTS = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
 
 
-def cpu_model() -> str:
-    """The CPU's model name (from /proc/cpuinfo where available)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def long_animation(frames: int, fps: float = 30.0, seed: int = 0) -> tuple[Animation, object]:

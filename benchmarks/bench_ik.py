@@ -19,19 +19,11 @@ import numpy as np
 
 from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
 from mocanet_anim.rigs import rotations as rot
+from _common import cpu_model
 
 TARGET_FPS = 50_000
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def synthetic_joints(num_frames: int, seed: int = 0) -> np.ndarray:

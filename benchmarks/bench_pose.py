@@ -39,17 +39,9 @@ from mocanet_anim.pose import extract_track
 from mocanet_anim.pose.preview import write_mp4
 from mocanet_anim.pose.video import ffmpeg_exe, iter_frames, probe
 
+from _common import cpu_model
+
 RESOLUTIONS = [(640, 360), (1280, 720), (1920, 1080)]
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def make_clip(path: Path, size: tuple[int, int], frames: int, fps: float = 30.0) -> Path:

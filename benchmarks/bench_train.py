@@ -25,21 +25,13 @@ import resource
 import subprocess
 import sys
 import time
+from _common import cpu_model as _cpu_model
 
 TARGET_IT_S = 1.7
 TARGET_RSS_GB = 0.8
 OFFICIAL_IT_S = 1.1  # the figure for the official code on this machine type (not measured here)
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _measure(mode: str, threads: int, iters: int, warmup: int) -> dict:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocanet_anim.rigs import rotations
 from mocanet_anim.types import Animation
 
 
@@ -20,80 +21,16 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` from quaternions ``(..., 4)`` (w, x, y, z)."""
-    w, x, y, z = np.moveaxis(quat_normalize(q), -1, 0)
-    r = np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    )  # fmt: skip
-    return r.reshape(r.shape[:-1] + (3, 3))
-
-
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Quaternions ``(..., 4)`` (w, x, y, z), w >= 0, from rotation matrices ``(..., 3, 3)``."""
-    m = np.asarray(m, dtype=np.float64)
-    batch = m.shape[:-2]
-    m = m.reshape(-1, 3, 3)
-    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
-    # four candidate forms (Shepperd); pick the best conditioned one per matrix
-    cand = np.stack(
-        [
-            np.stack([1 + m00 + m11 + m22, m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]], -1),
-            np.stack([m[:, 2, 1] - m[:, 1, 2], 1 + m00 - m11 - m22, m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0]], -1),
-            np.stack([m[:, 0, 2] - m[:, 2, 0], m[:, 0, 1] + m[:, 1, 0], 1 - m00 + m11 - m22, m[:, 1, 2] + m[:, 2, 1]], -1),
-            np.stack([m[:, 1, 0] - m[:, 0, 1], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1], 1 - m00 - m11 + m22], -1),
-        ],
-        axis=1,
-    )  # (N, 4 candidates, 4)
-    best = np.argmax(np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1), -1)
-    q = cand[np.arange(len(m)), best]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    q = np.where(q[:, :1] < 0, -q, q)
-    return q.reshape(batch + (4,))
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` of quaternions ``(..., 4)`` (w, x, y, z)."""
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    """Conjugate (the inverse of a unit quaternion) ``(..., 4)``."""
-    q = np.asarray(q, dtype=np.float64)
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+# the rotation conversions are the rig layer's (one module per stack holds them)
+quat_to_matrix = rotations.quat_to_matrix
+matrix_to_quat = rotations.matrix_to_quat
+quat_mul = rotations.quat_multiply
+quat_conj = rotations.quat_conjugate
 
 
 def quat_continuous(q: np.ndarray) -> np.ndarray:
-    """Sign-align successive quaternions along axis 0 (q and -q are one rotation; slerp is not).
-
-    Args:
-        q: ``(T, ..., 4)``; frame 0 keeps its sign.
-
-    Returns:
-        ``(T, ..., 4)`` with ``dot(q[t], q[t-1]) >= 0`` for every t.
-    """
-    q = np.array(q, dtype=np.float64, copy=True)
-    if len(q) < 2:
-        return q
-    dots = np.sum(q[1:] * q[:-1], axis=-1)
-    flips = np.cumsum(dots < 0, axis=0) % 2  # a flip at t propagates to every later frame
-    sign = np.concatenate([np.ones((1,) + flips.shape[1:]), np.where(flips == 1, -1.0, 1.0)], axis=0)
-    return q * sign[..., None]
+    """Sign-align successive quaternions along axis 0 (``(T, ..., 4)``; frame 0 keeps its sign)."""
+    return rotations.quat_continuity(q, axis=0)
 
 
 def trs_matrix(t: np.ndarray, q: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
