@@ -141,7 +141,10 @@ def rigs_command(as_json: bool) -> None:
 
 @click.command("convert")
 @click.argument("src", type=click.Path(path_type=Path))
-@click.option("--rig", "rig_name", default=None, help="Target rig: a built-in name (see 'mocanet-anim rigs') or a rig TOML path.")
+@click.option("--rig", "rig_name", default=None, help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).")
+@click.option("--map", "map_file", default=None, type=click.Path(path_type=Path), help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').")
+@click.option("--embed", is_flag=True,
+              help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it.")  # fmt: skip
 @click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path), help="Output file (.npz or a file format).")
 @click.option("--fps", type=float, default=None, help="Resample to this frame rate.")
 @click.option("--start", type=float, default=None, help="First second to keep.")
@@ -160,6 +163,8 @@ def rigs_command(as_json: bool) -> None:
 def convert_command(
     src: Path,
     rig_name: str | None,
+    map_file: Path | None,
+    embed: bool,
     out: Path,
     fps: float | None,
     start: float | None,
@@ -175,12 +180,19 @@ def convert_command(
     With --rig canonical and an .npz output, writes 3D joints; otherwise runs IK and writes an
     animation .npz, or a .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
     """
-    from mocanet_anim.rigs import load_rig, solve_ik
+    from mocanet_anim.characters import check_embed, resolve_rig
+    from mocanet_anim.rigs import solve_ik
 
     # check everything cheap before any heavy work
     check_output_path(out)
     ext = _output_extension(out)
-    rig = load_rig(rig_name) if rig_name is not None else None
+    if map_file is not None and rig_name is None:
+        raise click.UsageError("--map needs --rig with a character file")
+    rig = resolve_rig(rig_name, map_file) if rig_name is not None else None
+    if embed:
+        if rig is None:
+            raise click.UsageError("--embed needs --rig with a .glb, .gltf or USD character file")
+        check_embed(rig, out)
     if fps is not None and (fps <= 0 or not np.isfinite(fps)):
         raise InputError(f"--fps must be a positive number, got {fps}")
 
@@ -206,6 +218,11 @@ def convert_command(
         anim = apply_root_motion(anim, root_motion)
         if ext == INTERCHANGE_EXT:
             anim.save(out)
+        elif embed:
+            from mocanet_anim.characters import write_embedded
+
+            assert rig is not None
+            write_embedded(rig, anim, out)
         else:
             from mocanet_anim import formats
 

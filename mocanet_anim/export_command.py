@@ -99,7 +99,7 @@ def resample_track(track, fps: float):
 
 def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: Path | None = None,
                report_path: Path | None = None, start: float | None = None, end: float | None = None,
-               fps: float | None = None, mesh: bool = True, as_json: bool = False) -> dict[str, Any]:  # fmt: skip
+               fps: float | None = None, mesh: bool = True, as_json: bool = False, embed: bool = False) -> dict[str, Any]:  # fmt: skip
     """Run the whole export of one input and write its files; returns the summary (raises on bad input)."""
     from mocanet_anim import pipeline  # noqa: PLC0415
     from mocanet_anim.types import Joints3D  # noqa: PLC0415
@@ -134,7 +134,12 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         from mocanet_anim import formats  # noqa: PLC0415
 
         assert result.animation is not None
-        written = formats.write(result.animation, out, rig=rig, mesh=mesh)
+        if embed:
+            from mocanet_anim.characters import write_embedded  # noqa: PLC0415
+
+            written = [write_embedded(rig, result.animation, out)]
+        else:
+            written = formats.write(result.animation, out, rig=rig, mesh=mesh)
     stage("write", time.perf_counter() - t0)
     quality = pipeline.quality_report(result, rig, track)
     quality["checks"] = pipeline.check_written(out, result.animation)
@@ -226,7 +231,12 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 
 @click.command("export")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--rig", "rig_name", required=True, help="Target rig: a built-in name (see 'mocanet-anim rigs') or a rig TOML path.")
+@click.option("--rig", "rig_name", required=True,
+              help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).")  # fmt: skip
+@click.option("--map", "map_file", default=None, type=click.Path(path_type=Path),
+              help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').")  # fmt: skip
+@click.option("--embed", is_flag=True,
+              help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it.")  # fmt: skip
 @click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
               help="Output file (.glb .gltf .bvh .usda .usdc .usdz .npz), or a folder for several inputs.")  # fmt: skip
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=None,
@@ -250,6 +260,8 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 def export_command(
     inputs: tuple[Path, ...],
     rig_name: str,
+    map_file: Path | None,
+    embed: bool,
     out: Path,
     model_path: Path | None,
     target_video: Path | None,
@@ -272,7 +284,7 @@ def export_command(
     .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
     """
     from mocanet_anim import pipeline  # noqa: PLC0415
-    from mocanet_anim.rigs import load_rig  # noqa: PLC0415
+    from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
 
     # everything cheap first: options, paths, rig, model
     if fps is not None and (fps <= 0 or not np.isfinite(fps)):
@@ -284,7 +296,10 @@ def export_command(
     opts = pipeline.PipelineOptions(root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth)
     sources = expand_inputs(inputs)
     plan = _plan_outputs(sources, out, fmt, preview, report_path)
-    rig = load_rig(rig_name)
+    rig = resolve_rig(rig_name, map_file)
+    if embed:
+        for _src, o, _pv, _rp in plan:
+            check_embed(rig, o)
     model = pipeline.load_export_model(model_path)
     target = None
     if target_video is not None:
@@ -293,7 +308,7 @@ def export_command(
     def job(item):
         src, o, pv, rp = item
         return export_one(src, o, model, rig, opts, target=target, preview=pv, report_path=rp, start=start,
-                          end=end, fps=fps, mesh=not no_mesh, as_json=as_json)  # fmt: skip
+                          end=end, fps=fps, mesh=not no_mesh, as_json=as_json, embed=embed)  # fmt: skip
 
     if len(plan) == 1:
         summary = job(plan[0])
