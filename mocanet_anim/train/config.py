@@ -28,7 +28,7 @@ class TrainConfig:
     """Everything one training run needs; the defaults follow the paper and the official code."""
 
     # ---- data
-    data: list[str] = field(default_factory=lambda: ["/work/shared/data/mocap"])  # BVH folders (searched recursively)
+    data: list[str] = field(default_factory=lambda: ["../shared/data/mocap"])  # BVH folders (searched recursively)
     pose_tracks: list[str] = field(default_factory=list)  # folders of pose-track .npz files (own videos)
     split: str = "auto"  # "auto" (by subject/performer and take, written to the run), "builtin" or a split .json
     val_fraction: float = 0.1  # share of frames per corpus held out for validation (whole groups)
