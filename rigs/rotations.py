@@ -155,6 +155,16 @@ def _matrix_to_quat_robust(m: np.ndarray) -> np.ndarray:
     return np.where(q[..., :1] < 0, -q, q)
 
 
+def _rescale(v: np.ndarray) -> np.ndarray:
+    """Divide each vector ``(..., 3)`` by its largest absolute component (zero vectors stay zero).
+
+    Gram–Schmidt does not depend on the columns' lengths, and this keeps tiny (or huge) inputs away
+    from the ``eps`` floor of :func:`normalize`.
+    """
+    scale = np.max(np.abs(v), axis=-1, keepdims=True)
+    return v / np.where(scale > 0, scale, 1.0)
+
+
 def rotation_6d_to_matrix(d6: np.ndarray) -> np.ndarray:
     """6D (first two columns of R) ``(..., 6)`` -> rotation matrices ``(..., 3, 3)`` by Gram–Schmidt.
 
@@ -163,7 +173,7 @@ def rotation_6d_to_matrix(d6: np.ndarray) -> np.ndarray:
     """
     d6 = _f64(d6)
     _check_last("6D rotation", d6, (6,))
-    a1, a2 = d6[..., 0:3], d6[..., 3:6]
+    a1, a2 = _rescale(d6[..., 0:3]), _rescale(d6[..., 3:6])
     b1 = normalize(a1)
     b1 = np.where(np.linalg.norm(b1, axis=-1, keepdims=True) < 0.5, np.array([1.0, 0.0, 0.0]), b1)
     b2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1

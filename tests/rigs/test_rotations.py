@@ -48,7 +48,7 @@ def test_any_6d_gives_rotation(d6):
 
 
 def test_degenerate_6d_still_rotation():
-    for d6 in ([0, 0, 0, 0, 0, 0], [1, 0, 0, 2, 0, 0], [0, 0, 0, 0, 1, 0], [1e-300, 0, 0, 0, 1, 0]):
+    for d6 in ([0, 0, 0, 0, 0, 0], [1, 0, 0, 2, 0, 0], [0, 0, 0, 0, 1, 0], [1e-300, 0, 0, 0, 1, 0], [5.4e-13] * 6):
         m = rot.rotation_6d_to_matrix(np.array(d6, dtype=float))
         np.testing.assert_allclose(m.T @ m, np.eye(3), atol=1e-9)
         assert np.linalg.det(m) == pytest.approx(1.0)
