@@ -28,38 +28,40 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mocanet_anim import skeleton
 from mocanet_anim._fsutil import atomic_path
 from mocanet_anim.errors import InputError
 
 PathLike = str | os.PathLike[str]
+Array = NDArray[Any]
 
 
 # --------------------------------------------------------------------------------------------
 # helpers
 
 
-def _names_array(names: tuple[str, ...] | list[str] | np.ndarray) -> np.ndarray:
+def _names_array(names: tuple[str, ...] | list[str] | Array) -> Array:
     names = [str(n) for n in names]
     width = max([1] + [len(n) for n in names])
     return np.array(names, dtype=f"<U{width}")
 
 
-def _check_finite(where: str, key: str, arr: np.ndarray) -> None:
+def _check_finite(where: str, key: str, arr: Array) -> None:
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise InputError(f"{where}: '{key}' has a non-finite value (NaN or inf) at index {tuple(int(i) for i in bad)}")
 
 
-def _check_shape(where: str, key: str, arr: np.ndarray, shape: tuple[int | None, ...]) -> None:
+def _check_shape(where: str, key: str, arr: Array, shape: tuple[int | None, ...]) -> None:
     ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
     if not ok:
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise InputError(f"{where}: '{key}' has shape {tuple(arr.shape)}, expected {want}")
 
 
-def _check_float(where: str, key: str, arr: np.ndarray) -> np.ndarray:
+def _check_float(where: str, key: str, arr: Array) -> Array:
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(f"{where}: '{key}' has dtype {arr.dtype}, expected a float array")
     return arr
@@ -77,7 +79,7 @@ def _check_fps(where: str, fps: float) -> float:
     return fps
 
 
-def _read_npz(path: PathLike, kind: str, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+def _read_npz(path: PathLike, kind: str, required: tuple[str, ...]) -> dict[str, Array]:
     path = Path(path)
     where = f"{path}"
     if not path.exists():
@@ -113,7 +115,7 @@ def _read_npz(path: PathLike, kind: str, required: tuple[str, ...]) -> dict[str,
         raise InputError(f"{where}: not a readable .npz file ({type(exc).__name__}: {exc})".rstrip()) from None
 
 
-def _scalar(where: str, key: str, arr: np.ndarray) -> float:
+def _scalar(where: str, key: str, arr: Array) -> float:
     arr = np.asarray(arr)
     if arr.size != 1:
         raise InputError(f"{where}: '{key}' must be a single number, got shape {tuple(arr.shape)}")
@@ -123,7 +125,7 @@ def _scalar(where: str, key: str, arr: np.ndarray) -> float:
         raise InputError(f"{where}: '{key}' must be a number, got dtype {arr.dtype}") from None
 
 
-def _names(where: str, key: str, arr: np.ndarray, n: int | None = None) -> tuple[str, ...]:
+def _names(where: str, key: str, arr: Array, n: int | None = None) -> tuple[str, ...]:
     arr = np.asarray(arr)
     if arr.dtype.kind not in "US":
         raise InputError(f"{where}: '{key}' must be a string array, got dtype {arr.dtype}")
@@ -133,7 +135,7 @@ def _names(where: str, key: str, arr: np.ndarray, n: int | None = None) -> tuple
     return tuple(str(s) for s in arr.tolist())
 
 
-def _save_npz(path: PathLike, arrays: dict[str, np.ndarray]) -> Path:
+def _save_npz(path: PathLike, arrays: dict[str, Array]) -> Path:
     """Write an uncompressed .npz atomically. Byte-identical for identical arrays."""
     buf = io.BytesIO()
     # np.savez stamps each zip entry with the current time; a fixed stamp makes the bytes depend
@@ -141,7 +143,7 @@ def _save_npz(path: PathLike, arrays: dict[str, np.ndarray]) -> Path:
     with zipfile.ZipFile(buf, mode="w", compression=zipfile.ZIP_STORED) as zf:
         for key, value in arrays.items():
             member = io.BytesIO()
-            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)  # type: ignore[no-untyped-call]
             info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.external_attr = 0o644 << 16
             zf.writestr(info, member.getvalue())
@@ -175,8 +177,8 @@ class PoseTrack2D:
         meta: extra information (not part of the file format).
     """
 
-    keypoints: np.ndarray
-    confidence: np.ndarray
+    keypoints: Array
+    confidence: Array
     fps: float
     image_size: tuple[int, int]
     joint_names: tuple[str, ...] = skeleton.JOINT_NAMES
@@ -217,7 +219,7 @@ class PoseTrack2D:
             {
                 "keypoints": self.keypoints.astype(np.float32),
                 "confidence": self.confidence.astype(np.float32),
-                "fps": np.float64(self.fps),
+                "fps": np.array(self.fps, dtype=np.float64),
                 "image_size": np.array(self.image_size, dtype=np.int64),
                 "joint_names": _names_array(self.joint_names),
             },
@@ -255,7 +257,7 @@ class Joints3D:
         meta: extra information (not part of the file format), e.g. the source file.
     """
 
-    joints: np.ndarray
+    joints: Array
     fps: float
     joint_names: tuple[str, ...] = skeleton.JOINT_NAMES
     meta: dict[str, Any] = field(default_factory=dict)
@@ -285,7 +287,7 @@ class Joints3D:
             path,
             {
                 "joints": self.joints.astype(np.float32),
-                "fps": np.float64(self.fps),
+                "fps": np.array(self.fps, dtype=np.float64),
                 "joint_names": _names_array(self.joint_names),
             },
         )
@@ -322,11 +324,11 @@ class Animation:
     """
 
     joint_names: tuple[str, ...]
-    parents: np.ndarray
-    rest_translations: np.ndarray
-    rest_rotations: np.ndarray
-    rotations: np.ndarray
-    root_translation: np.ndarray
+    parents: Array
+    rest_translations: Array
+    rest_rotations: Array
+    rotations: Array
+    root_translation: Array
     fps: float
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -391,7 +393,7 @@ class Animation:
                 "rest_rotations": self.rest_rotations.astype(np.float64),
                 "rotations": self.rotations.astype(np.float64),
                 "root_translation": self.root_translation.astype(np.float64),
-                "fps": np.float64(self.fps),
+                "fps": np.array(self.fps, dtype=np.float64),
             },
         )
 

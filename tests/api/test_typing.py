@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-MODULES = ("mocanet_anim", "mocanet_anim.api", "mocanet_anim.formats.usd_author", "mocanet_anim.errors")
+MODULES = ("mocanet_anim", "mocanet_anim.api", "mocanet_anim.formats.usd_author", "mocanet_anim.errors", "mocanet_anim.types")
 CONFIG = """\
 [mypy]
 strict = True
