@@ -78,9 +78,9 @@ def load_source(src: Path, fps: float | None, start: float | None, end: float | 
         raise InputError(f"{src}: file not found")
     ext = src.suffix.lower()
     if ext == ".bvh":
-        from mocanet_anim import mocap
+        from mocanet_anim import api
 
-        return mocap.load_mocap(src, fps=fps, start=start, end=end)
+        return api.load_mocap(src, fps=fps, start=start, end=end)
     if ext == ".npz":
         data = load_any(src)
         if isinstance(data, Joints3D):
@@ -181,7 +181,7 @@ def convert_command(
     animation .npz, or a .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
     """
     from mocanet_anim.characters import check_embed, resolve_rig
-    from mocanet_anim.rigs import solve_ik
+    from mocanet_anim import api
 
     # check everything cheap before any heavy work
     check_output_path(out)
@@ -214,7 +214,7 @@ def convert_command(
     else:
         if anim is None:
             assert joints is not None and rig is not None
-            anim = solve_ik(joints, rig)
+            anim = api.fit(joints, rig)
         anim = apply_root_motion(anim, root_motion)
         if ext == INTERCHANGE_EXT:
             anim.save(out)
@@ -224,9 +224,7 @@ def convert_command(
             assert rig is not None
             write_embedded(rig, anim, out)
         else:
-            from mocanet_anim import formats
-
-            formats.write(anim, out, rig=rig, units=units, up_axis=up_axis, mesh=not no_mesh)
+            api.write(anim, out, rig=rig, units=units, up_axis=up_axis, mesh=not no_mesh)
         summary = {
             "output": str(out),
             "kind": "animation",

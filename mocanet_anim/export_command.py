@@ -131,7 +131,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         result.animation.save(out)
         written = [out]
     else:
-        from mocanet_anim import formats  # noqa: PLC0415
+        from mocanet_anim import api  # noqa: PLC0415
 
         assert result.animation is not None
         if embed:
@@ -139,7 +139,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
 
             written = [write_embedded(rig, result.animation, out)]
         else:
-            written = formats.write(result.animation, out, rig=rig, mesh=mesh)
+            written = api.write(result.animation, out, rig=rig, mesh=mesh)
     stage("write", time.perf_counter() - t0)
     quality = pipeline.quality_report(result, rig, track)
     quality["checks"] = pipeline.check_written(out, result.animation)
