@@ -146,13 +146,11 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
     offsets = np.array(anim.rest_translations, dtype=np.float64)
     rq = np.array(anim.rest_rotations, dtype=np.float64)
     if fmt == "USD":
+        # read_usd has already folded the Skeleton prim's placement (and its scale) into the rest
+        # pose; report the scale it folded
         above = _usd_above(path)
         if above is not None:
-            r_a, s_a, t_a = above
-            offsets[0] = s_a * (r_a @ offsets[0]) + t_a
-            rq[0] = rot.matrix_to_quat(r_a @ rot.quat_to_matrix(rq[0]))
-            offsets[1:] *= s_a
-            scale_above = s_a
+            scale_above = above[1]
     return CharacterSkeleton(
         path=path,
         format=fmt,

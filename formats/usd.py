@@ -373,15 +373,24 @@ def read_usd(path: str | Path) -> Animation:
         times = [stage.GetStartTimeCode() if stage.HasAuthoredTimeCodeRange() else 0.0]
     local = np.empty((len(times), num_bones, 4, 4))
     imageable = UsdGeom.Imageable(skel_prim)
+    # the Skeleton prim's own placement in the stage (its and its ancestors' xformOps) moves the
+    # root; a uniform scale there (Blender's 0.01 armature) is baked into every joint's offset,
+    # since an Animation holds no scales
+    above_rest = np.array(imageable.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), dtype=np.float64).T
+    rest[0] = above_rest @ rest[0]
+    above_scale = np.ones(len(times))
     for i, tc in enumerate(times):
         m = query.ComputeJointLocalTransforms(Usd.TimeCode(tc))
         local[i] = np.swapaxes(np.array(m, dtype=np.float64).reshape(num_bones, 4, 4), -1, -2)
-        # the Skeleton prim's own placement in the stage (its and its ancestors' xformOps) moves the root
         above = np.array(imageable.ComputeLocalToWorldTransform(Usd.TimeCode(tc)), dtype=np.float64).T
         if not np.allclose(above, np.eye(4), atol=1e-12):
             local[i, 0] = above @ local[i, 0]
+            above_scale[i] = float(np.cbrt(abs(np.linalg.det(above[:3, :3]))))
     rest_t, rest_q, _ = decompose(rest)
     t, q, _ = decompose(local)
+    rest_scale = float(np.cbrt(abs(np.linalg.det(above_rest[:3, :3]))))
+    rest_t[1:] *= rest_scale
+    t[:, 1:] *= above_scale[:, None, None]
     rest_t *= mpu
     t *= mpu
     rest_t[0] = rest_t[0] @ to_y.T

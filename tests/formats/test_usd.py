@@ -142,3 +142,32 @@ def test_only_moving_joints_are_animated(tmp_path, make_anim, same_animation):
     assert skel_joints[3] not in anim_joints and len(anim_joints) == a.num_bones - 1
     assert checks.validate_usd(out) == []
     same_animation(formats.read(out), a)  # the still joint comes back from restTransforms
+
+
+def test_a_scaled_skeleton_placement_is_baked_into_the_offsets(tmp_path):
+    """A Skeleton under a 0.01-scaled prim (Blender's armature scale) reads back at its real size."""
+    from pxr import Gf, Usd, UsdGeom
+
+    from mocanet_anim import formats
+    from mocanet_anim.rigs import forward_kinematics, load_rig, solve_ik
+    from mocanet_anim.types import Joints3D
+
+    rig = load_rig("mixamo")
+    rng = np.random.default_rng(3)
+    joints = rig.canonical_rest_joints()[None].repeat(4, 0) + rng.normal(scale=0.01, size=(4, 15, 3))
+    anim = solve_ik(Joints3D(joints, 30.0), rig)
+    path = tmp_path / "scaled.usda"
+    formats.write(anim, path, rig=rig, units="m", mesh=False)
+    stage = Usd.Stage.Open(str(path))
+    UsdGeom.Xformable(stage.GetDefaultPrim()).AddScaleOp().Set(Gf.Vec3f(0.01, 0.01, 0.01))
+    stage.GetRootLayer().Save()
+    from mocanet_anim.formats import usd as usd_mod
+
+    usd_mod._forget_cached_layer(path)
+    back = formats.read(path)
+    want, _ = forward_kinematics(anim)
+    got, _ = forward_kinematics(back)
+    rest_want, _ = forward_kinematics(anim.__class__(anim.joint_names, anim.parents, anim.rest_translations, anim.rest_rotations, anim.rest_rotations[None], anim.rest_translations[:1], anim.fps))
+    rest_got, _ = forward_kinematics(back.__class__(back.joint_names, back.parents, back.rest_translations, back.rest_rotations, back.rest_rotations[None], back.rest_translations[:1], back.fps))
+    np.testing.assert_allclose(got, 0.01 * want, atol=1e-6)
+    np.testing.assert_allclose(rest_got, 0.01 * rest_want, atol=1e-6)
