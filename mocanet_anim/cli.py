@@ -32,6 +32,7 @@ LAZY_COMMANDS: dict[str, str] = {
     "train": "mocanet_anim.train.command:train_command",
     "rig": "mocanet_anim.rig_command:rig_group",
     "addon": "mocanet_anim.addon_command:addon_group",
+    "evaluate": "mocanet_anim.eval.command:evaluate_command",
 }
 
 
