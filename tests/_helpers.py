@@ -35,3 +35,30 @@ def no_new_files(folder: Path, before: set[str]) -> None:
     """Nothing was left behind in ``folder`` (no partial or temporary file)."""
     after = {p.name for p in Path(folder).iterdir()}
     assert after == before, f"files left behind: {sorted(after - before)}"
+
+
+def make_test_model(seed: int = 0, fps: float = 30.0):
+    """A randomly initialised MoCaNet with real learning-space statistics and a tame output.
+
+    The statistics come from synthetic walks, squats and waves; the view encoder's last layer gives
+    the identity view and the decoder's last layer is scaled down, so the decoded body stays near
+    the mean pose plus a small, smooth, random motion (a stand-in for a trained model that keeps
+    the tests independent of any training run).
+    """
+    import numpy as np
+    import torch
+
+    from mocanet_anim import render
+    from mocanet_anim.model import MoCaNet, space
+
+    torch.manual_seed(seed)
+    model = MoCaNet()
+    seqs = [render.synthetic_motion(k, 64, fps, turn=t).joints for k in ("walk", "squat", "wave") for t in (0.0, 90.0)]
+    model.set_stats(*space.compute_stats(torch.from_numpy(np.stack(seqs))))
+    with torch.no_grad():
+        view_last = [m for m in model.view_encoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
+        view_last.weight.mul_(0.0)
+        view_last.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        dec_last = [m for m in model.decoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
+        dec_last.weight.mul_(0.02)
+    return model.eval()

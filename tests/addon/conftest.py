@@ -14,8 +14,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
+
+from _helpers import make_test_model
 
 _USER_RES = Path(tempfile.mkdtemp(prefix="mocanet-blender-user-"))
 atexit.register(shutil.rmtree, _USER_RES, True)
@@ -38,33 +39,13 @@ def cli_executable() -> Path:
     return exe
 
 
-def make_model(seed: int = 0):
-    """A randomly initialised model with real statistics and a tame output (as the export tests make it)."""
-    import torch  # noqa: PLC0415
-
-    from mocanet_anim import render  # noqa: PLC0415
-    from mocanet_anim.model import MoCaNet, space  # noqa: PLC0415
-
-    torch.manual_seed(seed)
-    model = MoCaNet()
-    seqs = [render.synthetic_motion(k, 64, FPS, turn=t).joints for k in ("walk", "squat", "wave") for t in (0.0, 90.0)]
-    model.set_stats(*space.compute_stats(torch.from_numpy(np.stack(seqs))))
-    with torch.no_grad():
-        view_last = [m for m in model.view_encoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        view_last.weight.mul_(0.0)
-        view_last.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
-        dec_last = [m for m in model.decoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        dec_last.weight.mul_(0.02)
-    return model.eval()
-
-
 @pytest.fixture(scope="session")
 def model_file(tmp_path_factory) -> Path:
-    """The model of :func:`make_model` as a ``.safetensors`` file."""
+    """The model of :func:`_helpers.make_test_model` as a ``.safetensors`` file."""
     from mocanet_anim.model import save_model  # noqa: PLC0415
 
     path = tmp_path_factory.mktemp("addon-model") / "tiny.safetensors"
-    save_model(path, make_model(), extra={"note": "test fixture: random initialisation"})
+    save_model(path, make_test_model(), extra={"note": "test fixture: random initialisation"})
     return path
 
 

@@ -6,41 +6,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
+from _helpers import make_test_model
 from mocanet_anim import render
-from mocanet_anim.model import MoCaNet, save_model, space
+from mocanet_anim.model import save_model
 
 SIZE = 256
 FPS = 30.0
 
 
-def make_model(seed: int = 0) -> MoCaNet:
-    """A randomly initialised model with real learning-space statistics and a tame output.
-
-    The statistics come from synthetic walks, squats and waves; the view encoder's last layer gives
-    the identity view and the decoder's last layer is scaled down, so the decoded body stays near
-    the mean pose plus a small, smooth, random motion (a stand-in for a trained model that keeps
-    the tests independent of any training run).
-    """
-    torch.manual_seed(seed)
-    model = MoCaNet()
-    seqs = [render.synthetic_motion(k, 64, FPS, turn=t).joints for k in ("walk", "squat", "wave") for t in (0.0, 90.0)]
-    model.set_stats(*space.compute_stats(torch.from_numpy(np.stack(seqs))))
-    with torch.no_grad():
-        view_last = [m for m in model.view_encoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        view_last.weight.mul_(0.0)
-        view_last.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
-        dec_last = [m for m in model.decoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        dec_last.weight.mul_(0.02)
-    return model.eval()
-
-
 @pytest.fixture(scope="session")
 def model_file(tmp_path_factory) -> Path:
-    """The model of :func:`make_model`, saved with ``save_model``."""
+    """The model of :func:`_helpers.make_test_model`, saved with ``save_model``."""
     path = tmp_path_factory.mktemp("model") / "tiny.safetensors"
-    save_model(path, make_model(), extra={"note": "test fixture: random initialisation"})
+    save_model(path, make_test_model(), extra={"note": "test fixture: random initialisation"})
     return path
 
 
