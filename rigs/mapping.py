@@ -7,7 +7,7 @@ parents first), rest local translations ``(B, 3)`` metres and rest local rotatio
 Mapping has three sources, in order of precedence:
 
 1. an explicit mapping (``{role: bone name}``, e.g. from a ``--map`` TOML file);
-2. name profiles (``rigs/data/bone_profiles.toml``: Mixamo with any ``mixamorig\\d*[:_]`` prefix,
+2. name profiles (``rigs/profiles/bone_profiles.toml``: Mixamo with any ``mixamorig\\d*[:_]`` prefix,
    UE4/UE5 mannequin, Rigify ``DEF-`` bones, SMPL/SMPL-X, CMU/Bandai-style BVH, VRM humanoid);
 3. a topology fallback: the pelvis, the two legs, the two arms and the spine chain are found from
    the tree's structure and the rest geometry (the feet are the lowest leaves on each side, the
@@ -57,7 +57,7 @@ __all__ = [
     "read_mapping_toml",
 ]
 
-PROFILES_FILE = Path(__file__).resolve().parent / "data" / "bone_profiles.toml"
+PROFILES_FILE = Path(__file__).resolve().parent / "profiles" / "bone_profiles.toml"
 
 _SIDED = ("clavicle", "upper_arm", "forearm", "hand", "thigh", "shin", "foot")
 #: Every mapping role, in the order they are reported.

@@ -40,8 +40,6 @@ __all__ = ["Rig", "Site", "Drive", "load_rig", "list_rigs", "DATA_DIR"]
 
 #: Folder of the built-in rig files.
 DATA_DIR = Path(__file__).resolve().parent / "data"
-#: Data files in DATA_DIR that are not rigs (the bone-name profiles of :mod:`mocanet_anim.rigs.mapping`).
-_NOT_RIGS = frozenset({"bone_profiles"})
 
 _UNITS = {"cm": 0.01, "m": 1.0}
 _AXES = {
@@ -260,7 +258,7 @@ class Rig:
 
 def list_rigs() -> list[str]:
     """Names of the built-in rigs (the ``rigs/data/*.toml`` files), sorted."""
-    return sorted(p.stem for p in DATA_DIR.glob("*.toml") if p.stem not in _NOT_RIGS)
+    return sorted(p.stem for p in DATA_DIR.glob("*.toml"))
 
 
 def load_rig(name_or_path: str | os.PathLike[str]) -> Rig:
@@ -277,7 +275,7 @@ def load_rig(name_or_path: str | os.PathLike[str]) -> Rig:
     looks_like_path = s.endswith(".toml") or os.sep in s or "/" in s
     if not looks_like_path:
         builtin = DATA_DIR / f"{s}.toml"
-        if builtin.is_file() and s not in _NOT_RIGS:
+        if builtin.is_file():
             return _load_file(builtin)
         names = list_rigs()
         close = difflib.get_close_matches(s.lower(), names, n=3, cutoff=0.5)
