@@ -56,6 +56,11 @@ class TrainConfig:
     w_sc_X: float = 5.0
     w_sc_m: float = 2.0
     w_sc_v: float = 2.0
+    w_hand: float = 0.0  # handedness prior (not in the paper; docs/method.md): 0 = off
+    hand_margin: float = 0.1  # the prior is zero once handedness >= this
+    w_limb: float = 0.0  # limb-length constancy over time (official stable_w, off there): 0 = off
+    w_knee: float = 0.0  # knee-bend prior (not in the paper; docs/method.md): 0 = off
+    knee_margin: float = 0.05  # the prior is zero once knee_bend >= this
     triplet_margin: float = 0.2
     triplet_keep: float = 0.5  # share of the hardest triplet terms kept per sample
     use_adv: bool = True  # ablation switch: adversarial loss

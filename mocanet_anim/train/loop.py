@@ -38,7 +38,7 @@ from mocanet_anim.train import evaluate
 from mocanet_anim.train.config import TrainConfig, config_to_toml
 from mocanet_anim.train.losses import discriminator_loss, generator_losses
 
-TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v")
+TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee")
 COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
     "mpjpe", "mse", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
 
@@ -282,6 +282,17 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
         f"track training windows of {cfg.seq_len} frames at {cfg.fps:g} fps")  # fmt: skip
     if resume:
         say(f"resumed from step {start} in {run_dir}")
+        saved = run_dir / "config.toml"
+        new_text = config_to_toml(cfg)
+        if rank == 0 and saved.is_file() and saved.read_text() != new_text:
+            # the run continues with changed settings: keep them for the next --resume, and the history
+            old = dict(line.split(" = ", 1) for line in saved.read_text().splitlines() if " = " in line)
+            new = dict(line.split(" = ", 1) for line in new_text.splitlines() if " = " in line)
+            changed = [f"{k}={new[k]}" for k in new if old.get(k) != new[k]]
+            with open(run_dir / "config_history.txt", "a") as fh:
+                fh.write(f"step {start}: resumed with {' '.join(changed)}\n")
+            write_text_atomic(saved, new_text)
+            say(f"config changed from step {start} on: {' '.join(changed)} (see config_history.txt)")
     else:
         model.set_stats(*space.compute_stats(torch.from_numpy(source.stats_sample(cfg.stats_windows))))
         if rank == 0:

@@ -15,8 +15,12 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from mocanet_anim import skeleton
+from mocanet_anim.model import space
 from mocanet_anim.model.net import Discriminator, MoCaNet
 from mocanet_anim.model.rotations import axis_rotation
+
+_J = {name: i for i, name in enumerate(skeleton.JOINT_NAMES)}
 
 
 def l1(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -56,6 +60,75 @@ def triplet_structure(a: torch.Tensor, b: torch.Tensor, margin: float = 0.2, kee
     return terms.topk(n_keep, dim=1).values.mean()
 
 
+def handedness(joints: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """Signed handedness of each pose: ``a . (b x u) / (|a| |b| |u|)`` in [-1, 1].
+
+    ``a`` = nose - neck, ``b`` = left hip - right hip, ``u`` = neck - mid-hip. A rotation keeps it,
+    a mirror image flips its sign; every frame of the shared mocap has it positive (the nose is in
+    front of the face). ``joints``: ``(..., 15, 3)`` -> ``(...)``.
+    """
+    a = joints[..., _J["nose"], :] - joints[..., _J["neck"], :]
+    b = joints[..., _J["l_hip"], :] - joints[..., _J["r_hip"], :]
+    u = joints[..., _J["neck"], :] - joints[..., _J["mid_hip"], :]
+    det = (a * torch.linalg.cross(b, u)).sum(-1)
+    return det / (a.norm(dim=-1) * b.norm(dim=-1) * u.norm(dim=-1) + eps)
+
+
+def knee_bend(joints: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """How each knee bends, ``(..., 15, 3)`` -> ``(..., 2)`` (right, left), in [-1, 1].
+
+    ``(thigh x shin) . lateral / (|thigh| |shin| |lateral|)`` with lateral = left hip - right hip:
+    positive when the knee bends the anatomical way (the ankle behind the knee), negative when it
+    hyperextends. Every frame of the shared mocap has it above 0.1; a mirror image flips its sign.
+    """
+    lat = joints[..., _J["l_hip"], :] - joints[..., _J["r_hip"], :]
+    out = []
+    for side in ("r", "l"):
+        thigh = joints[..., _J[f"{side}_knee"], :] - joints[..., _J[f"{side}_hip"], :]
+        shin = joints[..., _J[f"{side}_ankle"], :] - joints[..., _J[f"{side}_knee"], :]
+        n = torch.linalg.cross(thigh, shin)
+        out.append((n * lat).sum(-1) / (thigh.norm(dim=-1) * shin.norm(dim=-1) * lat.norm(dim=-1) + eps))
+    return torch.stack(out, dim=-1)
+
+
+def _joints(model: MoCaNet, X: torch.Tensor) -> torch.Tensor:
+    """Normalised 3D ``(B, 45, T)`` -> root-relative joints ``(B, T, 15, 3)`` in metres."""
+    slots = space.denormalize(space.from_channels(X, 3), model.mean, model.std)
+    return torch.cat((slots[..., : skeleton.ROOT, :], torch.zeros_like(slots[..., :1, :]),
+                      slots[..., skeleton.ROOT : space.VELOCITY_SLOT, :]), dim=-2)  # fmt: skip
+
+
+def knee_prior(model: MoCaNet, X: torch.Tensor, margin: float) -> torch.Tensor:
+    """``mean(relu(margin - knee_bend))`` of normalised 3D ``(B, 45, T)``: zero when no knee hyperextends."""
+    return F.relu(margin - knee_bend(_joints(model, X))).mean()
+
+
+def handedness_prior(model: MoCaNet, X: torch.Tensor, margin: float) -> torch.Tensor:
+    """``mean(relu(margin - handedness))`` of normalised 3D ``(B, 45, T)``: zero for a correctly handed body.
+
+    Orthographic projection cannot tell a 3D pose from its mirror image in depth, and the rotated
+    projections the discriminator sees have the same distribution for both, so without a prior the
+    reconstruction, adversarial and canonicalization losses are all symmetric under that mirror
+    and depth grows only slowly out of the flat solution (see ``docs/method.md``). This anatomical
+    prior (no 3D labels) picks the handedness.
+    """
+    return F.relu(margin - handedness(_joints(model, X))).mean()
+
+
+def limb_length_variation(model: MoCaNet, X: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+    """Mean relative deviation of each 3D limb's length from its mean over time, ``(B, 45, T)`` -> scalar.
+
+    Bones are rigid: a limb whose 2D projection shortens must turn in depth. Zero for a sequence
+    whose limbs keep their lengths (the official code has this term as ``stable_w``, switched off).
+    """
+    joints = _joints(model, X)
+    child = [j for j in range(skeleton.NUM_JOINTS) if skeleton.PARENTS[j] >= 0]
+    parent = [skeleton.PARENTS[j] for j in child]
+    length = (joints[..., child, :] - joints[..., parent, :]).norm(dim=-1)  # (B, T, 14)
+    mean = length.mean(dim=1, keepdim=True)
+    return ((length - mean).abs() / (mean + eps)).mean()
+
+
 def random_rotations(B: int, K: int, T: int, knots: int, spread_deg: float, device=None) -> torch.Tensor:
     """K smooth random rotations per sample about the camera's vertical axis: ``(B*K, T, 3, 3)``.
 
@@ -81,11 +154,15 @@ class LossWeights:
     sc_X: float = 5.0
     sc_m: float = 2.0
     sc_v: float = 2.0
+    hand: float = 0.0
+    limb: float = 0.0
+    knee: float = 0.0
 
 
 def weights_from_config(cfg) -> LossWeights:
     return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
-                       cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v)  # fmt: skip
+                       cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v, cfg.w_hand,
+                       cfg.w_limb, cfg.w_knee)  # fmt: skip
 
 
 def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
@@ -131,6 +208,12 @@ def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor
     n_dec = dec.shape[0] // B
     rot = model.rotate(dec, torch.cat((R, R_s) * (n_dec // 2)))  # each decode in its own input's view
     X = dec[:B]  # canonical view
+    if cfg.w_hand > 0:
+        terms["hand"] = handedness_prior(model, dec[: 2 * B], cfg.hand_margin)
+    if cfg.w_knee > 0:
+        terms["knee"] = knee_prior(model, dec[: 2 * B], cfg.knee_margin)
+    if cfg.w_limb > 0:
+        terms["limb"] = limb_length_variation(model, dec[: 2 * B])
     X_rec, X_s_rec = rot[:B], rot[B : 2 * B]
     terms["rec"] = l1(model.project(X_rec), x)
     rec_aux = [l1(model.project(X_s_rec), x_s)]

@@ -10,7 +10,12 @@ from mocanet_anim.train.config import TrainConfig
 from mocanet_anim.train.losses import (
     discriminator_loss,
     generator_losses,
+    handedness,
+    handedness_prior,
+    knee_bend,
+    knee_prior,
     l1,
+    limb_length_variation,
     lsgan_d,
     lsgan_g,
     random_rotations,
@@ -92,3 +97,62 @@ def test_ablation_switches_drop_their_terms(nets):
     assert set(terms) == {"rec", "rec_aux", "trip"} and fakes is None
     _, terms, fakes = generator_losses(model, disc, x, x + 0.1, TrainConfig(use_adv=False))
     assert "adv" not in terms and "vc_X" in terms and fakes is not None
+
+
+def _standing_pose() -> torch.Tensor:
+    """A body facing the camera (+z), y up, metres: the nose is in front of the face."""
+    from mocanet_anim import skeleton
+
+    at = {"nose": (0, 1.6, 0.1), "neck": (0, 1.5, 0), "r_shoulder": (-0.2, 1.45, 0), "r_elbow": (-0.25, 1.2, 0),
+          "r_wrist": (-0.27, 0.95, 0), "l_shoulder": (0.2, 1.45, 0), "l_elbow": (0.25, 1.2, 0),
+          "l_wrist": (0.27, 0.95, 0), "mid_hip": (0, 1.0, 0), "r_hip": (-0.1, 1.0, 0), "r_knee": (-0.1, 0.55, 0.03),
+          "r_ankle": (-0.1, 0.1, 0), "l_hip": (0.1, 1.0, 0), "l_knee": (0.1, 0.55, 0.03), "l_ankle": (0.1, 0.1, 0)}
+    return torch.tensor([at[n] for n in skeleton.JOINT_NAMES], dtype=torch.float32)
+
+
+def test_handedness_is_kept_by_rotations_and_flipped_by_a_mirror():
+    from mocanet_anim.model.rotations import axis_rotation
+
+    pose = _standing_pose()
+    h = handedness(pose)
+    assert h > 0.5
+    for axis, angle in (("y", 2.0), ("x", 0.4), ("z", -0.3)):
+        R = axis_rotation(axis, torch.tensor(angle))
+        assert handedness(pose @ R.T) == pytest.approx(float(h), abs=1e-5)
+    mirrored = pose * torch.tensor([1.0, 1.0, -1.0])  # the depth mirror orthographic projection cannot see
+    assert handedness(mirrored) == pytest.approx(-float(h), abs=1e-5)
+
+
+def test_handedness_prior_is_zero_for_a_correct_body_and_positive_for_its_mirror(nets):
+    model, _ = nets
+    pose = _standing_pose()
+    seq = pose.expand(2, 64, 15, 3)
+    good = model.joints_to_input(seq)
+    bad = model.joints_to_input(seq * torch.tensor([1.0, 1.0, -1.0]))
+    assert handedness_prior(model, good, 0.1) == 0
+    assert handedness_prior(model, bad, 0.1) > 0.5
+    x = torch.zeros(2, 30, 64)
+    _, terms, _ = generator_losses(model, None, x, x, TrainConfig(use_adv=False, w_hand=1.0))
+    assert "hand" in terms
+
+
+def test_limb_length_variation_is_zero_for_rigid_limbs_and_positive_for_stretching_ones(nets):
+    from mocanet_anim.model.rotations import axis_rotation
+
+    model, _ = nets
+    pose = _standing_pose()
+    turning = torch.stack([pose @ axis_rotation("y", torch.tensor(0.05 * t)).T for t in range(64)])[None]
+    assert limb_length_variation(model, model.joints_to_input(turning)) < 1e-5  # rigid motion
+    flat = turning * torch.tensor([1.0, 1.0, 0.0])  # the same motion with depth dropped: limbs shrink
+    assert limb_length_variation(model, model.joints_to_input(flat)) > 0.05
+
+
+def test_knee_prior_is_zero_for_bent_knees_and_positive_for_hyperextended_ones(nets):
+    model, _ = nets
+    pose = _standing_pose()  # knees slightly forward of the hip-ankle line
+    assert (knee_bend(pose) > 0.05).all()
+    mirrored = pose * torch.tensor([1.0, 1.0, -1.0])
+    assert (knee_bend(mirrored) < -0.05).all()
+    seq = pose.expand(2, 64, 15, 3)
+    assert knee_prior(model, model.joints_to_input(seq), 0.05) == 0
+    assert knee_prior(model, model.joints_to_input(seq * torch.tensor([1.0, 1.0, -1.0])), 0.05) > 0

@@ -49,6 +49,19 @@ def test_a_tiny_run_writes_every_artefact(cli_runner, tiny_config, tmp_path):
     assert _snapshot(run) == before
 
 
+def test_resume_with_changed_settings_keeps_them_for_the_next_resume(cli_runner, tiny_config, tmp_path):
+    run = tmp_path / "run"
+    invoke(cli_runner, ["train", "--config", tiny_config, "-o", run, "--set", "max_steps=4"])
+    result = invoke(cli_runner, ["train", "--resume", run, "--set", "max_steps=6", "--set", "w_hand=1.5"])
+    assert "config changed from step 4 on" in result.stderr
+    text = (run / "config.toml").read_text()
+    assert "max_steps = 6" in text and "w_hand = 1.5" in text
+    assert (run / "config_history.txt").read_text() == "step 4: resumed with w_hand=1.5 max_steps=6\n"
+    assert _rows(run)[-1]["hand"] != ""  # the prior is on from then on
+    invoke(cli_runner, ["train", "--resume", run])  # already at max_steps: nothing changes
+    assert (run / "config_history.txt").read_text().count("\n") == 1
+
+
 def test_ablation_flags_reach_the_config(cli_runner, tiny_config, tmp_path):
     run = tmp_path / "abl"
     invoke(cli_runner, ["train", "--config", tiny_config, "-o", run, "--no-adv", "--no-vc", "--no-sc", "--set", "max_steps=2"])
