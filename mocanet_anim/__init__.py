@@ -14,6 +14,7 @@ functions that need it (importing ``mocanet_anim`` loads numpy and the data type
 from mocanet_anim._version import __version__
 from mocanet_anim.api import (
     add_animation_layer,
+    animate,
     author,
     canonicalize,
     extract,
@@ -42,6 +43,7 @@ __all__ = [
     "RigError",
     "__version__",
     "add_animation_layer",
+    "animate",
     "author",
     "canonicalize",
     "extract",

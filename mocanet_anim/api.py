@@ -16,6 +16,8 @@ The stages and their data (``docs/api.md`` has runnable examples):
 * :func:`lift`: a pose track -> :class:`~mocanet_anim.types.Joints3D` (``(T, 15, 3)`` metres,
   world frame: Y up, facing +Z, ground at y = 0), through the trained model.
 * :func:`fit`: 3D joints -> :class:`~mocanet_anim.types.Animation` on a rig (analytic IK).
+* :func:`animate`: a pose track -> an animation on a rig in one call (``lift`` then ``fit``, what
+  ``mocanet-anim export`` runs), with every intermediate result.
 * :func:`write` / :func:`read` / :func:`inspect`: BVH, glTF/GLB and USD files.
 * :func:`author` / :func:`add_animation_layer`: USD stage authoring (takes as variants, shot
   time codes); see :mod:`mocanet_anim.formats.usd_author`.
@@ -39,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -52,6 +55,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from mocanet_anim.formats.usd_author import AuthoredAnimation
     from mocanet_anim.model.net import MoCaNet
+    from mocanet_anim.pipeline import PipelineResult
     from mocanet_anim.rigs.rig import Rig
 
 PathLike = str | os.PathLike[str]
@@ -67,6 +71,7 @@ __all__ = [
     "CanonicalMode",
     "FloatArray",
     "add_animation_layer",
+    "animate",
     "author",
     "canonicalize",
     "extract",
@@ -86,11 +91,12 @@ __all__ = [
 # video -> 2D
 
 
-def extract(video: PathLike, **options: Any) -> PoseTrack2D:
+def extract(video: PathLike, progress: Callable[[int, int, float], None] | None = None, **options: Any) -> PoseTrack2D:
     """Extract the 2D pose track of the person in a video (MediaPipe BlazePose).
 
     Args:
         video: path of the video file (anything ffmpeg decodes).
+        progress: called after each frame with (frames done, frames expected, seconds elapsed).
         **options: fields of :class:`mocanet_anim.pose.ExtractOptions`: ``start`` / ``end``
             (seconds), ``max_side`` (pixels), ``smooth_window`` (seconds), ``smooth_order``,
             ``max_gap`` (seconds), ``min_detection_confidence``, ``min_tracking_confidence``.
@@ -98,7 +104,8 @@ def extract(video: PathLike, **options: Any) -> PoseTrack2D:
     Returns:
         The track: ``keypoints (T, 15, 2)`` float32 pixels of the full-resolution frame (x right,
         y down), ``confidence (T, 15)`` in [0, 1], the video's ``fps`` and ``image_size``; ``meta``
-        holds the extraction report (frames decoded, gaps filled, ...).
+        holds the extraction ``report`` (frames decoded, gaps filled, ...) and its ``warnings``
+        (one line each: long gaps, several people, ...).
 
     Raises:
         ConfigError: an option that :class:`~mocanet_anim.pose.ExtractOptions` does not have.
@@ -110,7 +117,8 @@ def extract(video: PathLike, **options: Any) -> PoseTrack2D:
     unknown = sorted(set(options) - known)
     if unknown:
         raise ConfigError(f"extract: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
-    track, _report = extract_track(video, ExtractOptions(**options))
+    track, report = extract_track(video, ExtractOptions(**options), progress=progress)
+    track.meta["warnings"] = report.warnings()
     return track
 
 
@@ -202,6 +210,51 @@ def lift(
     result = run_pipeline(track, net, rig, opts, target=other, ik=False)
     joints = np.asarray(result.joints, dtype=np.float32)
     return Joints3D(joints, float(result.fps), meta={"world": dict(result.world), "contacts": np.asarray(result.contacts)})
+
+
+def animate(
+    track: PoseTrack2D,
+    rig: Rig | str,
+    model: MoCaNet | PathLike | None = None,
+    target: PoseTrack2D | None = None,
+    ik: bool = True,
+    stage: Callable[[str, float], None] | None = None,
+    **options: Any,
+) -> PipelineResult:
+    """A pose track to an animation on ``rig``: the whole ``export`` pipeline in one call.
+
+    The same stages as :func:`lift` (model, world frame, foot lock, smoothing), the body taken from
+    ``rig``'s proportions (or from ``target``, another person's track), then the rig's IK.
+
+    Args:
+        track: the source's pose track (pixels, x right, y down).
+        rig: the rig (or its name / file) to animate.
+        model: a loaded model, a model path, or ``None`` for the packaged default.
+        target: another person's pose track whose body to use instead of the rig's proportions.
+        ik: ``False`` stops before the IK (``animation`` is then ``None``).
+        stage: called with (stage name, seconds) after each stage, for progress and timing.
+        **options: fields of :class:`mocanet_anim.pipeline.PipelineOptions`.
+
+    Returns:
+        :class:`mocanet_anim.pipeline.PipelineResult`: ``animation`` on the rig, the world-frame
+        ``joints (T, 15, 3)`` (model units), ``camera_joints``, ``contacts (T, 2)``, ``world``
+        facts, ``fps`` and ``seconds`` per stage.
+
+    Raises:
+        InputError, ConfigError, ModelError, RigError: as :func:`lift`.
+    """
+    from mocanet_anim.pipeline import PipelineOptions, run_pipeline
+    from mocanet_anim.rigs.rig import Rig
+
+    track.validate("animate")
+    if target is not None:
+        target.validate("animate target")
+    known = {f.name for f in dataclasses.fields(PipelineOptions)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ConfigError(f"animate: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    the_rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    return run_pipeline(track, _model(model), the_rig, PipelineOptions(**options), target=target, stage=stage, ik=ik)
 
 
 def _model_input(joints2d: PoseTrack2D | ArrayIn, what: str) -> FloatArray:

@@ -15,6 +15,7 @@ Output streams (as for ``extract``):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -70,15 +71,15 @@ def load_track(path: Path, start: float | None, end: float | None, as_json: bool
             track = PoseTrack2D(track.keypoints[keep], track.confidence[keep], track.fps, track.image_size)
         report = {"frames": track.num_frames, "frames_detected": int((track.confidence.max(axis=1) > 0).sum())}
         return track, report, []
+    from mocanet_anim import api  # noqa: PLC0415
     from mocanet_anim.pose.command import Progress  # noqa: PLC0415
-    from mocanet_anim.pose.extract import ExtractOptions, extract_track  # noqa: PLC0415
 
     bar = Progress("pose", as_json)
     t0 = time.perf_counter()
-    track, rep = extract_track(path, ExtractOptions(start=start, end=end), progress=bar)
+    track = api.extract(path, progress=bar, start=start, end=end)
     bar.finish()
     stage_cb("pose", time.perf_counter() - t0)
-    return track, rep.to_dict(), rep.warnings()
+    return track, dict(track.meta["report"]), list(track.meta["warnings"])
 
 
 def resample_track(track, fps: float):
@@ -120,7 +121,9 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         raise InputError(f"{src}: only {track.num_frames} frame(s) to animate; give a clip of at least 2 frames")
     ext = out.suffix.lower()
     joints_out = rig.name == "canonical" and ext == ".npz"
-    result = pipeline.run_pipeline(track, model, rig, opts, target=target, stage=stage, ik=not joints_out)
+    from mocanet_anim import api  # noqa: PLC0415
+
+    result = api.animate(track, rig, model, target=target, ik=not joints_out, stage=stage, **dataclasses.asdict(opts))
     t0 = time.perf_counter()
     scale = rig.height / max(float(skeleton.height(result.joints)), 1e-9)
     if joints_out:
@@ -131,8 +134,6 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         result.animation.save(out)
         written = [out]
     else:
-        from mocanet_anim import api  # noqa: PLC0415
-
         assert result.animation is not None
         if embed:
             from mocanet_anim.characters import write_embedded  # noqa: PLC0415
@@ -283,7 +284,7 @@ def export_command(
     With --rig canonical and an .npz output, writes the 3D joints; otherwise an animation .npz or a
     .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
     """
-    from mocanet_anim import pipeline  # noqa: PLC0415
+    from mocanet_anim import api, pipeline  # noqa: PLC0415
     from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
 
     # everything cheap first: options, paths, rig, model
@@ -300,7 +301,7 @@ def export_command(
     if embed:
         for _src, o, _pv, _rp in plan:
             check_embed(rig, o)
-    model = pipeline.load_export_model(model_path)
+    model = api.load_model(model_path)
     target = None
     if target_video is not None:
         target, _, _ = load_track(target_video, None, None, as_json, lambda *_: None)

@@ -12,6 +12,7 @@ Output streams:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -94,7 +95,8 @@ def extract_command(
     as_json: bool,
 ) -> None:
     """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
-    from mocanet_anim.pose.extract import ExtractOptions, extract_track, write_preview  # noqa: PLC0415
+    from mocanet_anim import api  # noqa: PLC0415
+    from mocanet_anim.pose.extract import ExtractOptions, ExtractReport, write_preview  # noqa: PLC0415
 
     if smooth < 0 or max_gap < 0:
         raise InputError("--smooth and --max-gap must be non-negative numbers of seconds")
@@ -111,14 +113,15 @@ def extract_command(
         raise InputError(f"-o {output} is the input video; choose another output path")
     opts = ExtractOptions(start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap)
     bar = Progress("pose", as_json)
-    track, report = extract_track(video, opts, progress=bar)
+    track = api.extract(video, progress=bar, **dataclasses.asdict(opts))
+    report = ExtractReport(**track.meta["report"])
     bar.finish()
     if preview is not None:
         pbar = Progress("preview", as_json)
         write_preview(video, track, preview, opts, progress=pbar)
         pbar.finish()
     track.save(output)
-    warnings = report.warnings()
+    warnings = list(track.meta["warnings"])
     err = sys.stderr
     for w in warnings:
         click.echo(f"Warning: {w}", err=True)
