@@ -88,9 +88,26 @@ def predict(model: MoCaNet, src2d: np.ndarray, tgt2d: np.ndarray, batch: int = 2
     return np.concatenate(out).astype(np.float64)
 
 
+def depth_errors(pred: np.ndarray, gt: np.ndarray, height: np.ndarray) -> dict[str, float]:
+    """How much of the depth a prediction recovers, ``(N, T, 15, 3)`` each.
+
+    ``depth_corr``: correlation of the hip-relative depths (z) with the truth, over every joint and
+    frame (0 for flat or unrelated depth, 1 for depth right up to scale); ``z_err``: mean absolute
+    hip-relative depth error / height; ``z_flat``: the same for a flat prediction (z = 0), the
+    error a model that learned no depth at all would have.
+    """
+    pz = (pred[..., 2] - pred[..., skeleton.ROOT : skeleton.ROOT + 1, 2]).ravel()
+    gz = (gt[..., 2] - gt[..., skeleton.ROOT : skeleton.ROOT + 1, 2])
+    h = height[:, None, None]
+    corr = float(np.corrcoef(pz, gz.ravel())[0, 1]) if pz.std() > 0 and gz.std() > 0 else 0.0
+    return {"depth_corr": corr, "z_err": float((np.abs(pz.reshape(gz.shape) - gz) / h).mean()),
+            "z_flat": float((np.abs(gz) / h).mean())}  # fmt: skip
+
+
 def evaluate_retarget(model: MoCaNet, pairs: RetargetPairs) -> dict[str, float]:
-    """The model's validation errors (``mpjpe``, ``mse``)."""
-    return retarget_errors(predict(model, pairs.src2d, pairs.tgt2d), pairs.gt3d, pairs.height)
+    """The model's validation errors (``mpjpe``, ``mse``) and depth figures (:func:`depth_errors`)."""
+    pred = predict(model, pairs.src2d, pairs.tgt2d)
+    return {**retarget_errors(pred, pairs.gt3d, pairs.height), **depth_errors(pred, pairs.gt3d, pairs.height)}
 
 
 def baseline_errors(pairs: RetargetPairs) -> dict[str, float]:

@@ -40,7 +40,7 @@ from mocanet_anim.train.losses import discriminator_loss, generator_losses
 
 TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee")
 COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
-    "mpjpe", "mse", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
+    "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
 
 
 def step_seed(seed: int, step: int, rank: int, stream: int = 0) -> int:
@@ -289,8 +289,9 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
             old = dict(line.split(" = ", 1) for line in saved.read_text().splitlines() if " = " in line)
             new = dict(line.split(" = ", 1) for line in new_text.splitlines() if " = " in line)
             changed = [f"{k}={new[k]}" for k in new if old.get(k) != new[k]]
+            was = [f"{k}={old[k]}" for k in new if old.get(k) != new[k] and k in old]
             with open(run_dir / "config_history.txt", "a") as fh:
-                fh.write(f"step {start}: resumed with {' '.join(changed)}\n")
+                fh.write(f"step {start}: resumed with {' '.join(changed)}" + (f" (was {' '.join(was)})" if was else "") + "\n")
             write_text_atomic(saved, new_text)
             say(f"config changed from step {start} on: {' '.join(changed)} (see config_history.txt)")
     else:
@@ -360,7 +361,8 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
         if log is not None and val:
             log.write(dict(val, step=step, kind="val", elapsed_s=elapsed))
             plot_curves(log.rows, run_dir / "loss_curve.png")
-            say(f"step {step}: val loss {val.get('loss_g', float('nan')):.4f}, retarget MPJPE {val.get('mpjpe', float('nan')):.4f} "
+            say(f"step {step}: val loss {val.get('loss_g', float('nan')):.4f}, retarget MPJPE {val.get('mpjpe', float('nan')):.4f}, "
+                f"depth corr {val.get('depth_corr', float('nan')):.3f} "
                 f"(copy source 3D {val.get('copy_mpjpe', float('nan')):.4f}, through IK {val.get('copy_ik_mpjpe', float('nan')):.4f})")
         return val
 

@@ -56,7 +56,7 @@ def test_resume_with_changed_settings_keeps_them_for_the_next_resume(cli_runner,
     assert "config changed from step 4 on" in result.stderr
     text = (run / "config.toml").read_text()
     assert "max_steps = 6" in text and "w_hand = 1.5" in text
-    assert (run / "config_history.txt").read_text() == "step 4: resumed with w_hand=1.5 max_steps=6\n"
+    assert (run / "config_history.txt").read_text() == "step 4: resumed with w_hand=1.5 max_steps=6 (was w_hand=0.0 max_steps=4)\n"
     assert _rows(run)[-1]["hand"] != ""  # the prior is on from then on
     invoke(cli_runner, ["train", "--resume", run])  # already at max_steps: nothing changes
     assert (run / "config_history.txt").read_text().count("\n") == 1

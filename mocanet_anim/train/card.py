@@ -1,0 +1,203 @@
+"""Package a trained run as the shipped model: weights, a JSON model card and its docs page.
+
+``python -m mocanet_anim.train.card RUN_DIR`` copies ``RUN_DIR/model.safetensors`` to
+``mocanet_anim/data/mocanet_default.safetensors`` and writes ``mocanet_default.json`` beside it and
+``docs/model_card.md`` (generated from the JSON; do not edit by hand). Everything in the card is
+read from the run folder: the config, the history of settings changed on resume, the split file,
+the validation rows of ``log.csv`` and the checkpoint step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from mocanet_anim._fsutil import write_text_atomic
+from mocanet_anim.errors import InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "model_card.md"
+
+LICENCES = {
+    "cmu": ("CMU Graphics Lab Motion Capture Database (mocap.cs.cmu.edu), cgspeed BVH conversion",
+            "free for use in research and commercial projects (CMU's terms); not to be resold as a dataset"),  # fmt: skip
+    "bandai_namco": ("Bandai Namco Research Motion Dataset (github.com/BandaiNamcoResearchInc)",
+                     "CC BY-NC 4.0: non-commercial use only"),  # fmt: skip
+}
+
+NOTICE = (
+    "These weights were trained on data that includes the Bandai Namco Research Motion Dataset "
+    "(CC BY-NC 4.0), so they are for NON-COMMERCIAL use only. For commercial work, train your own "
+    "model on data you may use (`mocanet-anim train --config ...`, e.g. the CMU data alone) and pass "
+    "it with `--model PATH`."
+)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _val_rows(run: Path) -> list[dict[str, Any]]:
+    with open(run / "log.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["kind"] == "val"]
+    keep = ("mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe", "loss_g", "rec")
+    return [{"step": int(r["step"]), **{k: float(r[k]) for k in keep if r.get(k)}} for r in rows]
+
+
+def _split_counts(run: Path) -> dict[str, dict[str, int]]:
+    split = json.loads((run / "split.json").read_text())
+    out: dict[str, dict[str, int]] = {}
+    for part, files in split["files"].items():
+        for name in files:
+            corpus = name.split("/", 1)[0]
+            out.setdefault(corpus, {"train": 0, "val": 0, "test": 0})[part] += 1
+    return out
+
+
+def build_card(run: Path, first_command: str | None = None) -> dict[str, Any]:
+    """The model card of the run in ``run`` as a JSON-ready dict.
+
+    ``first_command`` is the command that started the run (default: ``configs/default.toml``);
+    the ``--resume`` commands that changed settings follow from ``config_history.txt``.
+    """
+    for name in ("model.safetensors", "config.toml", "split.json", "log.csv", "checkpoints/latest.json"):
+        if not (run / name).is_file():
+            raise InputError(f"'{run}' is not a finished training run folder (no {name})")
+    config = tomllib.loads((run / "config.toml").read_text())
+    step = int(json.loads((run / "checkpoints" / "latest.json").read_text())["step"])
+    history_file = run / "config_history.txt"
+    history = history_file.read_text().splitlines() if history_file.is_file() else []
+    vals = _val_rows(run)
+    counts = _split_counts(run)
+    commands = [first_command or f"mocanet-anim train --config configs/default.toml -o runs/{run.name}"]
+    for h in history:
+        if ": resumed with " in h:
+            sets = h.split(": resumed with ", 1)[1].split(" (was ", 1)[0].split()
+            commands.append(f"mocanet-anim train --resume runs/{run.name} --set " + " --set ".join(sets) + f"  # from {h.split(':')[0]}")
+    commands.append(f"mocanet-anim train --resume runs/{run.name}  # to step {step}")
+    return {
+        "name": "mocanet-anim default model",
+        "file": "mocanet_default.safetensors",
+        "sha256": _sha256(run / "model.safetensors"),
+        "method": "MoCaNet (Zhu, Yang et al., AAAI 2022), implemented as docs/method.md describes",
+        "steps": step,
+        "seed": config.get("seed"),
+        "batch_size": config.get("batch_size"),
+        "seq_len": config.get("seq_len"),
+        "fps": config.get("fps"),
+        "config": {k: v for k, v in config.items() if k not in ("data", "pose_tracks")},
+        "config_history": history,
+        "commands": commands,
+        "data": {corpus: {"clips": c, "source": LICENCES.get(corpus, (corpus, "see the data's own licence"))[0],
+                          "licence": LICENCES.get(corpus, (corpus, "see the data's own licence"))[1]}
+                 for corpus, c in counts.items()},  # fmt: skip
+        "split": "by CMU subject and by Bandai Namco content x style (whole takes held out); split.json of the run",
+        "licence_notice": NOTICE,
+        "validation": {
+            "protocol": "retarget MPJPE / MSE of docs/method.md §6 (held-out clips, limb-scaled targets, "
+                        "hip-aligned, divided by the target's height), 128 fixed pairs",
+            "untrained": vals[0] if vals else None,
+            "final": vals[-1] if vals else None,
+            "best": min(vals, key=lambda r: r.get("mpjpe", float("inf"))) if vals else None,
+            "curve": [{"step": r["step"], "mpjpe": r.get("mpjpe")} for r in vals],
+        },
+        "limitations": [
+            "trained on 2 CPU cores for far fewer steps than the paper's 200,000: depth is learned only "
+            "partly, so the retargeted 3D is less accurate than the 2D fit suggests",
+            "one person per clip, whole body in view; orthographic camera model",
+        ],
+    }
+
+
+def card_markdown(card: dict[str, Any]) -> str:
+    """The docs page of a model card."""
+    v = card["validation"]
+    lines = [
+        "# Model card: the default model",
+        "",
+        "Generated by `python -m mocanet_anim.train.card RUN_DIR` from the training run; do not edit by hand.",
+        "",
+        f"**Licence of the weights: {card['licence_notice']}**",
+        "",
+        f"* Method: {card['method']}.",
+        f"* File: `mocanet_anim/data/{card['file']}`, SHA-256 `{card['sha256']}`.",
+        f"* Trained for {card['steps']:,} steps, batch {card['batch_size']}, windows of {card['seq_len']} frames "
+        f"at {card['fps']:g} fps, seed {card['seed']}.",
+        f"* Split: {card['split']}.",
+        "",
+        "## Data",
+        "",
+        "| corpus | source | licence | train / val / test clips |",
+        "|---|---|---|---|",
+    ]
+    for corpus, d in card["data"].items():
+        c = d["clips"]
+        lines.append(f"| {corpus} | {d['source']} | {d['licence']} | {c['train']} / {c['val']} / {c['test']} |")
+    lines += ["", "## How it was made", "", "```bash"] + card["commands"] + ["```", ""]
+    if card["config_history"]:
+        lines += ["Settings changed on resume (`config_history.txt`):", ""]
+        lines += [f"* {h}" for h in card["config_history"]] + [""]
+    lines += ["## Validation", "", v["protocol"] + ". Depth: correlation of the predicted hip-relative depths with "
+              "the truth, and their mean error / height next to that of a flat (depth-less) prediction.", "",
+              "| | step | MPJPE | MSE | depth corr | depth error (flat) |", "|---|---|---|---|---|---|"]  # fmt: skip
+
+    def num(r: dict[str, Any], k: str, f: str = ".4f") -> str:
+        return format(r[k], f) if k in r else "—"
+
+    for label in ("untrained", "best", "final"):
+        r = v.get(label)
+        if r:
+            lines.append(f"| {label} | {r['step']} | {num(r, 'mpjpe')} | {num(r, 'mse')} | {num(r, 'depth_corr', '.3f')} | "
+                         f"{num(r, 'z_err')} ({num(r, 'z_flat')}) |")  # fmt: skip
+    f = v.get("final") or {}
+    if f:
+        lines += ["", f"Baselines on the same pairs, from ground-truth 3D the model never sees: the source's own 3D "
+                      f"{f.get('copy_mpjpe', float('nan')):.4f}; through an ideal IK {f.get('copy_ik_mpjpe', float('nan')):.4f} "
+                      "(near zero by construction)."]  # fmt: skip
+    lines += ["", "## Limitations", ""] + [f"* {x}" for x in card["limitations"]]
+    lines += ["", "Use your own model with `--model PATH` (`export`, `evaluate`) or `mocanet_anim.load_model(PATH)`.", ""]
+    return "\n".join(lines)
+
+
+def package(run: Path, data_dir: Path = PACKAGE_DATA, docs: Path | None = DOCS,
+            first_command: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """Copy the run's model into ``data_dir`` and write its card (JSON there, Markdown to ``docs``)."""
+    card = build_card(run, first_command)
+    tmp = data_dir / (card["file"] + ".tmp")
+    shutil.copyfile(run / "model.safetensors", tmp)
+    if _sha256(tmp) != card["sha256"]:  # the run moved on while copying: try again later
+        tmp.unlink()
+        raise InputError(f"'{run}/model.safetensors' changed while it was copied; run the command again")
+    tmp.replace(data_dir / card["file"])
+    write_text_atomic(data_dir / "mocanet_default.json", json.dumps(card, indent=1) + "\n")
+    if docs is not None:
+        write_text_atomic(docs, card_markdown(card))
+    return card
+
+
+def main() -> None:  # pragma: no cover - a maintainer's command
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="the training run folder")
+    parser.add_argument("--first-command", default=None, help="the command that started the run")
+    args = parser.parse_args()
+    card = package(args.run, first_command=args.first_command)
+    print(f"packaged step {card['steps']} of {args.run}: val MPJPE {card['validation']['final']['mpjpe']:.4f}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
