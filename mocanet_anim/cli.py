@@ -33,6 +33,8 @@ LAZY_COMMANDS: dict[str, str] = {
     "rig": "mocanet_anim.rig_command:rig_group",
     "addon": "mocanet_anim.addon_command:addon_group",
     "evaluate": "mocanet_anim.eval.command:evaluate_command",
+    "retarget": "mocanet_anim.model_commands:retarget_command",
+    "canonicalize": "mocanet_anim.model_commands:canonicalize_command",
 }
 
 
