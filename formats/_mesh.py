@@ -73,9 +73,13 @@ def body_mesh(anim: Animation) -> BodyMesh | None:
     rest = world_matrices(anim, rest=True)[:, :3, 3]  # (B, 3)
     height = character_height(anim)
     segs = []
-    for b, p in enumerate(anim.parents.tolist()):
-        if p >= 0 and np.linalg.norm(rest[b] - rest[p]) > 1e-4 * height:
-            segs.append((p, b))
+    parents = anim.parents.tolist()
+    for b, p in enumerate(parents):
+        if p < 0 or np.linalg.norm(rest[b] - rest[p]) <= 1e-4 * height:
+            continue
+        if parents[p] < 0 and rest[p][1] < 0.1 * height:
+            continue  # a ground-level root bone carries the root motion; it is not part of the body
+        segs.append((p, b))
     if not segs:
         return None
     par = np.array([s[0] for s in segs])

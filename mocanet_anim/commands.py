@@ -159,6 +159,9 @@ def rigs_command(as_json: bool) -> None:
 @click.option("--units", type=click.Choice(["m", "cm"]), default=None, help="Units of BVH/USD output (default: the rig's).")
 @click.option("--up-axis", type=click.Choice(["Y", "Z"]), default=None, help="Up axis of USD output (default Y).")
 @click.option("--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh.")
+@click.option("--preset", type=click.Choice(["blender", "unity", "unreal", "godot"]), default=None,
+              help="Engine conventions: units and up axis where the format has them, and a ground-level 'root' bone "
+                   "carrying the root motion for unity, unreal and godot (--units/--up-axis still win).")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def convert_command(
     src: Path,
@@ -173,6 +176,7 @@ def convert_command(
     units: str | None,
     up_axis: str | None,
     no_mesh: bool,
+    preset: str | None,
     as_json: bool,
 ) -> None:
     """Convert mocap (.bvh) or 3D joints (.npz) to an animation on a named rig.
@@ -216,6 +220,12 @@ def convert_command(
             assert joints is not None and rig is not None
             anim = api.fit(joints, rig)
         anim = apply_root_motion(anim, root_motion)
+        if preset is not None:
+            from mocanet_anim.formats.presets import apply_preset
+
+            anim, popts = apply_preset(anim, preset, out, keep_skeleton=embed)
+            units = units or popts.get("units")
+            up_axis = up_axis or popts.get("up_axis")
         if ext == INTERCHANGE_EXT:
             anim.save(out)
         elif embed:

@@ -100,7 +100,8 @@ def resample_track(track, fps: float):
 
 def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: Path | None = None,
                report_path: Path | None = None, start: float | None = None, end: float | None = None,
-               fps: float | None = None, mesh: bool = True, as_json: bool = False, embed: bool = False) -> dict[str, Any]:  # fmt: skip
+               fps: float | None = None, mesh: bool = True, as_json: bool = False, embed: bool = False,
+               preset: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Run the whole export of one input and write its files; returns the summary (raises on bad input)."""
     from mocanet_anim import pipeline  # noqa: PLC0415
     from mocanet_anim.types import Joints3D  # noqa: PLC0415
@@ -126,6 +127,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
     result = api.animate(track, rig, model, target=target, ik=not joints_out, stage=stage, **dataclasses.asdict(opts))
     t0 = time.perf_counter()
     scale = rig.height / max(float(skeleton.height(result.joints)), 1e-9)
+    written_anim = result.animation
     if joints_out:
         Joints3D((result.joints * scale).astype(np.float32), result.fps, meta={"source": str(src)}).save(out)
         written = [out]
@@ -135,15 +137,21 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         written = [out]
     else:
         assert result.animation is not None
+        anim, popts = result.animation, {}
+        if preset is not None:
+            from mocanet_anim.formats.presets import apply_preset  # noqa: PLC0415
+
+            anim, popts = apply_preset(anim, preset, out, keep_skeleton=embed)
         if embed:
             from mocanet_anim.characters import write_embedded  # noqa: PLC0415
 
-            written = [write_embedded(rig, result.animation, out)]
+            written = [write_embedded(rig, anim, out)]
         else:
-            written = api.write(result.animation, out, rig=rig, mesh=mesh)
+            written = api.write(anim, out, rig=rig, mesh=mesh, **popts)
+        written_anim = anim
     stage("write", time.perf_counter() - t0)
     quality = pipeline.quality_report(result, rig, track)
-    quality["checks"] = pipeline.check_written(out, result.animation)
+    quality["checks"] = pipeline.check_written(out, written_anim)
     quality["warnings"] = warnings
     quality["extraction"] = {k: ext_report.get(k) for k in ("frames", "frames_detected", "gaps", "short_gaps", "jumps", "truncated") if k in ext_report}
     quality["jitter_2d_px"] = round(float(np.linalg.norm(np.diff(track.keypoints, n=2, axis=0), axis=-1).mean()), 3) if track.num_frames > 2 else 0.0
@@ -256,6 +264,9 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 @click.option("--fps", type=float, default=None, help="Resample to this frame rate (default: the input's).")
 @click.option("--format", "fmt", default=None, help="Output format when -o is a folder (default glb).")
 @click.option("--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh.")
+@click.option("--preset", type=click.Choice(["blender", "unity", "unreal", "godot"]), default=None,
+              help="Engine conventions: units and up axis where the format has them, and a ground-level 'root' bone "
+                   "carrying the root motion for unity, unreal and godot.")  # fmt: skip
 @click.option("--jobs", type=int, default=1, show_default=True, help="Inputs processed at the same time.")
 @click.option("--json", "as_json", is_flag=True, help="JSON results on stdout and JSON progress lines on stderr.")
 def export_command(
@@ -276,6 +287,7 @@ def export_command(
     fps: float | None,
     fmt: str | None,
     no_mesh: bool,
+    preset: str | None,
     jobs: int,
     as_json: bool,
 ) -> None:
@@ -309,7 +321,7 @@ def export_command(
     def job(item):
         src, o, pv, rp = item
         return export_one(src, o, model, rig, opts, target=target, preview=pv, report_path=rp, start=start,
-                          end=end, fps=fps, mesh=not no_mesh, as_json=as_json, embed=embed)  # fmt: skip
+                          end=end, fps=fps, mesh=not no_mesh, as_json=as_json, embed=embed, preset=preset)  # fmt: skip
 
     if len(plan) == 1:
         summary = job(plan[0])

@@ -75,6 +75,7 @@ class PipelineOptions:
         fov: assumed vertical field of view of the camera in degrees (depth from apparent size).
         contact_speed: an ankle slower than this many body heights per second may be planted.
         contact_height: ... and lower than this many body heights above the ground.
+        depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
     """
 
     root_motion: str = "full"
@@ -85,6 +86,7 @@ class PipelineOptions:
     fov: float = 55.0
     contact_speed: float = 0.3
     contact_height: float = 0.08
+    depth_flips: bool = True
 
     def __post_init__(self) -> None:
         if self.root_motion not in ROOT_MOTION_MODES:
@@ -344,6 +346,64 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     lo = np.clip(np.arange(T) - n // 2, 0, T)
     hi = np.clip(np.arange(T) + n // 2 + 1, 0, T)
     return (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+
+
+def fix_depth_flips(joints: np.ndarray, flip_cost: float = 0.15) -> np.ndarray:
+    """Repair bones whose depth flips sign for a few frames, keeping the 2D projection exactly.
+
+    Seen by an orthographic camera, a bone and its mirror image in depth (``z`` negated) project
+    to the same 2D, so a lifter can flip between the two from one frame to the next -- a limb
+    snapping forward and back. Each bone vector (child minus parent, camera frame) is chosen per
+    frame between the model's and its depth mirror by dynamic programming over the whole clip:
+    the cost is the angle the bone turns between frames plus ``flip_cost`` radians per frame
+    where the mirror is used, so isolated flips are undone while a consistent choice of the
+    model stands. Positions are rebuilt from the root; x and y of every joint are unchanged.
+
+    Args:
+        joints: ``(T, 15, 3)`` camera-frame joints (x right, y up, z toward the viewer).
+        flip_cost: price of using the mirror in one frame, radians of turning.
+
+    Returns:
+        ``(T, 15, 3)`` joints.
+    """
+    J = np.asarray(joints, dtype=np.float64)
+    T = J.shape[0]
+    if T < 3:
+        return J.copy()
+    mirror = np.array([1.0, 1.0, -1.0])
+    out = J.copy()
+    for child in range(skeleton.NUM_JOINTS):
+        parent = skeleton.PARENTS[child]
+        if parent < 0:
+            continue
+        d = J[:, child] - J[:, parent]  # (T, 3)
+        cand = np.stack((d, d * mirror), axis=1)  # (T, 2, 3): state 0 = the model's, 1 = mirrored
+        unit = cand / np.maximum(np.linalg.norm(cand, axis=-1, keepdims=True), 1e-9)
+        # turning angle between every pair of states of consecutive frames: (T-1, 2, 2)
+        turn = np.arccos(np.clip(np.einsum("tik,tjk->tij", unit[:-1], unit[1:]), -1.0, 1.0))
+        unary = np.array([0.0, flip_cost])
+        cost = unary.copy()
+        back = np.zeros((T, 2), dtype=np.int64)
+        for t in range(1, T):
+            total = cost[:, None] + turn[t - 1]  # from state i to state j
+            back[t] = np.argmin(total, axis=0)
+            cost = total[back[t], [0, 1]] + unary
+        state = np.zeros(T, dtype=np.int64)
+        state[-1] = int(np.argmin(cost))
+        for t in range(T - 1, 0, -1):
+            state[t - 1] = back[t, state[t]]
+        out[:, child] = cand[np.arange(T), state]  # the bone vector for now; positions below
+    # rebuild positions from the root (in the canonical order a parent may come after its child)
+    pos = np.empty_like(J)
+    pos[:, skeleton.ROOT] = J[:, skeleton.ROOT]
+    done = {skeleton.ROOT}
+    while len(done) < skeleton.NUM_JOINTS:
+        for child in range(skeleton.NUM_JOINTS):
+            parent = skeleton.PARENTS[child]
+            if child not in done and parent in done:
+                pos[:, child] = pos[:, parent] + out[:, child]
+                done.add(child)
+    return pos
 
 
 def root_trajectory(keypoints: np.ndarray, image_size: tuple[int, int], joints_cam: np.ndarray, fps: float,
@@ -699,6 +759,8 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
         tgt2d = rig_structure_sequence(src2d, rig.canonical_rest_joints())
     s_tgt = structure_code(model, tgt2d, opts.window)
     cam = retarget_windows(model, src2d, s_tgt, opts.window, opts.overlap)
+    if opts.depth_flips:
+        cam = fix_depth_flips(cam)
     done("model")
 
     path = root_trajectory(track.keypoints, track.image_size, cam, fps, opts.fov)

@@ -186,3 +186,19 @@ def test_model_space_matches_the_training_normalisation():
     assert P.REFERENCE_HEIGHT == REFERENCE_HEIGHT
     kp = render.project(render.synthetic_motion("wave", 30), render.Camera(320, 240))
     assert np.allclose(P.track_to_model_space(kp)[0], track_to_metres(kp), atol=1e-5)
+
+
+def test_depth_flips_of_a_few_frames_are_repaired_and_nothing_else_moves():
+    motion = render.synthetic_motion("walk", 60, 30.0, turn=30.0)
+    R = P._rot_y(np.radians(40.0))
+    cam = motion.joints.astype(np.float64) @ R.T  # camera frame, the body turned 40 degrees
+    assert np.allclose(P.fix_depth_flips(cam), cam)  # a consistent clip is left alone
+    broken = cam.copy()
+    # mirror the right forearm in depth for frames 20-22 (the wrist moves, its 2D stays)
+    e, w = skeleton.JOINT_NAMES.index("r_elbow"), skeleton.JOINT_NAMES.index("r_wrist")
+    bone = broken[20:23, w] - broken[20:23, e]
+    broken[20:23, w] = broken[20:23, e] + bone * np.array([1.0, 1.0, -1.0])
+    assert not np.allclose(broken, cam)
+    fixed = P.fix_depth_flips(broken)
+    assert np.allclose(fixed[..., :2], broken[..., :2])  # the 2D projection is kept exactly
+    assert np.allclose(fixed, cam, atol=1e-9)
