@@ -146,7 +146,8 @@ def make_instances(motions, characters, views: int = 3, seed: int = 0,
 
     Args:
         motions: :class:`mocanet_anim.eval.retarget.Motion` windows of labelled (Bandai Namco) clips.
-        characters: :class:`mocanet_anim.eval.retarget.Character` bodies.
+        characters: :class:`mocanet_anim.eval.retarget.Character` bodies; each motion is put on each
+            of them as in the retargeting suite (:func:`mocanet_anim.eval.retarget.place`).
     """
     from mocanet_anim.eval import retarget
 
@@ -157,7 +158,7 @@ def make_instances(motions, characters, views: int = 3, seed: int = 0,
         if label is None:
             continue
         for c in characters:
-            body = retarget.on_character(m.joints, c.limbs)
+            body = retarget.place(m, c)
             for yaw in rng.uniform(0.0, 2.0 * np.pi, size=views):
                 xs.append((body @ retarget.yaw_camera(float(yaw)).T)[..., :2])
                 labels.append(label)

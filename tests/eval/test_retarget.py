@@ -78,11 +78,54 @@ def test_one_yaw_per_motion_shared_by_all_characters():
     assert [m.yaw for m in retarget.make_motions(clips, seed=4)] != [m.yaw for m in motions]
 
 
-def test_lower_bound_is_zero_and_pairs_are_unordered():
+def test_fallback_without_bvh_and_pairs_are_unordered():
+    # hand-made clips carry no skeleton: motions are limb-scaled onto the characters, and the
+    # limb-length IK of the fallback is exact there
     clips = [clip("a", "p1", seed=0), clip("b", "p2", seed=1)]
-    res = retarget.run_retarget(retarget.make_motions(clips), retarget.make_characters(clips, 1))
+    chars = retarget.make_characters(clips, 1)
+    assert all(c.body is None for c in chars)
+    res = retarget.run_retarget(retarget.make_motions(clips), chars)
     assert len(res.pairs["3DGT+IK"]) == 3  # 3 characters -> 3 unordered pairs
     assert res.overall["3DGT+IK"]["mpjpe"] < 1e-9
+
+
+def test_pairs_pool_both_directions_and_overall_is_the_mean_of_pairs():
+    clips = [clip("a", "p1", seed=0), clip("b", "p2", seed=1)]
+    motions, chars = retarget.make_motions(clips), retarget.make_characters(clips, 1)
+
+    def copy_source(x2d):  # a "lifter" that returns the source's own 3D: error = the body difference
+        return table[x2d.tobytes()]
+
+    table = {}
+    for a in chars:
+        for b in chars:
+            if a is not b:
+                p = retarget.pair_data(motions, a, b)
+                table[p.src2d.tobytes()] = p.src3d
+    res = retarget.run_retarget(motions, chars, lifter=lambda x: copy_source(x))
+    rows = res.pairs[retarget.LIFTER_IK]
+    # the fallback IK sets each limb to the target's length: exact whatever the source body
+    assert max(e["mpjpe"] for e in rows.values()) < 1e-9
+    by_hand = {}
+    for ia, a in enumerate(chars):
+        for ib, b in enumerate(chars):
+            if ia < ib:
+                ab = tevaluate.retarget_errors(*_copy(motions, a, b))
+                ba = tevaluate.retarget_errors(*_copy(motions, b, a))
+                by_hand[(a.name, b.name)] = {k: (ab[k] + ba[k]) / 2 for k in ab}
+    res2 = retarget.run_retarget(motions, chars, lifter=lambda x: np.zeros(x.shape[:-1] + (3,)))
+    assert res2.pairs[retarget.LIFTER_IK].keys() == by_hand.keys()
+    for key, e in by_hand.items():
+        assert res2.pairs[retarget.LIFTER_IK][key] == pytest.approx(e)
+    overall = res2.overall[retarget.LIFTER_IK]
+    assert overall["mpjpe"] == pytest.approx(np.mean([e["mpjpe"] for e in by_hand.values()]))
+
+
+def _copy(motions, a, b):
+    """The zero lifter's prediction through the fallback IK, the ground truth and heights of A -> B."""
+    p = retarget.pair_data(motions, a, b)
+    pred = tevaluate.ik_copy(np.zeros_like(p.src3d), p.gt3d)
+    return pred, p.gt3d, p.height
 
 
 def test_performer_groups():

@@ -1,0 +1,205 @@
+"""The supervised baseline: a VideoPose3D-style temporal-convolution 2D -> 3D lifter.
+
+The conventional two-stage pipeline a user would otherwise pick: lift the 2D sequence to 3D with
+a network trained on 3D labels, then fit the target rig with IK (the ``VideoPose3D-style lifter +
+IK`` row of the retargeting suite).
+
+Network (after Pavllo et al. 2019, "3D human pose estimation in video with temporal convolutions
+and semi-supervised training", scaled down for CPU training):
+
+* input: the ``(T, 15, 2)`` camera-frame 2D sequence made root-relative (mid-hip subtracted per
+  frame) and divided by its scale (the mean joint-to-root distance over the window), as
+  ``(B, 30, T)`` channels;
+* an expanding 1D convolution (kernel 3), then ``blocks`` residual blocks, block ``i`` a dilated
+  convolution (kernel 3, dilation ``3^(i+1)``) and a 1x1 convolution, each with batch norm, ReLU
+  and dropout, added to the block's input (the receptive field is ``3^(blocks+1)`` frames);
+  "same" (replicate) padding, so every frame gets an output, unlike the original's valid
+  convolutions over a longer input;
+* a 1x1 convolution to ``(B, 45, T)``: root-relative 3D per frame, times the input's scale. The
+  projection of the suite is orthographic, so x and y are predicted as corrections to the input's
+  own x and y, and z (depth) in full.
+
+Training: windows of the training split's mocap from
+:class:`mocanet_anim.train.data.BatchSource` (``x2d`` and its camera-frame 3D ``x3d``, the same
+augmentation as the model's), MPJPE loss on root-relative joints, Adam, seed 123, one CPU thread.
+Saved as ``.safetensors`` with its architecture and training record in the metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError
+
+J = skeleton.NUM_JOINTS
+FORMAT = "mocanet-anim-lifter"
+
+
+@dataclass(frozen=True)
+class LifterConfig:
+    """Architecture of :class:`TemporalLifter`."""
+
+    channels: int = 128
+    blocks: int = 2
+    kernel: int = 3
+    dropout: float = 0.1
+
+
+class TemporalLifter(nn.Module):
+    """Dilated temporal convolutions over root-relative 2D: ``(B, T, 15, 2)`` -> ``(B, T, 15, 3)``."""
+
+    def __init__(self, cfg: LifterConfig = LifterConfig()):
+        super().__init__()
+        self.cfg = cfg
+        c, k = cfg.channels, cfg.kernel
+
+        def conv(cin: int, cout: int, dilation: int = 1, kernel: int = k) -> nn.Conv1d:
+            return nn.Conv1d(cin, cout, kernel, dilation=dilation, padding=dilation * (kernel - 1) // 2,
+                             padding_mode="replicate", bias=False)  # fmt: skip
+
+        self.expand = nn.Sequential(conv(2 * J, c), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout))
+        self.blocks = nn.ModuleList(
+            nn.Sequential(conv(c, c, k ** (i + 1)), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout),
+                          conv(c, c, 1, 1), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout))  # fmt: skip
+            for i in range(cfg.blocks)
+        )
+        self.shrink = nn.Conv1d(c, 3 * J, 1)
+
+    @staticmethod
+    def normalise(x2d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Root-relative 2D ``(B, T, 15, 2)`` divided by its scale, and the scale ``(B, 1, 1, 1)``."""
+        rel = x2d - x2d[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+        scale = rel.norm(dim=-1).mean(dim=(1, 2), keepdim=True)[..., None].clamp_min(1e-6)
+        return rel / scale, scale
+
+    def forward(self, x2d: torch.Tensor) -> torch.Tensor:
+        """Root-relative 3D ``(B, T, 15, 3)`` (metres) of camera-frame 2D ``(B, T, 15, 2)``."""
+        rel, scale = self.normalise(x2d)
+        b, t = rel.shape[:2]
+        h = self.expand(rel.reshape(b, t, 2 * J).transpose(1, 2))  # (B, C, T)
+        for block in self.blocks:
+            h = h + block(h)
+        out = self.shrink(h).transpose(1, 2).reshape(b, t, J, 3)
+        out = out + torch.cat([rel, torch.zeros_like(rel[..., :1])], dim=-1)
+        out = out - out[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+        return out * scale
+
+
+def mpjpe_loss(pred: torch.Tensor, x3d: torch.Tensor) -> torch.Tensor:
+    """Mean per-joint error (metres) of root-relative predictions against camera-frame 3D ``(B, T, 15, 3)``."""
+    gt = x3d - x3d[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+    return (pred - gt).norm(dim=-1).mean()
+
+
+@dataclass(frozen=True)
+class TrainRecord:
+    """How a lifter was trained (kept in the file's metadata)."""
+
+    steps: int
+    batch_size: int
+    lr: float
+    seed: int
+    train_clips: int
+    final_loss: float
+    seconds: float
+
+
+def train_lifter(clips, train_cfg, steps: int = 1500, batch_size: int = 64, lr: float = 1e-3, seed: int = 123,
+                 cfg: LifterConfig = LifterConfig(), log=None) -> tuple[TemporalLifter, TrainRecord, list[float]]:  # fmt: skip
+    """Train a lifter on mocap clips (deterministic for a seed on one thread).
+
+    Args:
+        clips: training clips (:class:`mocanet_anim.train.data.Clip`, 3D).
+        train_cfg: a :class:`mocanet_anim.train.config.TrainConfig` (window length, augmentation, views).
+        log: ``log(step, loss)`` called every 50 steps.
+
+    Returns:
+        ``(lifter in eval mode, record, losses per step)``.
+    """
+    from mocanet_anim.train.data import BatchSource
+
+    clips = [c for c in clips if c.joints.shape[-1] == 3]
+    if not clips:
+        raise InputError("the lifter needs mocap (3D) training clips")
+    torch.manual_seed(seed)
+    source = BatchSource(clips, train_cfg, seed)
+    net = TemporalLifter(cfg)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
+    losses: list[float] = []
+    t0 = time.perf_counter()
+    net.train()
+    for step in range(steps):
+        b = source.batch(step, batch_size, stream=5)
+        loss = mpjpe_loss(net(torch.from_numpy(b["x2d"])), torch.from_numpy(b["x3d"]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(loss.item())
+        if log is not None and (step + 1) % 50 == 0:
+            log(step + 1, float(np.mean(losses[-50:])))
+    net.eval()
+    rec = TrainRecord(steps, batch_size, lr, seed, len(clips), float(np.mean(losses[-50:])) if losses else float("nan"),
+                      time.perf_counter() - t0)  # fmt: skip
+    return net, rec, losses
+
+
+def save_lifter(path: str | os.PathLike[str], net: TemporalLifter, record: TrainRecord | None = None) -> Path:
+    """Write the lifter as ``.safetensors`` (atomic), its architecture and record in the metadata."""
+    from safetensors.torch import save as st_save
+
+    from mocanet_anim._fsutil import write_bytes_atomic
+
+    meta = {"format": FORMAT, "config": json.dumps(asdict(net.cfg))}
+    if record is not None:
+        meta["train"] = json.dumps(asdict(record))
+    tensors = {k: v.detach().contiguous() for k, v in net.state_dict().items()}
+    return write_bytes_atomic(Path(path), st_save(tensors, metadata=meta))
+
+
+def load_lifter(path: str | os.PathLike[str]) -> tuple[TemporalLifter, dict]:
+    """Read a lifter written by :func:`save_lifter`; returns it in eval mode and its metadata.
+
+    Raises:
+        InputError: missing file, or not a lifter file.
+    """
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"lifter file '{path}' not found")
+    try:
+        with safe_open(str(path), framework="pt") as fh:
+            meta = dict(fh.metadata() or {})
+            tensors = {k: fh.get_tensor(k) for k in fh.keys()}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise InputError(f"'{path}' is not a readable .safetensors file ({exc})") from None
+    if meta.get("format") != FORMAT:
+        raise InputError(f"'{path}' is not a lifter file (format '{meta.get('format', 'none')}')")
+    net = TemporalLifter(LifterConfig(**json.loads(meta["config"])))
+    net.load_state_dict(tensors)
+    net.eval()
+    return net, meta
+
+
+def lift_fn(net: TemporalLifter, batch: int = 256):
+    """A :data:`mocanet_anim.eval.retarget.Lift` of the lifter: ``(N, T, 15, 2)`` -> ``(N, T, 15, 3)`` float64."""
+
+    @torch.no_grad()
+    def lift(x2d: np.ndarray) -> np.ndarray:
+        net.eval()
+        out = [net(torch.from_numpy(np.ascontiguousarray(x2d[i : i + batch], dtype=np.float32))).numpy()
+               for i in range(0, len(x2d), batch)]  # fmt: skip
+        return np.concatenate(out).astype(np.float64)
+
+    return lift

@@ -1,0 +1,90 @@
+"""The supervised lifter baseline: shapes, training, determinism, files."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError
+from mocanet_anim.eval import lifter as lf
+from mocanet_anim.train import data as tdata
+from mocanet_anim.train.config import TrainConfig
+
+SMALL = lf.LifterConfig(channels=32, blocks=2)
+
+
+def walking_clips(n: int = 3, T: int = 96) -> list[tdata.Clip]:
+    """Stick bodies swinging their limbs (3D, metres)."""
+    base = np.zeros((15, 3))
+    base[skeleton.MID_HIP] = (0, 1.0, 0)
+    offsets = {0: (0, 0.15, 0.05), 1: (0, 0.5, 0), 2: (-0.18, 0, 0), 3: (-0.25, 0, 0), 4: (-0.22, 0, 0),
+               5: (0.18, 0, 0), 6: (0.25, 0, 0), 7: (0.22, 0, 0), 9: (-0.1, 0, 0), 10: (0, -0.42, 0),
+               11: (0, -0.4, 0), 12: (0.1, 0, 0), 13: (0, -0.42, 0), 14: (0, -0.4, 0)}  # fmt: skip
+    for k in skeleton.TOPO_ORDER[1:]:
+        base[k] = base[skeleton.PARENTS[k]] + offsets[k]
+    t = np.linspace(0, 4 * math.pi, T)
+    clips = []
+    for k in range(n):
+        j = np.repeat(base[None], T, axis=0)
+        swing = 0.15 * np.sin(t * (1 + 0.3 * k))
+        for knee, ankle in ((skeleton.R_KNEE, skeleton.R_ANKLE), (skeleton.L_KNEE, skeleton.L_ANKLE)):
+            j[:, knee, 2] += swing
+            j[:, ankle, 2] += 2 * swing
+            swing = -swing
+        j[:, skeleton.R_WRIST, 2] += 0.2 * np.cos(t)
+        clips.append(tdata.Clip(f"walk{k}", j, f"g{k}"))
+    return clips
+
+
+def test_shapes_and_root_relative_output():
+    net = lf.TemporalLifter(SMALL).eval()
+    x = torch.randn(2, 64, 15, 2) * 0.3 + 5.0  # anywhere in the image
+    with torch.no_grad():
+        y = net(x)
+    assert y.shape == (2, 64, 15, 3)
+    assert torch.all(y[:, :, skeleton.ROOT] == 0)
+    with torch.no_grad():  # root-relative and scale-equivariant input handling
+        y2 = net((x - 5.0) * 2.0 + 1.0)
+    torch.testing.assert_close(y2, 2.0 * y, rtol=1e-4, atol=1e-5)
+
+
+def test_fifty_steps_reduce_the_loss_and_are_deterministic():
+    torch.set_num_threads(1)
+    cfg = TrainConfig(seq_len=32)
+    net, rec, losses = lf.train_lifter(walking_clips(), cfg, steps=50, batch_size=8, lr=3e-3, cfg=SMALL)
+    assert len(losses) == 50 and rec.steps == 50 and rec.seed == 123
+    assert np.mean(losses[-5:]) < 0.8 * np.mean(losses[:5])
+    net2, _, losses2 = lf.train_lifter(walking_clips(), cfg, steps=50, batch_size=8, lr=3e-3, cfg=SMALL)
+    assert losses2 == losses
+    for a, b in zip(net.state_dict().values(), net2.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_save_load_round_trip(tmp_path):
+    net = lf.TemporalLifter(SMALL).eval()
+    rec = lf.TrainRecord(1, 8, 1e-3, 123, 3, 0.5, 0.1)
+    path = lf.save_lifter(tmp_path / "l.safetensors", net, rec)
+    back, meta = lf.load_lifter(path)
+    assert back.cfg == SMALL and '"seed": 123' in meta["train"]
+    x = np.random.default_rng(0).normal(size=(3, 16, 15, 2)).astype(np.float32)
+    np.testing.assert_array_equal(lf.lift_fn(back)(x), lf.lift_fn(net)(x))
+    np.testing.assert_allclose(lf.lift_fn(back, batch=2)(x), lf.lift_fn(net)(x), atol=1e-5)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        lf.load_lifter(tmp_path / "missing.safetensors")
+    (tmp_path / "junk.safetensors").write_bytes(b"junk")
+    with pytest.raises(InputError, match="not a readable"):
+        lf.load_lifter(tmp_path / "junk.safetensors")
+    from _helpers import make_test_model
+
+    from mocanet_anim.model import save_model
+
+    save_model(tmp_path / "m.safetensors", make_test_model())  # a model file is not a lifter file
+    with pytest.raises(InputError, match="not a lifter file"):
+        lf.load_lifter(tmp_path / "m.safetensors")
