@@ -119,7 +119,8 @@ def _lifter(path: Path, steps: int, data: Path, split: Path | None, echo) -> tup
 @click.command("evaluate")
 @click.option("--suite", default="all", show_default=True, help="retarget, clustering, retrieval or all.")
 @click.option("--model", "model_path", type=click.Path(path_type=Path), default=None,
-              help="A .safetensors model (the 'Ours' row); without it only the baselines are computed.")
+              help="A .safetensors model (the 'Ours' row) [default: the packaged default model]; "
+                   "'none' computes the baselines only.")  # fmt: skip
 @click.option("--data", type=click.Path(path_type=Path), default=DEFAULT_DATA, show_default=True,
               help="The mocap folder the split's paths are relative to.")
 @click.option("--split", type=click.Path(path_type=Path), default=None,
@@ -148,6 +149,12 @@ def evaluate_command(suite: str, model_path: Path | None, data: Path, split: Pat
         raise ConfigError(f"unknown suite '{suite}': choose one of {', '.join(SUITES)}")
     if suite != "all" and suite not in AVAILABLE:
         raise ConfigError(f"suite '{suite}' is not available in this version yet: use --suite retarget or all")
+    if model_path is None:
+        from mocanet_anim.pipeline import DEFAULT_MODEL
+
+        model_path = DEFAULT_MODEL if DEFAULT_MODEL.is_file() else None
+    elif str(model_path).lower() == "none":
+        model_path = None
     if suite in ("clustering", "retrieval") and model_path is None:
         raise ConfigError(f"the {suite} suite needs a model: pass --model PATH")
     check_output_path(output)

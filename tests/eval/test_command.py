@@ -77,7 +77,7 @@ def test_evaluate_all_with_model_adds_clustering(cli_runner, shared_data, tiny_m
 
 def test_evaluate_without_model_gives_the_lower_bound(cli_runner, shared_data, tmp_path):
     out = tmp_path / "r.md"
-    invoke(cli_runner, ["evaluate", "--data", shared_data / "mocap", "--max-clips", "2", "--variants", "1", "-o", out])
+    invoke(cli_runner, ["evaluate", "--model", "none", "--data", shared_data / "mocap", "--max-clips", "2", "--variants", "1", "-o", out])
     text = out.read_text()
     assert "| Ours | 0.891 | 1.261 | not run | not run | - |" in text
     assert "Not run: they need a model" in text
@@ -87,8 +87,8 @@ def test_evaluate_without_model_gives_the_lower_bound(cli_runner, shared_data, t
     "extra, fragment",
     [
         (["--suite", "bogus"], "unknown suite"),
-        (["--suite", "retrieval"], "needs a model"),
-        (["--suite", "clustering"], "needs a model"),
+        (["--suite", "retrieval", "--model", "none"], "needs a model"),
+        (["--suite", "clustering", "--model", "none"], "needs a model"),
         (["--model", "/nonexistent/m.safetensors"], "not found"),
         (["--data", "/nonexistent/mocap"], "not found"),
         (["--ablations", "/nonexistent/run"], "no model.safetensors"),
