@@ -275,6 +275,29 @@ def structure_code(model, target2d: np.ndarray, window: int = 64, batch: int = 3
     return torch.cat(codes).mean(dim=0)
 
 
+def at_model_rate(seq: np.ndarray, fps: float, model_fps: float) -> np.ndarray:
+    """``(T, ...)`` resampled in time (linearly) to the rate the model was trained at.
+
+    The model learned motion at ``model_fps``: a 5 fps clip fed as it is looks six times too fast.
+    """
+    if abs(fps - model_fps) < 1e-6:
+        return seq
+    from mocanet_anim.train.data import resample  # noqa: PLC0415
+
+    return resample(seq, fps, model_fps)
+
+
+def from_model_rate(seq: np.ndarray, model_fps: float, fps: float, frames: int) -> np.ndarray:
+    """The inverse of :func:`at_model_rate`: ``frames`` samples at ``fps`` (linear interpolation)."""
+    if abs(fps - model_fps) < 1e-6:
+        return seq[:frames]
+    t = np.arange(frames) / fps * model_fps  # positions on the model-rate grid
+    i0 = np.clip(np.floor(t).astype(int), 0, seq.shape[0] - 1)
+    i1 = np.minimum(i0 + 1, seq.shape[0] - 1)
+    w = np.clip(t - i0, 0.0, 1.0).reshape((-1,) + (1,) * (seq.ndim - 1))
+    return (1 - w) * seq[i0] + w * seq[i1]
+
+
 def retarget_windows(model, source2d: np.ndarray, s_target, window: int = 64, overlap: int = 32,
                      batch: int = 16) -> np.ndarray:  # fmt: skip
     """``cross3d(src, tgt, src)`` over a clip of any length, in overlapping windows.
@@ -757,8 +780,10 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
         tgt2d, _ = track_to_model_space(target.keypoints)
     else:
         tgt2d = rig_structure_sequence(src2d, rig.canonical_rest_joints())
-    s_tgt = structure_code(model, tgt2d, opts.window)
-    cam = retarget_windows(model, src2d, s_tgt, opts.window, opts.overlap)
+    model_fps = float(getattr(model, "fps", 30.0))
+    s_tgt = structure_code(model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window)
+    cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
+    cam = from_model_rate(cam, model_fps, fps, src2d.shape[0])
     if opts.depth_flips:
         cam = fix_depth_flips(cam)
     done("model")
@@ -804,15 +829,32 @@ def max_rotation_step(anim: Animation) -> tuple[float, int, str]:
 
 
 def limb_turn_2d(keypoints: np.ndarray) -> np.ndarray:
-    """Largest change of any 2D limb direction between two frames, degrees, ``(T-1,)``."""
+    """Largest turn of any limb between two frames that the 2D track itself shows, degrees, ``(T-1,)``.
+
+    A limb's 2D vector changes direction when it turns in the image plane, and changes length when
+    it turns in depth (foreshortening). Each limb's full length is taken as the 95th percentile of
+    its 2D length over the clip; a 2D vector ``u`` of a limb of length ``L`` then has the 3D
+    direction ``(u, sqrt(L^2 - |u|^2))`` up to the sign of the depth, and the smallest 3D turn the
+    track implies between two frames is the angle between two such directions with the same depth
+    sign (a turn in the image plane alone is the 2D angle).
+    """
     v = skeleton.limb_vectors(np.asarray(keypoints, dtype=np.float64))  # (T, 14, 2)
-    ang = np.arctan2(v[..., 1], v[..., 0])
-    d = np.abs((np.diff(ang, axis=0) + np.pi) % (2 * np.pi) - np.pi)
-    return np.degrees(d.max(axis=1)) if d.size else np.zeros(0)
+    if v.shape[0] < 2:
+        return np.zeros(0)
+    length2d = np.linalg.norm(v, axis=-1)  # (T, 14)
+    full = np.maximum(np.percentile(length2d, 95, axis=0), 1e-9)  # (14,)
+    depth = np.sqrt(np.maximum(full**2 - length2d**2, 0.0))
+    d3 = np.concatenate((v, depth[..., None]), axis=-1)
+    d3 /= np.maximum(np.linalg.norm(d3, axis=-1, keepdims=True), 1e-9)
+    ang = np.degrees(np.arccos(np.clip(np.sum(d3[1:] * d3[:-1], axis=-1), -1.0, 1.0)))  # (T-1, 14)
+    return ang.max(axis=1)
 
 
 def rotation_jumps(anim: Animation, keypoints: np.ndarray, limit: float = 30.0) -> list[int]:
-    """Frames where a bone turns more than ``limit`` degrees while no 2D limb of the track does."""
+    """Frames where a bone turns more than ``limit`` degrees while no limb of the 2D track does.
+
+    "Does" counts turns in depth too, as far as the 2D track shows them (:func:`limb_turn_2d`).
+    """
     q = np.asarray(anim.rotations, dtype=np.float64)
     if q.shape[0] < 2:
         return []

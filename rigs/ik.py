@@ -19,8 +19,9 @@ How a pose is solved (see ``rigs/README.md`` for the rig file that drives it):
    shoulder line for the chest) or the normal of a limb's bending plane (``plane``). The fallback,
    used as a limb straightens, is the *swing from the parent* (the smallest rotation that carries
    the parent-posed rest direction onto the target). The twist angle is blended from the fallback
-   to the reference with a smoothstep of the sine of the bend angle between ``sin 3°`` and
-   ``sin 10°``. While a limb is (nearly) straight its twist is *held* from the nearest frames
+   to the reference with a smoothstep of the sine of the bend angle between ``sin 6°`` and
+   ``sin 30°`` (a plane from a slightly bent limb is too noisy to trust: a few degrees of error in
+   the forearm turn it by tens of degrees). While a limb is (nearly) straight its twist is *held* from the nearest frames
    where it was bent (interpolated in time between them), so a straight limb never flips and a
    limb that straightens and bends again keeps its twist; a hinge that looks bent backwards near
    straight (a hyperextended knee or elbow) is read as hyperextension, not as half a turn.
@@ -54,10 +55,10 @@ from mocanet_anim.types import Animation, Joints3D
 
 __all__ = ["solve", "forward_kinematics", "animation_joints", "SMOOTH_LO", "SMOOTH_HI"]
 
-#: Below this sine of the bend angle a limb's twist is pure swing from the parent (about 3°).
-SMOOTH_LO = 0.05
-#: From this sine of the bend angle on (about 10°) the limb plane fixes the twist fully.
-SMOOTH_HI = 0.17
+#: Below this sine of the bend angle a limb's twist is pure swing from the parent (about 6°).
+SMOOTH_LO = 0.10
+#: From this sine of the bend angle on (30°) the limb plane fixes the twist fully.
+SMOOTH_HI = 0.50
 _ANCHOR_W = 0.5  # blend weight from which a frame's own twist is kept and anchors the held twist
 _AIM_TOL = 1e-7  # rad
 _MAX_ITER = 60
@@ -388,7 +389,7 @@ def _refine_chain(
 def _held_twist(theta: np.ndarray, w: np.ndarray, unoriented: bool) -> np.ndarray:
     """Twist angles ``(T,)`` about the aim, relative to the swing-from-parent fallback.
 
-    Frames where the reference is defined well enough (``w >= 0.5``, a bend of about 6.5° or more)
+    Frames where the reference is defined well enough (``w >= 0.5``, a bend of about 17° or more)
     keep their twist. Elsewhere the twist is *held*: interpolated in time between the nearest such
     frames (their value at the ends of the clip, zero when there is none), and the frame's own
     measurement is blended in with weight ``w``. For a limb plane the normal's sign is ambiguous

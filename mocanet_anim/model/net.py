@@ -127,6 +127,10 @@ class Discriminator(nn.Module):
         return self.head(h.transpose(1, 2)).squeeze(-1)  # (B, T/8) logits
 
 
+#: Frame rate of the training windows when a model file does not say (the paper's and ours).
+DEFAULT_FPS = 30.0
+
+
 class MoCaNet(nn.Module):
     """The 2D-to-3D autoencoder: E_m, E_s, E_v, G, plus the learning-space statistics and ``s_cano``.
 
@@ -137,6 +141,8 @@ class MoCaNet(nn.Module):
     def __init__(self, cfg: ModelConfig | None = None):
         super().__init__()
         self.cfg = cfg = cfg or ModelConfig()
+        #: frame rate of the training windows; inputs at other rates are resampled to it
+        self.fps = DEFAULT_FPS
         self.motion_encoder = ConvEncoder(cfg.motion_channels, cfg.motion_kernel, 3, 2, pool=False)
         self.structure_encoder = ConvEncoder(cfg.structure_channels, cfg.structure_kernel, 2, 1, pool=True)
         # the view code is a free 6D vector: its last layer is linear (departure: the official code
@@ -334,11 +340,20 @@ def load_model(path: str | Path) -> MoCaNet:
         raise ModelError(f"'{path}' was written by a newer mocanet-anim (format {meta['format_version']}); upgrade")
     cfg = ModelConfig(**json.loads(meta["model_config"]))
     model = MoCaNet(cfg)
+    model.fps = train_fps(meta)
     try:
         model.load_state_dict(tensors)
     except RuntimeError as exc:
         raise ModelError(f"'{path}' does not match its model config ({str(exc).splitlines()[0]})") from None
     return model.eval()
+
+
+def train_fps(meta: dict[str, str]) -> float:
+    """The frame rate a model was trained at, from its file's metadata (30 when not recorded)."""
+    import re
+
+    found = re.search(r"^fps = ([0-9.eE+-]+)$", meta.get("config", ""), re.MULTILINE)
+    return float(found.group(1)) if found else DEFAULT_FPS
 
 
 def yaw_pitch_roll(yaw: torch.Tensor, pitch: torch.Tensor, roll: torch.Tensor) -> torch.Tensor:

@@ -202,3 +202,20 @@ def test_depth_flips_of_a_few_frames_are_repaired_and_nothing_else_moves():
     fixed = P.fix_depth_flips(broken)
     assert np.allclose(fixed[..., :2], broken[..., :2])  # the 2D projection is kept exactly
     assert np.allclose(fixed, cam, atol=1e-9)
+
+
+def test_a_low_frame_rate_clip_is_run_at_the_model_rate(raw_model):
+    """A 10 fps track reaches the model at 30 fps (its training rate) and comes back at 10 fps."""
+    from mocanet_anim.rigs import load_rig
+    from mocanet_anim.types import PoseTrack2D
+
+    motion = render.synthetic_motion("walk", 88, 30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=30.0, pitch=5.0)
+    kp = render.project(motion, cam).astype(np.float64)
+    up = P.at_model_rate(kp[::3], 10.0, 30.0)
+    assert up.shape[0] == 88  # 29 intervals x 3 + 1
+    assert np.abs(up - kp).max() < 0.02 * 256  # the 30 fps motion, up to linear interpolation
+    assert np.allclose(P.from_model_rate(up, 30.0, 10.0, 30), kp[::3])  # and back, exactly
+    low = PoseTrack2D(kp[::3].astype(np.float32), np.ones((30, 15)), 10.0, (256, 256))
+    res = P.run_pipeline(low, raw_model, load_rig("canonical"), P.PipelineOptions(foot_lock=False), ik=False)
+    assert res.joints.shape == (30, 15, 3) and res.fps == 10.0
