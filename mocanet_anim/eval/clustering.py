@@ -1,82 +1,36 @@
-"""K-Means and the clustering scores of the paper's Table 1, in numpy/scipy.
+"""K-Means and the clustering scores of the paper's Table 1 (scikit-learn).
 
-Scores compare predicted cluster ids with true labels, both ``(N,)`` integer-like arrays:
+Scores compare predicted cluster ids with true labels, both ``(N,)`` integer-like or string arrays:
 ARI (adjusted Rand index, Hubert & Arabie), AMI (adjusted mutual information with the
 arithmetic-mean normaliser, Vinh et al.), homogeneity, completeness and V-measure
-(Rosenberg & Hirschberg, beta = 1). Entropies use natural logarithms (the scores are ratios, so the
-base does not matter).
+(Rosenberg & Hirschberg, beta = 1). They are scikit-learn's ``adjusted_rand_score``,
+``adjusted_mutual_info_score`` and ``homogeneity_completeness_v_measure``; K-Means is
+``sklearn.cluster.KMeans`` (k-means++ seeding, Lloyd iterations, best of 10 seedings).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import gammaln
+from sklearn import metrics  # type: ignore[import-untyped]
+from sklearn.cluster import KMeans  # type: ignore[import-untyped]
 
-
-def contingency(labels: np.ndarray, clusters: np.ndarray) -> np.ndarray:
-    """``(n_labels, n_clusters)`` counts of each (label, cluster) combination."""
-    _, a = np.unique(np.asarray(labels), return_inverse=True)
-    _, b = np.unique(np.asarray(clusters), return_inverse=True)
-    table = np.zeros((a.max() + 1, b.max() + 1), dtype=np.int64)
-    np.add.at(table, (a, b), 1)
-    return table
-
-
-def _entropy(counts: np.ndarray) -> float:
-    p = counts[counts > 0] / counts.sum()
-    return float(-(p * np.log(p)).sum())
-
-
-def _mutual_info(table: np.ndarray) -> float:
-    n = table.sum()
-    a, b = table.sum(1, keepdims=True), table.sum(0, keepdims=True)
-    nz = table > 0
-    return float((table[nz] / n * np.log(table[nz] * n / (a @ b)[nz])).sum())
+#: Independent k-means++ seedings of :func:`kmeans`; the run with the lowest inertia is kept.
+N_INIT = 10
 
 
 def adjusted_rand_index(labels: np.ndarray, clusters: np.ndarray) -> float:
     """ARI: 1 for identical partitions (up to renaming), about 0 for random ones."""
-    t = contingency(labels, clusters)
-    comb = lambda x: (x * (x - 1) / 2.0).sum()  # noqa: E731
-    sum_ij, sum_a, sum_b, pairs = comb(t), comb(t.sum(1)), comb(t.sum(0)), comb(np.array([t.sum()]))
-    expected = sum_a * sum_b / pairs if pairs else 0.0
-    top = 0.5 * (sum_a + sum_b) - expected
-    return 1.0 if top == 0 else float((sum_ij - expected) / top)
-
-
-def _expected_mutual_info(table: np.ndarray) -> float:
-    """E[MI] under the hypergeometric model of random partitions with the same cluster sizes."""
-    n = int(table.sum())
-    a, b = table.sum(1).astype(np.int64), table.sum(0).astype(np.int64)
-    emi = 0.0
-    for ai in a:
-        for bj in b:
-            nij = np.arange(max(1, ai + bj - n), min(ai, bj) + 1)
-            if nij.size == 0:
-                continue
-            logp = (gammaln(ai + 1) + gammaln(bj + 1) + gammaln(n - ai + 1) + gammaln(n - bj + 1) - gammaln(n + 1)
-                    - gammaln(nij + 1) - gammaln(ai - nij + 1) - gammaln(bj - nij + 1) - gammaln(n - ai - bj + nij + 1))  # fmt: skip
-            emi += float((nij / n * np.log(n * nij / (ai * bj)) * np.exp(logp)).sum())
-    return emi
+    return float(metrics.adjusted_rand_score(labels, clusters))
 
 
 def adjusted_mutual_info(labels: np.ndarray, clusters: np.ndarray) -> float:
     """AMI with the arithmetic-mean normaliser: ``(MI - E[MI]) / (mean(H_l, H_c) - E[MI])``."""
-    t = contingency(labels, clusters)
-    if t.shape[0] == t.shape[1] == 1 or t.shape[0] == t.shape[1] == t.sum():
-        return 1.0
-    mi, emi = _mutual_info(t), _expected_mutual_info(t)
-    denom = 0.5 * (_entropy(t.sum(1)) + _entropy(t.sum(0))) - emi
-    return float((mi - emi) / denom) if denom > 1e-15 else 1.0
+    return float(metrics.adjusted_mutual_info_score(labels, clusters, average_method="arithmetic"))
 
 
 def homogeneity_completeness_v(labels: np.ndarray, clusters: np.ndarray) -> tuple[float, float, float]:
     """``(homogeneity, completeness, V-measure)``: each cluster holds one label; each label one cluster."""
-    t = contingency(labels, clusters)
-    h_l, h_c, mi = _entropy(t.sum(1)), _entropy(t.sum(0)), _mutual_info(t)
-    hom = mi / h_l if h_l > 0 else 1.0
-    com = mi / h_c if h_c > 0 else 1.0
-    v = 2 * hom * com / (hom + com) if hom + com > 0 else 0.0
+    hom, com, v = metrics.homogeneity_completeness_v_measure(labels, clusters, beta=1.0)
     return float(hom), float(com), float(v)
 
 
@@ -88,37 +42,14 @@ def scores(labels: np.ndarray, clusters: np.ndarray) -> dict[str, float]:
 
 
 def kmeans(x: np.ndarray, k: int, iterations: int = 300, seed: int = 0) -> np.ndarray:
-    """Lloyd's K-Means with k-means++ seeding; ``(N, D)`` -> ``(N,)`` cluster ids (deterministic for a seed).
+    """K-Means of ``(N, D)`` features -> ``(N,)`` cluster ids in ``[0, min(k, N))``; deterministic for a seed.
 
-    Runs ``iterations`` updates or until the assignment stops changing; an empty cluster is
-    re-seeded at the point furthest from its centre.
+    ``sklearn.cluster.KMeans`` with k-means++ seeding, at most ``iterations`` Lloyd updates per
+    seeding and the best (lowest inertia) of :data:`N_INIT` seedings drawn from ``seed``.
     """
     x = np.asarray(x, dtype=np.float64)
-    n = x.shape[0]
-    k = min(k, n)
-    rng = np.random.default_rng(seed)
-    centres = [x[rng.integers(n)]]
-    d2 = ((x - centres[0]) ** 2).sum(1)
-    for _ in range(1, k):
-        p = d2 / d2.sum() if d2.sum() > 0 else np.full(n, 1.0 / n)
-        centres.append(x[rng.choice(n, p=p)])
-        d2 = np.minimum(d2, ((x - centres[-1]) ** 2).sum(1))
-    c = np.stack(centres)
-    assign = np.full(n, -1)
-    for _ in range(iterations):
-        dist = (x**2).sum(1)[:, None] - 2 * x @ c.T + (c**2).sum(1)[None]
-        new = dist.argmin(1)
-        if np.array_equal(new, assign):
-            break
-        assign = new
-        for j in range(k):
-            members = x[assign == j]
-            if len(members):
-                c[j] = members.mean(0)
-            else:
-                far = dist[np.arange(n), assign].argmax()
-                c[j] = x[far]
-    return assign
+    km = KMeans(n_clusters=min(k, len(x)), max_iter=iterations, n_init=N_INIT, random_state=seed)
+    return km.fit_predict(x).astype(np.int64)
 
 
 # ------------------------------------------------------------------------------------ the suite

@@ -1,9 +1,11 @@
 """PNG figures of the report: the clustering embedding and example retrieval queries (matplotlib, Agg).
 
-The paper maps the canonicalized test sequences to 2D with t-SNE. scikit-learn's TSNE is used when
-it is installed; otherwise the embedding is a deterministic PCA to 2D (principal axes of the
-centred features, each axis's sign fixed so that its largest loading is positive), and the figure
-says which one it is. Files are written atomically; the same inputs give the same bytes.
+The paper maps the canonicalized test sequences to 2D with t-SNE; so does the clustering figure
+(scikit-learn's ``TSNE``, PCA initialisation, seeded, so the same inputs give the same map). With
+fewer than :data:`TSNE_MIN_POINTS` instances t-SNE is not run and the figure falls back to a
+deterministic PCA to 2D (principal axes of the centred features, each axis's sign fixed so that its
+largest loading is positive); the figure's title names the method used. Files are written
+atomically; the same inputs give the same bytes.
 """
 
 from __future__ import annotations
@@ -30,15 +32,26 @@ def pca_2d(feat: np.ndarray) -> np.ndarray:
     return out if out.shape[1] == 2 else np.pad(out, ((0, 0), (0, 2 - out.shape[1])))
 
 
+#: Fewest instances t-SNE is run on (its perplexity, ``(n - 1) / 3``, must stay above 1).
+TSNE_MIN_POINTS = 5
+
+
+def tsne_perplexity(n: int) -> float:
+    """The t-SNE perplexity for ``n`` instances: the usual 30, lowered to ``(n - 1) / 3`` for small sets."""
+    return min(30.0, (n - 1) / 3.0)
+
+
 def embed_2d(feat: np.ndarray, seed: int = 0) -> tuple[np.ndarray, str]:
-    """A 2D embedding and its method's name: t-SNE (scikit-learn, when installed) or PCA."""
-    try:
-        from sklearn.manifold import TSNE  # type: ignore[import-not-found]
-    except ImportError:
-        return pca_2d(feat), "PCA (2 principal axes; scikit-learn's t-SNE is not installed)"
-    n = len(feat)
-    tsne = TSNE(n_components=2, perplexity=min(30.0, max(2.0, (n - 1) / 3.0)), init="pca", random_state=seed)
-    return tsne.fit_transform(np.asarray(feat, dtype=np.float64)), "t-SNE (scikit-learn)"
+    """``(N, D)`` -> ``(N, 2)`` embedding and its method's name: t-SNE, or PCA below :data:`TSNE_MIN_POINTS`."""
+    x = np.asarray(feat, dtype=np.float64)
+    n = len(x)
+    if n < TSNE_MIN_POINTS:
+        return pca_2d(x), f"PCA (2 principal axes; t-SNE needs at least {TSNE_MIN_POINTS} instances)"
+    from sklearn.manifold import TSNE  # type: ignore[import-untyped]
+
+    perplexity = tsne_perplexity(n)
+    tsne = TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=seed)
+    return tsne.fit_transform(x), f"t-SNE (scikit-learn; perplexity {perplexity:.3g}, PCA initialisation, seed {seed})"
 
 
 def _save(fig, path: str | os.PathLike[str]) -> Path:

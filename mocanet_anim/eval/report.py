@@ -166,7 +166,7 @@ def clustering_section(res: dict[str, dict[str, float]], n_instances: int, n_lab
     return "\n".join([
         "## Motion clustering (paper Table 1 protocol)",
         "",
-        f"K-Means (K = min(64, {n_labels} labels), 300 iterations, k-means++ seeding) on {n_instances} "
+        f"K-Means (K = min(64, {n_labels} labels), 300 iterations, best of 10 k-means++ seedings, scikit-learn) on {n_instances} "
         f"instances: each Bandai Namco test window on every character from {views} random yaws, scored "
         "against the content labels. Dual-canonical = G(E_m(x), s_cano) flattened; motion code = E_m(x) flattened.",
         "",

@@ -35,8 +35,8 @@ def fake_run(folder: Path, steps: int = 5, seed: int = 0, **switches) -> Path:
 def test_evaluate_adds_one_row_per_ablation(cli_runner, shared_data, tmp_path):
     runs = [fake_run(tmp_path / f"abl_{n}", seed=i, **sw) for i, (n, sw) in enumerate(VARIANTS.items())]
     out = tmp_path / "R.md"
-    res = invoke(cli_runner, ["evaluate", "--suite", "retarget", "--data", shared_data / "mocap", "--max-clips", "2",
-                              "--variants", "1", "--ablations", ",".join(map(str, runs)), "-o", out])  # fmt: skip
+    res = invoke(cli_runner, ["evaluate", "--suite", "retarget", "--model", "none", "--data", shared_data / "mocap",
+                              "--max-clips", "2", "--variants", "1", "--ablations", ",".join(map(str, runs)), "-o", out])  # fmt: skip
     text = out.read_text()
     for row in ("Full model (5 steps)", "w/o adv (5 steps)", "w/o VC (5 steps)", "w/o SC (5 steps)"):
         assert re.search(rf"^\| {re.escape(row)} \|", text, re.M), text

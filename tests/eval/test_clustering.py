@@ -1,4 +1,4 @@
-"""K-Means and the clustering scores against hand-computed cases."""
+"""K-Means and the clustering scores (scikit-learn) wired up, checked against hand-computed cases."""
 
 from __future__ import annotations
 
@@ -39,15 +39,33 @@ def test_one_cluster_for_everything_is_complete_not_homogeneous():
     assert cl.adjusted_rand_index(LABELS, [0] * 6) == pytest.approx(0.0)
 
 
+def test_string_labels_and_a_worse_than_chance_partition():
+    # contingency [[1, 1], [1, 0]] (rows a, b; columns x, y): no pair shares a cell, row pairs 1,
+    # column pairs 1, of 3 pairs: expected 1/3, so ARI = (0 - 1/3) / (0.5 * (1 + 1) - 1/3) = -1/2
+    labels, clusters = ["a", "b", "a"], ["x", "x", "y"]
+    assert cl.adjusted_rand_index(labels, clusters) == pytest.approx(-0.5)
+    # H(labels) = H(clusters) = ln 3 - (2/3) ln 2; MI = ln 3 - (4/3) ln 2
+    h = math.log(3) - 2 / 3 * math.log(2)
+    mi = math.log(3) - 4 / 3 * math.log(2)
+    assert cl.homogeneity_completeness_v(labels, clusters) == pytest.approx((mi / h, mi / h, mi / h))
+
+
 def test_kmeans_separates_blobs_and_is_deterministic():
     rng = np.random.default_rng(0)
     centres = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], dtype=float)
     truth = np.repeat(np.arange(4), 25)
     x = centres[truth] + rng.normal(scale=0.5, size=(100, 3))
     ids = cl.kmeans(x, 4, seed=1)
+    assert ids.shape == (100,) and ids.dtype == np.int64 and set(ids) == {0, 1, 2, 3}
     assert cl.adjusted_rand_index(truth, ids) == pytest.approx(1.0)
     np.testing.assert_array_equal(ids, cl.kmeans(x, 4, seed=1))
-    assert len(set(cl.kmeans(x, 10, seed=0))) <= 10
+    assert len(set(cl.kmeans(x, 10, seed=0))) == 10
+
+
+def test_kmeans_asks_for_no_more_clusters_than_points():
+    x = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    ids = cl.kmeans(x, 64, iterations=300, seed=0)  # K = 64 on three instances: one cluster each
+    assert sorted(ids) == [0, 1, 2]
 
 
 def test_content_label():

@@ -1,8 +1,6 @@
-"""The report's PNG figures: PCA embedding by hand, deterministic files."""
+"""The report's PNG figures: t-SNE embedding, PCA fallback by hand, deterministic files."""
 
 from __future__ import annotations
-
-import importlib.util
 
 import numpy as np
 import pytest
@@ -22,12 +20,21 @@ def test_pca_hand_computed():
     np.testing.assert_array_equal(figures.pca_2d(x), xy)
 
 
-def test_embedding_names_its_method():
-    _, method = figures.embed_2d(np.random.default_rng(0).normal(size=(12, 5)))
-    if importlib.util.find_spec("sklearn") is None:
-        assert method.startswith("PCA") and "t-SNE is not installed" in method
-    else:
-        assert method.startswith("t-SNE")
+def test_embedding_is_a_seeded_tsne():
+    x = np.random.default_rng(0).normal(size=(12, 5))
+    xy, method = figures.embed_2d(x, seed=3)
+    assert xy.shape == (12, 2) and np.isfinite(xy).all()
+    assert method.startswith("t-SNE") and "perplexity 3.67" in method  # (12 - 1) / 3, below the usual 30
+    again, _ = figures.embed_2d(x, seed=3)
+    np.testing.assert_array_equal(again, xy)
+    assert figures.tsne_perplexity(400) == 30.0
+
+
+def test_too_few_instances_fall_back_to_labelled_pca():
+    x = np.random.default_rng(0).normal(size=(4, 5))
+    xy, method = figures.embed_2d(x)
+    assert method.startswith("PCA") and "t-SNE needs at least 5" in method
+    np.testing.assert_array_equal(xy, figures.pca_2d(x))
 
 
 @pytest.mark.parametrize("kind", ["clustering", "retrieval"])
@@ -40,7 +47,8 @@ def test_pngs_are_written_and_deterministic(tmp_path, kind):
     paths = [tmp_path / f"a_{kind}.png", tmp_path / f"b_{kind}.png"]
     for p in paths:
         if kind == "clustering":
-            figures.clustering_figure(p, {"dual-canonical": feat, "motion code": feat[:, ::-1]}, labels)
+            method = figures.clustering_figure(p, {"dual-canonical": feat, "motion code": feat[:, ::-1]}, labels)
+            assert method.startswith("t-SNE")
         else:
             figures.retrieval_figure(p, x2d, feat, labels, groups, n_queries=3, k=2)
     data = [p.read_bytes() for p in paths]
