@@ -64,15 +64,7 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def rest_animation(anim: Animation) -> Animation:
     """A one-frame animation holding ``anim``'s rest pose (rest rotations, rest root translation)."""
-    return Animation(
-        anim.joint_names,
-        anim.parents,
-        anim.rest_translations,
-        anim.rest_rotations,
-        anim.rest_rotations[None],
-        anim.rest_translations[:1],
-        anim.fps,
-    )
+    return anim.rest_pose()
 
 
 def world_matrices(anim: Animation, rest: bool = False) -> np.ndarray:

@@ -343,6 +343,11 @@ class Animation:
         self.rotations = np.asarray(self.rotations, dtype=np.float64)
         self.root_translation = np.asarray(self.root_translation, dtype=np.float64)
 
+    def rest_pose(self) -> Animation:
+        """A one-frame animation holding the rest pose (rest rotations, rest root translation)."""
+        return Animation(self.joint_names, self.parents, self.rest_translations, self.rest_rotations,
+                         self.rest_rotations[None], self.rest_translations[:1], self.fps)  # fmt: skip
+
     @property
     def num_frames(self) -> int:
         return int(self.rotations.shape[0])

@@ -70,16 +70,7 @@ def heading_twist(rotations: np.ndarray) -> np.ndarray:
 
 def _rest_world(anim: Animation) -> tuple[np.ndarray, np.ndarray]:
     """Rest world positions ``(B, 3)`` and rotations ``(B, 3, 3)``."""
-    rest = Animation(
-        anim.joint_names,
-        anim.parents,
-        anim.rest_translations,
-        anim.rest_rotations,
-        anim.rest_rotations[None],
-        anim.rest_translations[:1],
-        anim.fps,
-    )
-    pos, world = forward_kinematics(rest)
+    pos, world = forward_kinematics(anim.rest_pose())
     return pos[0], world[0]
 
 

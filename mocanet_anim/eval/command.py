@@ -49,7 +49,7 @@ def _metadata(path: Path) -> dict[str, str]:
 
 def _ablation_runs(spec: str) -> list[dict[str, Any]]:
     """Read the ablation run folders: model, column, budget and provenance of each."""
-    from mocanet_anim.eval.retarget import file_sha256
+    from mocanet_anim._fsutil import file_sha256
     from mocanet_anim.model import load_model
     from mocanet_anim.train.config import load_config
 
@@ -83,7 +83,7 @@ def _ablation_runs(spec: str) -> list[dict[str, Any]]:
 def _lifter(path: Path, steps: int, data: Path, split: Path | None, echo) -> tuple[Callable[[np.ndarray], np.ndarray], list[str]]:
     """The lifter at ``path``, trained on the split's training clips and saved there when missing."""
     from mocanet_anim.eval import lifter as lf
-    from mocanet_anim.eval.retarget import file_sha256
+    from mocanet_anim._fsutil import file_sha256
 
     if not path.is_file():
         import torch
@@ -142,7 +142,7 @@ def evaluate_command(suite: str, model_path: Path | None, data: Path, split: Pat
                      max_clips: int | None, seed: int, lifter_path: Path | None, lifter_steps: int,
                      ablations: str | None, figures: bool, output: Path) -> None:  # fmt: skip
     """Compute the evaluation suites on the test split and write a Markdown report."""
-    from mocanet_anim._fsutil import check_output_path, write_text_atomic
+    from mocanet_anim._fsutil import check_output_path, file_sha256, write_text_atomic
     from mocanet_anim.eval import report, retarget
 
     if suite not in SUITES:
@@ -167,7 +167,7 @@ def evaluate_command(suite: str, model_path: Path | None, data: Path, split: Pat
         model = load_model(model_path)
         meta = _metadata(model_path)
         trained = f"; trained {meta['step']} steps, seed {meta.get('seed', '?')}" if "step" in meta else ""
-        provenance.append(f"- model (Ours): `{model_path.name}` sha256 `{retarget.file_sha256(model_path)}`{trained}")
+        provenance.append(f"- model (Ours): `{model_path.name}` sha256 `{file_sha256(model_path)}`{trained}")
     else:
         provenance.append("- model: none given (--model), so the 'Ours' row is not run")
     runs = _ablation_runs(ablations) if ablations else []

@@ -47,7 +47,6 @@ pairs.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -399,12 +398,3 @@ def run_retarget(motions: list[Motion], characters: list[Character], model=None,
         res.pairs[k] = {key: {m: float(np.mean([e[m] for e in v])) for m in ("mse", "mpjpe")} for key, v in sums[k].items()}
         res.overall[k] = {m: float(np.mean([e[m] for e in res.pairs[k].values()])) for m in ("mse", "mpjpe")}
     return res
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()

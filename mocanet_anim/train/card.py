@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import json
 import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
-from mocanet_anim._fsutil import write_text_atomic
+from mocanet_anim._fsutil import file_sha256, write_text_atomic
 from mocanet_anim.errors import InputError
 
 if sys.version_info >= (3, 11):
@@ -42,14 +41,6 @@ NOTICE = (
     "model on data you may use (`mocanet-anim train --config ...`, e.g. the CMU data alone) and pass "
     "it with `--model PATH`."
 )
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _val_rows(run: Path) -> list[dict[str, Any]]:
@@ -93,7 +84,7 @@ def build_card(run: Path, first_command: str | None = None) -> dict[str, Any]:
     return {
         "name": "mocanet-anim default model",
         "file": "mocanet_default.safetensors",
-        "sha256": _sha256(run / "model.safetensors"),
+        "sha256": file_sha256(run / "model.safetensors"),
         "method": "MoCaNet (Zhu, Yang et al., AAAI 2022), implemented as docs/method.md describes",
         "steps": step,
         "seed": config.get("seed"),
@@ -180,7 +171,7 @@ def package(run: Path, data_dir: Path = PACKAGE_DATA, docs: Path | None = DOCS,
     card = build_card(run, first_command)
     tmp = data_dir / (card["file"] + ".tmp")
     shutil.copyfile(run / "model.safetensors", tmp)
-    if _sha256(tmp) != card["sha256"]:  # the run moved on while copying: try again later
+    if file_sha256(tmp) != card["sha256"]:  # the run moved on while copying: try again later
         tmp.unlink()
         raise InputError(f"'{run}/model.safetensors' changed while it was copied; run the command again")
     tmp.replace(data_dir / card["file"])

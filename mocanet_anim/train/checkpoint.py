@@ -11,7 +11,6 @@ autoencoder alone, for inference (:func:`mocanet_anim.model.load_model`).
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 from pathlib import Path
@@ -19,18 +18,10 @@ from typing import Any
 
 import torch
 
-from mocanet_anim._fsutil import atomic_path, write_text_atomic
+from mocanet_anim._fsutil import atomic_path, file_sha256, write_text_atomic
 from mocanet_anim.errors import ModelError
 
 CKPT_DIR = "checkpoints"
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module, disc: torch.nn.Module | None,
@@ -47,7 +38,7 @@ def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module, disc: torc
         tensors.update({f"disc.{k}": v.detach().contiguous().clone() for k, v in disc.state_dict().items()})
     with atomic_path(weights, suffix=".safetensors") as tmp:
         save_file(tensors, str(tmp), metadata={"step": str(step)})
-    state = dict(state, step=step, weights_sha256=_sha256(weights))
+    state = dict(state, step=step, weights_sha256=file_sha256(weights))
     buf = io.BytesIO()
     torch.save(state, buf)
     with atomic_path(folder / f"{name}.state.pt", suffix=".pt") as tmp:
@@ -98,7 +89,7 @@ def load_checkpoint(run_dir: Path, model: torch.nn.Module, disc: torch.nn.Module
         raise ModelError(f"checkpoint state '{state_path}' is corrupt ({type(exc).__name__}); {hint}") from None
     if not weights.is_file():
         raise ModelError(f"checkpoint weights '{weights}' are missing; {hint}")
-    if not isinstance(state, dict) or state.get("weights_sha256") != _sha256(weights):
+    if not isinstance(state, dict) or state.get("weights_sha256") != file_sha256(weights):
         raise ModelError(f"checkpoint weights '{weights}' are corrupt (checksum mismatch); {hint}")
     try:
         tensors = load_file(str(weights))
