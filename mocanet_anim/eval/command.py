@@ -149,6 +149,7 @@ def evaluate_command(suite: str, model_path: Path | None, data: Path, split: Pat
         raise ConfigError(f"unknown suite '{suite}': choose one of {', '.join(SUITES)}")
     if suite != "all" and suite not in AVAILABLE:
         raise ConfigError(f"suite '{suite}' is not available in this version yet: use --suite retarget or all")
+    model_arg = [] if model_path is None else ["--model", str(model_path)]  # as given, for the report's command
     if model_path is None:
         from mocanet_anim.pipeline import DEFAULT_MODEL
 
@@ -239,7 +240,7 @@ def evaluate_command(suite: str, model_path: Path | None, data: Path, split: Pat
             click.echo(f"retrieval {name}: P@1 {p[1]:.3f}  P@5 {p[5]:.3f}")
     if suite == "all" and model is None:
         sections.append("## Clustering and retrieval\n\nNot run: they need a model (--model).\n")
-    args = ["--suite", suite] + (["--model", str(model_path)] if model_path else []) + ["--data", str(data)]
+    args = ["--suite", suite] + model_arg + ["--data", str(data)]
     args += (["--split", str(split)] if split else []) + ["--variants", str(variants)]
     args += (["--max-clips", str(max_clips)] if max_clips else []) + ["--seed", str(seed)]
     args += (["--lifter", str(lifter_path), "--lifter-steps", str(lifter_steps)] if lifter_path else [])
