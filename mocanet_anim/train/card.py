@@ -60,20 +60,35 @@ def _split_counts(run: Path) -> dict[str, dict[str, int]]:
     return out
 
 
-def build_card(run: Path, first_command: str | None = None) -> dict[str, Any]:
+def _weights_step(path: Path) -> int:
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="np") as fh:
+        meta = fh.metadata() or {}
+    if "step" not in meta:
+        raise InputError(f"'{path}' has no training step in its metadata; give a model written by 'mocanet-anim train'")
+    return int(meta["step"])
+
+
+def build_card(run: Path, first_command: str | None = None, weights: Path | None = None) -> dict[str, Any]:
     """The model card of the run in ``run`` as a JSON-ready dict.
 
     ``first_command`` is the command that started the run (default: ``configs/default.toml``);
     the ``--resume`` commands that changed settings follow from ``config_history.txt``.
+    ``weights`` is the model file to ship (default: the run's newest ``model.safetensors``), e.g. a
+    copy of the one at the best validation step; its step must be one the run validated.
     """
     for name in ("model.safetensors", "config.toml", "split.json", "log.csv", "checkpoints/latest.json"):
         if not (run / name).is_file():
             raise InputError(f"'{run}' is not a finished training run folder (no {name})")
     config = tomllib.loads((run / "config.toml").read_text())
-    step = int(json.loads((run / "checkpoints" / "latest.json").read_text())["step"])
+    weights = weights or run / "model.safetensors"
+    step = _weights_step(weights)
     history_file = run / "config_history.txt"
     history = history_file.read_text().splitlines() if history_file.is_file() else []
-    vals = _val_rows(run)
+    vals = [r for r in _val_rows(run) if r["step"] <= step]
+    if not vals or vals[-1]["step"] != step:
+        raise InputError(f"the run has no validation at step {step}; ship the model of a validation step (every val_every steps)")
     counts = _split_counts(run)
     commands = [first_command or f"mocanet-anim train --config configs/default.toml -o runs/{run.name}"]
     for h in history:
@@ -84,7 +99,7 @@ def build_card(run: Path, first_command: str | None = None) -> dict[str, Any]:
     return {
         "name": "mocanet-anim default model",
         "file": "mocanet_default.safetensors",
-        "sha256": file_sha256(run / "model.safetensors"),
+        "sha256": file_sha256(weights),
         "method": "MoCaNet (Zhu, Yang et al., AAAI 2022), implemented as docs/method.md describes",
         "steps": step,
         "seed": config.get("seed"),
@@ -150,8 +165,8 @@ def card_markdown(card: dict[str, Any]) -> str:
     def num(r: dict[str, Any], k: str, f: str = ".4f") -> str:
         return format(r[k], f) if k in r else "—"
 
-    for label in ("untrained", "best", "final"):
-        r = v.get(label)
+    for key, label in (("untrained", "untrained"), ("best", "best validation up to it"), ("final", "**this model**")):
+        r = v.get(key)
         if r:
             lines.append(f"| {label} | {r['step']} | {num(r, 'mpjpe')} | {num(r, 'mse')} | {num(r, 'depth_corr', '.3f')} | "
                          f"{num(r, 'z_err')} ({num(r, 'z_flat')}) |")  # fmt: skip
@@ -166,14 +181,15 @@ def card_markdown(card: dict[str, Any]) -> str:
 
 
 def package(run: Path, data_dir: Path = PACKAGE_DATA, docs: Path | None = DOCS,
-            first_command: str | None = None) -> dict[str, Any]:  # fmt: skip
+            first_command: str | None = None, weights: Path | None = None) -> dict[str, Any]:  # fmt: skip
     """Copy the run's model into ``data_dir`` and write its card (JSON there, Markdown to ``docs``)."""
-    card = build_card(run, first_command)
+    weights = weights or run / "model.safetensors"
+    card = build_card(run, first_command, weights)
     tmp = data_dir / (card["file"] + ".tmp")
-    shutil.copyfile(run / "model.safetensors", tmp)
+    shutil.copyfile(weights, tmp)
     if file_sha256(tmp) != card["sha256"]:  # the run moved on while copying: try again later
         tmp.unlink()
-        raise InputError(f"'{run}/model.safetensors' changed while it was copied; run the command again")
+        raise InputError(f"'{weights}' changed while it was copied; run the command again")
     tmp.replace(data_dir / card["file"])
     write_text_atomic(data_dir / "mocanet_default.json", json.dumps(card, indent=1) + "\n")
     if docs is not None:
@@ -185,8 +201,9 @@ def main() -> None:  # pragma: no cover - a maintainer's command
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="the training run folder")
     parser.add_argument("--first-command", default=None, help="the command that started the run")
+    parser.add_argument("--weights", type=Path, default=None, help="the model file to ship (default: RUN/model.safetensors)")
     args = parser.parse_args()
-    card = package(args.run, first_command=args.first_command)
+    card = package(args.run, first_command=args.first_command, weights=args.weights)
     print(f"packaged step {card['steps']} of {args.run}: val MPJPE {card['validation']['final']['mpjpe']:.4f}")
 
 
