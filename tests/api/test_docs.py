@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,7 @@ def test_the_page_has_examples():
 
 
 def test_api_md_examples_run(tmp_path, monkeypatch, capsys):
+    shutil.copyfile(REPO / "samples" / "clip.mp4", tmp_path / "clip.mp4")  # the video examples' input
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {"__name__": "__docs__"}
     for info, code, line in blocks(DOC):
@@ -39,6 +41,6 @@ def test_api_md_examples_run(tmp_path, monkeypatch, capsys):
             pytest.fail(f"docs/api.md block at line {line} failed: {type(exc).__name__}: {exc}")
     out = capsys.readouterr().out
     assert "/World/Hero/Skeleton" in out and "['squat', 'walk'] walk" in out
-    for name in ("walk.bvh", "character.usda", "shot.usda", "walk_anim.usda", "walk_ref.usda"):
+    for name in ("walk.bvh", "character.usda", "shot.usda", "walk_anim.usda", "walk_ref.usda", "clip_anim.usda", "clip.glb"):
         assert (tmp_path / name).is_file(), name
     assert sorted(os.listdir(tmp_path / "out")) == ["walk.usdc", "wave.usdc"]
