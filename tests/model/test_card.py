@@ -39,3 +39,19 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
     with pytest.raises(InputError, match="not a finished training run folder"):
         package(tmp_path, tmp_path, None)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_only_the_model_of_a_validation_step_can_ship(cli_runner, tiny_config, tmp_path):
+    from mocanet_anim.model.net import save_model
+
+    run = tmp_path / "run"
+    invoke(cli_runner, ["train", "--config", tiny_config, "-o", run])  # validates at 0, 6, 12
+    other = tmp_path / "step7.safetensors"
+    save_model(other, load_model(run / "model.safetensors"), {"step": "7"})
+    data = tmp_path / "data"
+    data.mkdir()
+    with pytest.raises(InputError, match="no validation at step 7"):
+        package(run, data, None, weights=other)
+    assert list(data.iterdir()) == []
+    save_model(other, load_model(run / "model.safetensors"), {"step": "6"})
+    assert package(run, data, None, weights=other)["validation"]["final"]["step"] == 6
