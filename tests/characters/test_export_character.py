@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
+from _helpers import assert_clean_error, invoke, make_test_model, no_new_files
 from characters.char_helpers import a_posed_rolled, bone_direction_errors
 
 from mocanet_anim import formats, render
@@ -26,21 +26,11 @@ FPS = 30.0
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
-    """A randomly initialised model with real statistics and a tame output (see tests/export)."""
-    from mocanet_anim.model import MoCaNet, save_model, space
+    """The stand-in model of :func:`_helpers.make_test_model`, saved (see tests/export)."""
+    from mocanet_anim.model import save_model
 
-    torch.manual_seed(0)
-    model = MoCaNet()
-    seqs = [render.synthetic_motion(k, 64, FPS, turn=t).joints for k in ("walk", "squat") for t in (0.0, 90.0)]
-    model.set_stats(*space.compute_stats(torch.from_numpy(np.stack(seqs))))
-    with torch.no_grad():
-        view_last = [m for m in model.view_encoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        view_last.weight.mul_(0.0)
-        view_last.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
-        dec_last = [m for m in model.decoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
-        dec_last.weight.mul_(0.02)
     path = tmp_path_factory.mktemp("model") / "tiny.safetensors"
-    save_model(path, model.eval(), extra={"note": "test fixture: random initialisation"})
+    save_model(path, make_test_model(), extra={"note": "test fixture: random initialisation"})
     return path
 
 
