@@ -9,7 +9,8 @@
   (targets on the 2-core machine: >= 30 frames/s, <= 5 %).
 
 **Accuracy** (``--accuracy --model M``): clips rendered from test-split motions of the shared mocap
-(several views) are exported on ``mixamo`` and read back from the written GLB; MPJPE of the rig's
+(several views) are exported on ``mixamo`` (the default export, and the model alone with
+``--pose3d-weight 0``) and read back from the written GLB; MPJPE of the rig's
 15 joints against the ground truth put through the same IK, hip-aligned (per frame) and divided by
 the rig's height (the paper's protocol), next to the baseline "MediaPipe's own 3D world landmarks
 + the same world-frame recovery + the same IK" on the same clips. Both are facing-aligned the same
@@ -221,6 +222,9 @@ def accuracy(args) -> None:
             out = Path(tmp) / f"c{i}.glb"
             formats.write(res.animation, out, rig=rig)
             ours = animation_joints(formats.read(out), rig)
+            alone = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=0.0))
+            formats.write(alone.animation, out, rig=rig)
+            model_only = animation_joints(formats.read(out), rig)
             # ground truth on the same rig, facing +Z the same way
             gtj = gt3.joints.astype(np.float64)
             gtj = gtj @ pipeline._rot_y(pipeline.facing_yaw(gtj, 15)).T
@@ -229,18 +233,22 @@ def accuracy(args) -> None:
             mpw = mediapipe_world(clip)[: gt3.num_frames]
             mpw_world, _ = pipeline.camera_to_world(mpw, 30.0, pipeline.rig_ankle_height(rig))
             base = animation_joints(solve_ik(Joints3D(mpw_world.astype(np.float32), 30.0), rig), rig)
-            n = min(len(ours), len(gt_rig), len(base))
+            n = min(len(ours), len(gt_rig), len(base), len(model_only))
             h = rig.height
-            rows.append((bvh.name, yaw, n, mpjpe(ours[:n], gt_rig[:n], h), mpjpe(base[:n], gt_rig[:n], h)))
-            print(f"  {bvh.name:<40} yaw {yaw:>6.0f}  {n:>4} frames  ours {rows[-1][3]:.4f}  baseline {rows[-1][4]:.4f}", flush=True)
+            rows.append((bvh.name, yaw, n, mpjpe(ours[:n], gt_rig[:n], h), mpjpe(base[:n], gt_rig[:n], h),
+                         mpjpe(model_only[:n], gt_rig[:n], h)))  # fmt: skip
+            print(f"  {bvh.name:<40} yaw {yaw:>6.0f}  {n:>4} frames  export {rows[-1][3]:.4f}  "
+                  f"model alone {rows[-1][5]:.4f}  baseline {rows[-1][4]:.4f}", flush=True)  # fmt: skip
     print(machine_line())
     print(f"model: {args.model}")
     ours_m = float(np.mean([r[3] for r in rows]))
     base_m = float(np.mean([r[4] for r in rows]))
-    print(f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: ours {ours_m:.4f}, "
-          f"baseline MediaPipe world + IK {base_m:.4f}, ratio ours/baseline {ours_m / base_m:.3f} (target < 1)")  # fmt: skip
+    alone_m = float(np.mean([r[5] for r in rows]))
+    print(f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight 0.5) "
+          f"{ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
+          f"ratio export/baseline {ours_m / base_m:.3f} (target < 1), model alone/baseline {alone_m / base_m:.3f}")  # fmt: skip
     if args.json:
-        print(json.dumps({"ours": ours_m, "baseline": base_m, "clips": rows}))
+        print(json.dumps({"ours": ours_m, "model_alone": alone_m, "baseline": base_m, "clips": rows}))
 
 
 def main() -> None:

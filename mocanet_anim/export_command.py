@@ -68,7 +68,7 @@ def load_track(path: Path, start: float | None, end: float | None, as_json: bool
             keep = (t >= (start or 0.0) - 1e-9) & (t <= (np.inf if end is None else end) + 1e-9)
             if not keep.any():
                 raise InputError(f"{path}: no frames between --start and --end")
-            track = PoseTrack2D(track.keypoints[keep], track.confidence[keep], track.fps, track.image_size)
+            track = track.select(keep)
         report = {"frames": track.num_frames, "frames_detected": int((track.confidence.max(axis=1) > 0).sum())}
         return track, report, []
     from mocanet_anim import api  # noqa: PLC0415
@@ -95,7 +95,8 @@ def resample_track(track, fps: float):
     meta = {}
     if det is not None:
         meta["detected"] = resample(det.astype(np.float64), track.fps, fps) > 0.5
-    return PoseTrack2D(kp, np.clip(conf, 0, 1), fps, track.image_size, meta=meta)
+    lm = None if track.landmarks_3d is None else resample(track.landmarks_3d, track.fps, fps)
+    return PoseTrack2D(kp, np.clip(conf, 0, 1), fps, track.image_size, meta=meta, landmarks_3d=lm)
 
 
 def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: Path | None = None,
@@ -163,7 +164,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         from mocanet_anim._fsutil import write_text_atomic  # noqa: PLC0415
 
         doc = {"input": str(src), "output": str(out), "rig": rig.name, "root_motion": opts.root_motion,
-               "foot_lock": opts.foot_lock, "quality": quality, "seconds": seconds}  # fmt: skip
+               "foot_lock": opts.foot_lock, "pose3d_weight": result.world.get("pose3d_weight", 0.0), "quality": quality, "seconds": seconds}  # fmt: skip
         write_text_atomic(report_path, json.dumps(doc, indent=2, default=_json_default) + "\n")
     for w in warnings:
         click.echo(f"Warning: {src.name}: {w}", err=True)
@@ -256,6 +257,8 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
               help="full: the whole root path; in-place: no horizontal travel; ground: travel kept, feet on the ground every frame.")  # fmt: skip
 @click.option("--no-foot-lock", is_flag=True, help="Do not hold planted feet still.")
 @click.option("--smooth", type=float, default=0.1, show_default=True, help="3D smoothing window in seconds (0 turns it off).")
+@click.option("--pose3d-weight", type=float, default=0.5, show_default=True,
+              help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the model alone).")  # fmt: skip
 @click.option("--preview", type=click.Path(path_type=Path), default=None,
               help="Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side.")  # fmt: skip
 @click.option("--report", "report_path", type=click.Path(path_type=Path), default=None, help="Also write a JSON quality report.")
@@ -280,6 +283,7 @@ def export_command(
     root_motion: str,
     no_foot_lock: bool,
     smooth: float,
+    pose3d_weight: float,
     preview: Path | None,
     report_path: Path | None,
     start: float | None,
@@ -306,7 +310,8 @@ def export_command(
         raise InputError(f"--end ({end:g} s) must be after --start ({start:g} s)")
     if jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {jobs}")
-    opts = pipeline.PipelineOptions(root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth)
+    opts = pipeline.PipelineOptions(root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth,
+                                    pose3d_weight=pose3d_weight)  # fmt: skip
     sources = expand_inputs(inputs)
     plan = _plan_outputs(sources, out, fmt, preview, report_path)
     rig = resolve_rig(rig_name, map_file)

@@ -76,6 +76,8 @@ class PipelineOptions:
         contact_speed: an ankle slower than this many body heights per second may be planted.
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
+        pose3d_weight: weight in [0, 1] of the pose estimator's own 3D landmarks, when the track
+            has them, in each bone's direction (:func:`blend_pose3d`); 0 uses the model alone.
     """
 
     root_motion: str = "full"
@@ -87,8 +89,11 @@ class PipelineOptions:
     contact_speed: float = 0.3
     contact_height: float = 0.08
     depth_flips: bool = True
+    pose3d_weight: float = 0.5
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.pose3d_weight <= 1.0:
+            raise InputError(f"--pose3d-weight must be between 0 and 1, got {self.pose3d_weight}")
         if self.root_motion not in ROOT_MOTION_MODES:
             raise InputError(f"--root-motion must be one of {', '.join(ROOT_MOTION_MODES)}, got {self.root_motion!r}")
         if self.window < 24 or self.window % 8:
@@ -394,12 +399,12 @@ def fix_depth_flips(joints: np.ndarray, flip_cost: float = 0.15) -> np.ndarray:
     if T < 3:
         return J.copy()
     mirror = np.array([1.0, 1.0, -1.0])
-    out = J.copy()
+    out = _bone_vectors(J)
     for child in range(skeleton.NUM_JOINTS):
         parent = skeleton.PARENTS[child]
         if parent < 0:
             continue
-        d = J[:, child] - J[:, parent]  # (T, 3)
+        d = out[:, child]  # (T, 3)
         cand = np.stack((d, d * mirror), axis=1)  # (T, 2, 3): state 0 = the model's, 1 = mirrored
         unit = cand / np.maximum(np.linalg.norm(cand, axis=-1, keepdims=True), 1e-9)
         # turning angle between every pair of states of consecutive frames: (T-1, 2, 2)
@@ -415,18 +420,69 @@ def fix_depth_flips(joints: np.ndarray, flip_cost: float = 0.15) -> np.ndarray:
         state[-1] = int(np.argmin(cost))
         for t in range(T - 1, 0, -1):
             state[t - 1] = back[t, state[t]]
-        out[:, child] = cand[np.arange(T), state]  # the bone vector for now; positions below
-    # rebuild positions from the root (in the canonical order a parent may come after its child)
-    pos = np.empty_like(J)
-    pos[:, skeleton.ROOT] = J[:, skeleton.ROOT]
+        out[:, child] = cand[np.arange(T), state]
+    return _from_bone_vectors(J[:, skeleton.ROOT], out)
+
+
+def _bone_vectors(joints: np.ndarray) -> np.ndarray:
+    """``(T, 15, 3)`` child minus parent per joint (zero for the root)."""
+    J = np.asarray(joints, dtype=np.float64)
+    out = np.zeros_like(J)
+    for child, parent in enumerate(skeleton.PARENTS):
+        if parent >= 0:
+            out[:, child] = J[:, child] - J[:, parent]
+    return out
+
+
+def _from_bone_vectors(root: np.ndarray, bones: np.ndarray) -> np.ndarray:
+    """Joint positions rebuilt from the root's ``(T, 3)`` and the bone vectors of :func:`_bone_vectors`."""
+    pos = np.empty_like(bones)
+    pos[:, skeleton.ROOT] = root
     done = {skeleton.ROOT}
-    while len(done) < skeleton.NUM_JOINTS:
-        for child in range(skeleton.NUM_JOINTS):
-            parent = skeleton.PARENTS[child]
+    while len(done) < skeleton.NUM_JOINTS:  # in the canonical order a parent may follow its child
+        for child, parent in enumerate(skeleton.PARENTS):
             if child not in done and parent in done:
-                pos[:, child] = pos[:, parent] + out[:, child]
+                pos[:, child] = pos[:, parent] + bones[:, child]
                 done.add(child)
     return pos
+
+
+#: estimator landmarks (x right, y down, z away from the camera) -> camera frame (y up, z toward)
+_LANDMARK_TO_CAMERA = np.array([1.0, -1.0, -1.0])
+
+
+def blend_pose3d(joints: np.ndarray, landmarks: np.ndarray, weight: float = 0.5) -> np.ndarray:
+    """Blend each bone's direction with that of the pose estimator's own 3D landmarks.
+
+    The model and MediaPipe's world landmarks err differently (the model is trained without 3D
+    labels and is weakest in depth; MediaPipe's 3D comes from a single frame), so their average
+    direction is closer to the truth than either: on rendered test-split clips, exported MPJPE
+    0.099 (model alone) and 0.092 (MediaPipe's landmarks alone) against 0.088 blended
+    (``benchmarks/bench_export.py --accuracy``, docs/method.md §8). Per bone and frame the unit directions are mixed
+    ``(1 - weight) * model + weight * landmarks`` and renormalised; bone lengths are the model's
+    (so the target body's proportions stay) and positions are rebuilt from the root.
+
+    Args:
+        joints: ``(T, 15, 3)`` camera-frame joints (x right, y up, z toward the viewer).
+        landmarks: ``(T, 15, 3)`` the track's ``landmarks_3d`` (x right, y down, z away).
+        weight: share of the landmarks, 0 (model alone) to 1 (their directions alone).
+
+    Returns:
+        ``(T, 15, 3)`` joints.
+    """
+    J = np.asarray(joints, dtype=np.float64)
+    if weight <= 0.0:
+        return J.copy()
+    d = _bone_vectors(J)
+    e = _bone_vectors(np.asarray(landmarks, dtype=np.float64)[: len(J)] * _LANDMARK_TO_CAMERA)
+    length = np.linalg.norm(d, axis=-1, keepdims=True)
+    de = np.linalg.norm(e, axis=-1, keepdims=True)
+    ud = d / np.maximum(length, 1e-9)
+    ue = np.where(de > 1e-6, e / np.maximum(de, 1e-9), ud)  # a degenerate landmark bone defers to the model
+    mix = (1.0 - weight) * ud + weight * ue
+    norm = np.linalg.norm(mix, axis=-1, keepdims=True)
+    mix = np.where(norm > 1e-6, mix / np.maximum(norm, 1e-9), ud)  # opposite directions: keep the model's
+    return _from_bone_vectors(J[:, skeleton.ROOT], mix * length)
 
 
 def root_trajectory(keypoints: np.ndarray, image_size: tuple[int, int], joints_cam: np.ndarray, fps: float,
@@ -784,6 +840,9 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
     s_tgt = structure_code(model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window)
     cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
     cam = from_model_rate(cam, model_fps, fps, src2d.shape[0])
+    pose3d = opts.pose3d_weight if track.landmarks_3d is not None else 0.0
+    if pose3d > 0:
+        cam = blend_pose3d(cam, track.landmarks_3d, pose3d)
     if opts.depth_flips:
         cam = fix_depth_flips(cam)
     done("model")
@@ -792,6 +851,7 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
     cam = cam - cam[:, skeleton.ROOT : skeleton.ROOT + 1] + (path + cam[0, skeleton.ROOT])[:, None]
     ankle_h = rig_ankle_height(rig)
     world, info = camera_to_world(cam, fps, ankle_h)
+    info["pose3d_weight"] = pose3d
     if opts.root_motion == "ground":
         world = apply_root_motion_joints(world, "ground", ankle_h)
     done("world")

@@ -5,7 +5,8 @@ Three files, as ``docs/conventions.md`` (and the project's design) define them. 
 
 * :class:`PoseTrack2D` (``extract`` output): ``keypoints`` float32 ``(T,15,2)`` pixels (x right,
   y down), ``confidence`` float32 ``(T,15)`` in [0, 1], ``fps``, ``image_size`` int ``(2,)`` =
-  (width, height), ``joint_names`` ``(15,)``.
+  (width, height), ``joint_names`` ``(15,)``; optionally ``landmarks_3d`` float32 ``(T,15,3)``
+  (the pose estimator's own 3D landmarks, metres; readers that do not know it ignore it).
 * :class:`Joints3D`: ``joints`` float32 ``(T,15,3)`` metres, world frame (Y up, facing +Z),
   ``fps``, ``joint_names`` ``(15,)``.
 * :class:`Animation`: ``joint_names`` ``(B,)``, ``parents`` int ``(B,)`` (-1 for the root; parents
@@ -175,6 +176,10 @@ class PoseTrack2D:
         image_size: ``(width, height)`` in pixels.
         joint_names: the canonical joint names.
         meta: extra information (not part of the file format).
+        landmarks_3d: optional ``(T, 15, 3)`` float32, the pose estimator's own 3D landmarks
+            (metres, hip-centred, x right, y down, z away from the camera: MediaPipe's world
+            landmarks), or None. Stored under the optional key ``landmarks_3d``; ``export`` blends
+            their bone directions with the model's (``--pose3d-weight``).
     """
 
     keypoints: Array
@@ -183,6 +188,7 @@ class PoseTrack2D:
     image_size: tuple[int, int]
     joint_names: tuple[str, ...] = skeleton.JOINT_NAMES
     meta: dict[str, Any] = field(default_factory=dict)
+    landmarks_3d: Array | None = None
 
     KIND = "pose-track"
     KEYS = ("keypoints", "confidence", "fps", "image_size", "joint_names")
@@ -190,6 +196,8 @@ class PoseTrack2D:
     def __post_init__(self) -> None:
         self.keypoints = np.asarray(self.keypoints, dtype=np.float32)
         self.confidence = np.asarray(self.confidence, dtype=np.float32)
+        if self.landmarks_3d is not None:
+            self.landmarks_3d = np.asarray(self.landmarks_3d, dtype=np.float32)
         self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
         self.joint_names = tuple(self.joint_names)
 
@@ -210,20 +218,29 @@ class PoseTrack2D:
         if min(self.image_size) <= 0:
             raise InputError(f"{where}: 'image_size' must be two positive integers (width, height)")
         _check_canonical_names(where, self.joint_names)
+        if self.landmarks_3d is not None:
+            _check_shape(where, "landmarks_3d", self.landmarks_3d, (t, skeleton.NUM_JOINTS, 3))
+            _check_finite(where, "landmarks_3d", self.landmarks_3d)
         return self
+
+    def select(self, frames: Array) -> "PoseTrack2D":
+        """The track restricted to ``frames`` (indices or a boolean mask), 3D landmarks included."""
+        lm = None if self.landmarks_3d is None else self.landmarks_3d[frames]
+        return PoseTrack2D(self.keypoints[frames], self.confidence[frames], self.fps, self.image_size,
+                           self.joint_names, landmarks_3d=lm)  # fmt: skip
 
     def save(self, path: PathLike) -> Path:
         self.validate(str(path))
-        return _save_npz(
-            path,
-            {
-                "keypoints": self.keypoints.astype(np.float32),
-                "confidence": self.confidence.astype(np.float32),
-                "fps": np.array(self.fps, dtype=np.float64),
-                "image_size": np.array(self.image_size, dtype=np.int64),
-                "joint_names": _names_array(self.joint_names),
-            },
-        )
+        arrays: dict[str, Array] = {
+            "keypoints": self.keypoints.astype(np.float32),
+            "confidence": self.confidence.astype(np.float32),
+            "fps": np.array(self.fps, dtype=np.float64),
+            "image_size": np.array(self.image_size, dtype=np.int64),
+            "joint_names": _names_array(self.joint_names),
+        }
+        if self.landmarks_3d is not None:
+            arrays["landmarks_3d"] = self.landmarks_3d.astype(np.float32)
+        return _save_npz(path, arrays)
 
     @classmethod
     def load(cls, path: PathLike) -> "PoseTrack2D":
@@ -238,6 +255,7 @@ class PoseTrack2D:
             fps=_scalar(where, "fps", d["fps"]),
             image_size=(int(size[0]), int(size[1])),
             joint_names=_names(where, "joint_names", d["joint_names"]),
+            landmarks_3d=_check_float(where, "landmarks_3d", d["landmarks_3d"]) if "landmarks_3d" in d else None,
         )
         return track.validate(where)
 

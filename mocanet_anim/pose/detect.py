@@ -109,6 +109,7 @@ class PoseDetector:
         self._started = time.monotonic()
         self._landmark_frames = 0
         self._frames = 0
+        self.world: np.ndarray | None = None
         try:
             import mediapipe as mp  # noqa: PLC0415 - heavy, imported on first use
 
@@ -144,7 +145,9 @@ class PoseDetector:
             image: ``(H, W, 3)`` uint8 RGB.
 
         Returns:
-            ``((33, 2) pixels, (33,) visibility)``, or None when nobody is found.
+            ``((33, 2) pixels, (33,) visibility)``, or None when nobody is found. MediaPipe's 3D
+            world landmarks of the same frame are left in :attr:`world`: ``(33, 3)`` metres,
+            hip-centred, x right, y down, z away from the camera (None when nobody is found).
         """
         h, w = image.shape[:2]
         result = self._pose.process(image)
@@ -152,8 +155,12 @@ class PoseDetector:
         self._landmark_frames += result.pose_landmarks is not None
         if self._landmark_frames >= 2 or (self._frames >= 10 and time.monotonic() - self._started > 1.0):
             self._quiet.restore()  # both models have loaded (or the detector alone keeps running)
+        self.world = None
         if result.pose_landmarks is None:
             return None
+        if result.pose_world_landmarks is not None:
+            wl = result.pose_world_landmarks.landmark
+            self.world = np.array([(p.x, p.y, p.z) for p in wl], dtype=np.float64)  # (33, 3) metres
         lm = result.pose_landmarks.landmark
         arr = np.array([(p.x, p.y, p.visibility) for p in lm], dtype=np.float64)  # (33, 3)
         pts = arr[:, :2] * np.array([w, h], dtype=np.float64)

@@ -160,21 +160,25 @@ def extract_track(
     pts: list[np.ndarray] = []
     conf: list[np.ndarray] = []
     found: list[bool] = []
+    world: list[np.ndarray] = []
     empty_p = np.zeros((skeleton.NUM_JOINTS, 2))
+    empty_w = np.zeros((skeleton.NUM_JOINTS, 3))
     empty_c = np.zeros(skeleton.NUM_JOINTS)
     t0 = time.perf_counter()
     with PoseDetector(opts.min_detection_confidence, opts.min_tracking_confidence) as detector:
         for frame in iter_frames(info, opts.start, opts.end, opts.max_side, stats):
             res = detector.process(frame.image)
             times.append(frame.time)
-            if res is None:
+            if res is None or detector.world is None:
                 pts.append(empty_p)
                 conf.append(empty_c)
+                world.append(empty_w)
                 found.append(False)
             else:
                 p, c = landmarks_to_canonical(res[0], res[1])
                 pts.append(p * (sx, sy))
                 conf.append(c)
+                world.append(landmarks_to_canonical(detector.world, res[1])[0])
                 found.append(True)
             if progress is not None:
                 progress(frame.index + 1, max(expected, frame.index + 1), time.perf_counter() - t0)
@@ -183,9 +187,10 @@ def extract_track(
     if not times:
         rng = "" if opts.start is None and opts.end is None else " in the chosen --start/--end range"
         raise InputError(f"{where}: no video frames could be decoded{rng}")
-    points_g, conf_g, det_g = clean.resample_to_grid(
-        np.array(times), np.stack(pts), np.stack(conf), np.array(found), info.fps
-    )
+    # the 3D landmarks travel with the pixels through resampling, smoothing and gap filling
+    both = np.concatenate((np.stack(pts), np.stack(world)), axis=-1)  # (N, 15, 5)
+    both_g, conf_g, det_g = clean.resample_to_grid(np.array(times), both, np.stack(conf), np.array(found), info.fps)
+    points_g, world_g = both_g[..., :2], both_g[..., 2:]
     if not det_g.any():
         raise InputError(
             f"{where}: nobody was detected in any of its {len(times)} frames; "
@@ -194,6 +199,8 @@ def extract_track(
     jumps = clean.find_identity_jumps(points_g, det_g, info.fps)
     smoothed = clean.savgol_smooth(points_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
     filled, conf_f, gaps = clean.fill_gaps(smoothed, conf_g, det_g)
+    world_s = clean.savgol_smooth(world_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
+    world_f, _, _ = clean.fill_gaps(world_s, conf_g, det_g)
     max_gap_frames = max(1, int(round(opts.max_gap * info.fps)))
     long_gaps = [(g.start, g.end) for g in gaps if g.length > max_gap_frames]
     report = ExtractReport(
@@ -222,6 +229,7 @@ def extract_track(
         fps=info.fps,
         image_size=info.size,
         meta={"report": report.to_dict(), "detected": det_g},
+        landmarks_3d=world_f.astype(np.float32),
     )
     return track, report
 

@@ -134,3 +134,29 @@ def test_garbage_npz(tmp_path, content):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="file not found"):
         load_any(tmp_path / "nope.npz")
+
+
+def test_pose_track_3d_landmarks_are_optional_and_round_trip(tmp_path):
+    plain = _track(6)
+    plain.save(tmp_path / "plain.npz")
+    assert PoseTrack2D.load(tmp_path / "plain.npz").landmarks_3d is None
+    with np.load(tmp_path / "plain.npz") as z:
+        assert "landmarks_3d" not in z.files  # a track without them writes the interchange keys only
+    lm = np.random.default_rng(0).normal(size=(6, 15, 3)).astype(np.float32)
+    track = PoseTrack2D(plain.keypoints, plain.confidence, plain.fps, plain.image_size, landmarks_3d=lm)
+    track.save(tmp_path / "a.npz")
+    track.save(tmp_path / "b.npz")
+    back = PoseTrack2D.load(tmp_path / "a.npz")
+    assert np.array_equal(back.landmarks_3d, lm) and np.array_equal(back.keypoints, plain.keypoints)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    part = back.select(np.array([1, 3, 4]))
+    assert part.num_frames == 3 and np.array_equal(part.landmarks_3d, lm[[1, 3, 4]])
+
+
+@pytest.mark.parametrize("bad, fragment", [(np.zeros((5, 15, 3)), "landmarks_3d"), (np.full((6, 15, 3), np.nan), "landmarks_3d")])
+def test_pose_track_with_bad_3d_landmarks_is_rejected(tmp_path, bad, fragment):
+    t = _track(6)
+    np.savez(tmp_path / "t.npz", keypoints=t.keypoints, confidence=t.confidence, fps=np.array(30.0),
+             image_size=np.array([320, 240]), joint_names=np.array(skeleton.JOINT_NAMES), landmarks_3d=bad)  # fmt: skip
+    with pytest.raises(InputError, match=fragment):
+        PoseTrack2D.load(tmp_path / "t.npz")

@@ -49,6 +49,7 @@ def test_video_to_glb_with_preview_report_and_json(tmp_path, cli_runner, model_f
     q = report["quality"]
     assert q["detection_coverage"] == 1.0 and q["nan_free"] and q["upright"]
     assert q["checks"]["read_back"] == "ok"
+    assert report["pose3d_weight"] == 0.5  # the video's track carries MediaPipe's 3D landmarks
     for key in ("jitter_cm", "foot_skate_cm", "bone_length_drift", "max_rotation_step_deg"):
         assert key in q
     import imageio.v3 as iio
@@ -213,6 +214,7 @@ def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track
         (["--report", "r.txt"], "json"),
         (["-o", "a.fbx"], "unsupported output extension"),
         (["--fps", "-3"], "--fps"),
+        (["--pose3d-weight", "1.5"], "--pose3d-weight"),
     ],
 )
 def test_bad_options(tmp_path, cli_runner, model_file, walk_track, args, fragment, monkeypatch):

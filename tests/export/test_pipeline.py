@@ -219,3 +219,63 @@ def test_a_low_frame_rate_clip_is_run_at_the_model_rate(raw_model):
     low = PoseTrack2D(kp[::3].astype(np.float32), np.ones((30, 15)), 10.0, (256, 256))
     res = P.run_pipeline(low, raw_model, load_rig("canonical"), P.PipelineOptions(foot_lock=False), ik=False)
     assert res.joints.shape == (30, 15, 3) and res.fps == 10.0
+
+
+def _camera_frame_walk() -> np.ndarray:
+    motion = render.synthetic_motion("walk", 40, 30.0, turn=30.0)
+    return motion.joints.astype(np.float64) @ P._rot_y(np.radians(40.0)).T
+
+
+def _unit_bones(joints: np.ndarray) -> np.ndarray:
+    v = skeleton.limb_vectors(joints)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def test_blend_pose3d_mixes_bone_directions_and_keeps_the_models_lengths():
+    cam = _camera_frame_walk()  # the "model's" joints (x right, y up, z toward)
+    other = P._rot_y(np.radians(50.0))  # the estimator sees the body turned 50 degrees further
+    truth = (cam - cam[:, skeleton.ROOT : skeleton.ROOT + 1]) @ other.T * 0.8  # another scale
+    landmarks = truth * np.array([1.0, -1.0, -1.0])  # in the estimator's axes (y down, z away)
+    assert np.allclose(P.blend_pose3d(cam, landmarks, 0.0), cam)
+    full = P.blend_pose3d(cam, landmarks, 1.0)
+    assert np.allclose(_unit_bones(full), _unit_bones(truth), atol=1e-9)  # the landmarks' directions
+    half = P.blend_pose3d(cam, landmarks, 0.5)
+    for out in (full, half):
+        assert np.allclose(out[:, skeleton.ROOT], cam[:, skeleton.ROOT])
+        assert np.allclose(skeleton.limb_lengths(out), skeleton.limb_lengths(cam))  # the model's lengths
+    # equal weights: each bone halfway between the two directions
+    a = np.arccos(np.clip(np.sum(_unit_bones(half) * _unit_bones(cam), -1), -1, 1))
+    b = np.arccos(np.clip(np.sum(_unit_bones(half) * _unit_bones(truth), -1), -1, 1))
+    assert np.allclose(a, b, atol=1e-9) and a.max() > 0.1
+
+
+def test_blend_pose3d_with_degenerate_landmarks_keeps_the_model():
+    cam = _camera_frame_walk()
+    landmarks = np.zeros_like(cam)  # every landmark bone has zero length
+    assert np.allclose(P.blend_pose3d(cam, landmarks, 0.5), cam)
+
+
+def test_pipeline_uses_the_tracks_3d_landmarks_only_when_present(raw_model):
+    from mocanet_anim.rigs import load_rig
+    from mocanet_anim.types import PoseTrack2D
+
+    motion = render.synthetic_motion("walk", 48, 30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=30.0, pitch=5.0)
+    kp = render.project(motion, cam)
+    truth = motion.joints - motion.joints[:, skeleton.ROOT : skeleton.ROOT + 1]
+    pos, right, up, fwd = cam.basis()
+    landmarks = np.stack((truth @ right, -(truth @ up), truth @ fwd), axis=-1)  # estimator axes
+    rig = load_rig("canonical")
+    opts = P.PipelineOptions(foot_lock=False, smooth=0.0)
+    plain = P.run_pipeline(PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256)), raw_model, rig, opts, ik=False)
+    with_lm = PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256), landmarks_3d=landmarks)
+    fused = P.run_pipeline(with_lm, raw_model, rig, opts, ik=False)
+    off = P.run_pipeline(with_lm, raw_model, rig, P.PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.0), ik=False)
+    assert plain.world["pose3d_weight"] == 0.0 and fused.world["pose3d_weight"] == 0.5
+    assert np.allclose(off.joints, plain.joints)
+
+    def err(res):  # camera-frame bone directions against the truth's (x right, y up, z toward)
+        true_cam = landmarks * np.array([1.0, -1.0, -1.0])
+        return np.degrees(np.arccos(np.clip(np.sum(_unit_bones(res.camera_joints) * _unit_bones(true_cam), -1), -1, 1))).mean()
+
+    assert err(fused) < err(plain)  # the untrained model is far off; the landmarks pull it toward the truth

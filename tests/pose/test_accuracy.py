@@ -46,6 +46,17 @@ def test_rendered_mocap_accuracy(shared_data, tmp_path, kit, rel, start, yaw, pi
     height = skeleton.height(clip.truth.keypoints)
     err = kit.median_error(track, clip.truth) / height
     assert np.all(err <= 0.05), " ".join(f"{n}={e:.3f}" for n, e in zip(skeleton.JOINT_NAMES, err))
+    # MediaPipe's own 3D landmarks travel with the track, in the camera's axes (x right, y down, z away)
+    _pos, right, up, fwd = cam.basis()
+    rel = joints - joints[:, skeleton.MID_HIP : skeleton.MID_HIP + 1]
+    true_dirs = skeleton.limb_vectors(np.stack((rel @ right, -(rel @ up), rel @ fwd), axis=-1))
+    lm = track.landmarks_3d
+    assert lm.shape == (len(joints), 15, 3) and np.all(np.isfinite(lm))
+    assert np.abs(lm[:, skeleton.MID_HIP]).max() < 0.05  # hip-centred
+    limb = skeleton.limb_vectors(lm.astype(np.float64))
+    cos = np.sum(limb * true_dirs, -1) / (np.linalg.norm(limb, axis=-1) * np.linalg.norm(true_dirs, axis=-1))
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert np.median(angle) < 20.0, np.median(angle, axis=0).round(1)  # measured 9-12.5 degrees on these clips
 
 
 @pytest.mark.shared
