@@ -195,6 +195,15 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     return float(np.linalg.norm(p - g, axis=-1).mean() / height)
 
 
+def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Angles in degrees between the 14 limb directions of ``(T, 15, 3)`` joints, ``(T, 14)``."""
+    from mocanet_anim import skeleton
+
+    a, b = skeleton.limb_vectors(pred), skeleton.limb_vectors(gt)
+    cos = np.sum(a * b, -1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def accuracy(args) -> None:
     from mocanet_anim import formats, pipeline, render
     from mocanet_anim.mocap import load_mocap
@@ -208,6 +217,7 @@ def accuracy(args) -> None:
     rig = load_rig("mixamo")
     views = [(20.0, 8.0), (-60.0, 15.0), (120.0, 5.0)]
     rows = []
+    angles: dict[str, list[np.ndarray]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, bvh in enumerate(test_clips(args.clips)):
             gt3 = load_mocap(bvh, fps=30.0, end=args.seconds)
@@ -237,6 +247,8 @@ def accuracy(args) -> None:
             h = rig.height
             rows.append((bvh.name, yaw, n, mpjpe(ours[:n], gt_rig[:n], h), mpjpe(base[:n], gt_rig[:n], h),
                          mpjpe(model_only[:n], gt_rig[:n], h)))  # fmt: skip
+            for key, pred in (("export", ours), ("model alone", model_only), ("baseline", base)):
+                angles.setdefault(key, []).append(bone_angles(pred[:n], gt_rig[:n]).ravel())
             print(f"  {bvh.name:<40} yaw {yaw:>6.0f}  {n:>4} frames  export {rows[-1][3]:.4f}  "
                   f"model alone {rows[-1][5]:.4f}  baseline {rows[-1][4]:.4f}", flush=True)  # fmt: skip
     print(machine_line())
@@ -247,8 +259,11 @@ def accuracy(args) -> None:
     print(f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight 0.5) "
           f"{ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
           f"ratio export/baseline {ours_m / base_m:.3f} (target < 1), model alone/baseline {alone_m / base_m:.3f}")  # fmt: skip
+    med = {k: float(np.median(np.concatenate(v))) for k, v in angles.items()}
+    print("median limb direction error, degrees (all frames and limbs): "
+          + ", ".join(f"{k} {v:.1f}" for k, v in med.items()))  # fmt: skip
     if args.json:
-        print(json.dumps({"ours": ours_m, "model_alone": alone_m, "baseline": base_m, "clips": rows}))
+        print(json.dumps({"ours": ours_m, "model_alone": alone_m, "baseline": base_m, "limb_angle_median": med, "clips": rows}))
 
 
 def main() -> None:
