@@ -166,7 +166,9 @@ def lift(
     """Lift a 2D pose track to 3D joints in the world frame with the trained model.
 
     The model's motion and per-frame view come from ``track``, the body (structure) from
-    ``target``; the root path is recovered from the 2D hip track, the ground and facing are
+    ``target``; when the track has MediaPipe's 3D landmarks (``landmarks_3d``, as ``extract``
+    writes), each bone's direction is blended with theirs (``pose3d_weight=0.5``; 0 for the model
+    alone); the root path is recovered from the 2D hip track, the ground and facing are
     found, planted feet are held and the result is smoothed (:mod:`mocanet_anim.pipeline`).
 
     Args:
@@ -175,7 +177,7 @@ def lift(
         target: whose body proportions to use: a rig (:class:`~mocanet_anim.rigs.Rig` or rig name)
             or another person's pose track; the ``canonical`` rig when ``None``.
         **options: fields of :class:`mocanet_anim.pipeline.PipelineOptions` (``root_motion``,
-            ``foot_lock``, ``smooth``, ``window``, ``overlap``, ``fov``, ...).
+            ``foot_lock``, ``smooth``, ``pose3d_weight``, ``window``, ``overlap``, ``fov``, ...).
 
     Returns:
         :class:`~mocanet_anim.types.Joints3D`: ``(T, 15, 3)`` float32, world frame (Y up, facing
