@@ -190,17 +190,14 @@ def extract_track(
     # the 3D landmarks travel with the pixels through resampling, smoothing and gap filling
     both = np.concatenate((np.stack(pts), np.stack(world)), axis=-1)  # (N, 15, 5)
     both_g, conf_g, det_g = clean.resample_to_grid(np.array(times), both, np.stack(conf), np.array(found), info.fps)
-    points_g, world_g = both_g[..., :2], both_g[..., 2:]
     if not det_g.any():
         raise InputError(
             f"{where}: nobody was detected in any of its {len(times)} frames; "
             "the person must be in view (whole body, not too small)"
         )
-    jumps = clean.find_identity_jumps(points_g, det_g, info.fps)
-    smoothed = clean.savgol_smooth(points_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
+    jumps = clean.find_identity_jumps(both_g[..., :2], det_g, info.fps)
+    smoothed = clean.savgol_smooth(both_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
     filled, conf_f, gaps = clean.fill_gaps(smoothed, conf_g, det_g)
-    world_s = clean.savgol_smooth(world_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
-    world_f, _, _ = clean.fill_gaps(world_s, conf_g, det_g)
     max_gap_frames = max(1, int(round(opts.max_gap * info.fps)))
     long_gaps = [(g.start, g.end) for g in gaps if g.length > max_gap_frames]
     report = ExtractReport(
@@ -224,12 +221,12 @@ def extract_track(
         seconds=seconds,
     )
     track = PoseTrack2D(
-        keypoints=filled.astype(np.float32),
+        keypoints=filled[..., :2].astype(np.float32),
         confidence=np.clip(conf_f, 0.0, 1.0).astype(np.float32),
         fps=info.fps,
         image_size=info.size,
         meta={"report": report.to_dict(), "detected": det_g},
-        landmarks_3d=world_f.astype(np.float32),
+        landmarks_3d=filled[..., 2:].astype(np.float32),
     )
     return track, report
 
