@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from . import bonemap, runner
@@ -267,6 +267,8 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
     root_motion: EnumProperty(name="Root Motion", items=ROOT_ITEMS, default="full")
     foot_lock: BoolProperty(name="Foot Locking", default=True, description="Hold planted feet still")
     mesh: BoolProperty(name="Body Mesh", default=True, description="Import a body mesh skinned to the armature")
+    pose3d_weight: FloatProperty(name="MediaPipe 3D", default=0.5, min=0.0, max=1.0,
+                                 description="Weight of MediaPipe's own 3D landmarks in each bone's direction (0: the model alone)")  # fmt: skip
     model_path: StringProperty(name="Model", subtype="FILE_PATH", description="A .safetensors model (empty: the preferences' model, else the packaged one)")
     wait: BoolProperty(name="Wait", default=False, options={"HIDDEN", "SKIP_SAVE"}, description="Block until done (scripts)")
 
@@ -308,7 +310,8 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         model = bpy.path.abspath(self.model_path) if self.model_path else (bpy.path.abspath(p.model_path) if p is not None and p.model_path else "")
         target = bpy.path.abspath(self.target_video) if self.target_video else ""
         args = runner.export_command(exe, video, out, rig, model=model, target_video=target, root_motion=self.root_motion,
-                                     foot_lock=self.foot_lock, mesh=self.mesh and not apply_to)  # fmt: skip
+                                     foot_lock=self.foot_lock, mesh=self.mesh and not apply_to,
+                                     pose3d_weight=self.pose3d_weight)  # fmt: skip
         cli = runner.CliJob(args, folder / "mocanet-anim.log")
         try:
             cli.start()
@@ -354,7 +357,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
-        for name in ("rig", "root_motion", "foot_lock", "mesh", "target_video", "model_path"):
+        for name in ("rig", "root_motion", "foot_lock", "pose3d_weight", "mesh", "target_video", "model_path"):
             layout.prop(self, name)
 
 

@@ -83,11 +83,15 @@ def export_command(
     root_motion: str = "full",
     foot_lock: bool = True,
     mesh: bool = True,
+    pose3d_weight: float = 0.5,
 ) -> list[str]:
     """The argument list of one ``mocanet-anim export`` run (JSON progress on)."""
     if root_motion not in ROOT_MOTIONS:
         raise ValueError(f"root motion must be one of {', '.join(ROOT_MOTIONS)}, got {root_motion!r}")
-    args = [executable, "export", str(video), "--rig", rig, "-o", str(output), "--root-motion", root_motion, "--json"]
+    if not 0.0 <= pose3d_weight <= 1.0:
+        raise ValueError(f"the MediaPipe 3D weight must be between 0 and 1, got {pose3d_weight}")
+    args = [executable, "export", str(video), "--rig", rig, "-o", str(output), "--root-motion", root_motion,
+            "--pose3d-weight", f"{pose3d_weight:g}", "--json"]  # fmt: skip
     if model:
         args += ["--model", str(model)]
     if target_video:

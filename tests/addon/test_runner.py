@@ -27,9 +27,11 @@ runner = _load_runner()
 
 def test_export_command_has_every_option():
     args = runner.export_command("/x/mocanet-anim", "in.mp4", "out.glb", "mixamo", model="m.safetensors",
-                                 target_video="t.mp4", root_motion="ground", foot_lock=False, mesh=False)  # fmt: skip
+                                 target_video="t.mp4", root_motion="ground", foot_lock=False, mesh=False,
+                                 pose3d_weight=0.25)  # fmt: skip
     assert args[:3] == ["/x/mocanet-anim", "export", "in.mp4"]
-    for pair in (["--rig", "mixamo"], ["-o", "out.glb"], ["--model", "m.safetensors"], ["--target-video", "t.mp4"], ["--root-motion", "ground"]):
+    for pair in (["--rig", "mixamo"], ["-o", "out.glb"], ["--model", "m.safetensors"], ["--target-video", "t.mp4"], ["--root-motion", "ground"],
+                 ["--pose3d-weight", "0.25"]):  # fmt: skip
         i = args.index(pair[0])
         assert args[i : i + 2] == pair
     assert "--json" in args and "--no-foot-lock" in args and "--no-mesh" in args
@@ -37,6 +39,8 @@ def test_export_command_has_every_option():
     assert "--no-foot-lock" not in plain and "--model" not in plain and "--target-video" not in plain
     with pytest.raises(ValueError, match="root motion"):
         runner.export_command("m", "a", "b", "mixamo", root_motion="sideways")
+    with pytest.raises(ValueError, match="3D weight"):
+        runner.export_command("m", "a", "b", "mixamo", pose3d_weight=1.5)
 
 
 def test_parse_line_and_progress_never_go_backwards():
