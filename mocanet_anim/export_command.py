@@ -82,6 +82,24 @@ def load_track(path: Path, start: float | None, end: float | None, as_json: bool
     return track, dict(track.meta["report"]), list(track.meta["warnings"])
 
 
+MIN_OUTPUT_FPS = 24.0  # slower videos are animated at the model's rate unless --fps says otherwise
+
+
+def output_fps(track_fps: float, model, fps: float | None) -> float | None:
+    """The rate the animation is written at: ``fps`` if given, the model's rate (30) for sources
+    slower than :data:`MIN_OUTPUT_FPS`, else ``None`` (the input's own rate).
+
+    Keys of a 5 fps video are 0.2 s apart: a limb turns tens of degrees between two of them, and an
+    engine interpolates each rotation linearly over that gap. The model runs at its own rate anyway
+    (:func:`mocanet_anim.pipeline.at_model_rate`), so its in-between frames are kept.
+    """
+    if fps is not None:
+        return fps
+    if track_fps < MIN_OUTPUT_FPS:
+        return float(getattr(model, "fps", 30.0))
+    return None
+
+
 def resample_track(track, fps: float):
     """The track resampled in time to ``fps`` (linear)."""
     from mocanet_anim.train.data import resample  # noqa: PLC0415
@@ -117,6 +135,8 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
 
     t_all = time.perf_counter()
     track, ext_report, warnings = load_track(src, start, end, as_json, stage)
+    source_fps = float(track.fps)
+    fps = output_fps(source_fps, model, fps)
     if fps is not None:
         track = resample_track(track, fps)
     if track.num_frames < 2:
@@ -164,7 +184,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         from mocanet_anim._fsutil import write_text_atomic  # noqa: PLC0415
 
         doc = {"input": str(src), "output": str(out), "rig": rig.name, "root_motion": opts.root_motion,
-               "foot_lock": opts.foot_lock, "pose3d_weight": result.world.get("pose3d_weight", 0.0), "quality": quality, "seconds": seconds}  # fmt: skip
+               "foot_lock": opts.foot_lock, "fps": result.fps, "source_fps": source_fps, "pose3d_weight": result.world.get("pose3d_weight", 0.0), "quality": quality, "seconds": seconds}  # fmt: skip
         write_text_atomic(report_path, json.dumps(doc, indent=2, default=_json_default) + "\n")
     for w in warnings:
         click.echo(f"Warning: {src.name}: {w}", err=True)
@@ -178,6 +198,7 @@ def export_one(src: Path, out: Path, model, rig, opts, *, target=None, preview: 
         "rig": rig.name,
         "frames": int(result.joints.shape[0]),
         "fps": result.fps,
+        "source_fps": source_fps,
         "seconds": round(time.perf_counter() - t_all, 3),
         "quality": quality,
     }
@@ -264,7 +285,7 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 @click.option("--report", "report_path", type=click.Path(path_type=Path), default=None, help="Also write a JSON quality report.")
 @click.option("--start", type=float, default=None, callback=_seconds, help="First second of the input to use.")
 @click.option("--end", type=float, default=None, callback=_seconds, help="Second of the input to stop at.")
-@click.option("--fps", type=float, default=None, help="Resample to this frame rate (default: the input's).")
+@click.option("--fps", type=float, default=None, help="Frame rate of the animation (default: the input's; inputs under 24 fps are animated at the model's 30 fps).")
 @click.option("--format", "fmt", default=None, help="Output format when -o is a folder (default glb).")
 @click.option("--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh.")
 @click.option("--preset", type=click.Choice(["blender", "unity", "unreal", "godot"]), default=None,
@@ -371,7 +392,9 @@ def _print_done(summary: dict[str, Any], as_json: bool) -> None:
         return
     q = summary["quality"]
     click.echo(
-        f"Wrote {summary['output']}: {summary['frames']} frames at {summary['fps']:g} fps on rig '{summary['rig']}' "
+        f"Wrote {summary['output']}: {summary['frames']} frames at {summary['fps']:g} fps"
+        + (f" (the input is {summary['source_fps']:g} fps)" if abs(summary["fps"] - summary["source_fps"]) > 1e-6 else "")
+        + f" on rig '{summary['rig']}' "
         f"(person detected in {q['detection_coverage'] * 100:.0f}% of frames, foot skate {q['foot_skate_cm']:.1f} cm, "
         f"{summary['seconds']:.1f} s)."
     )

@@ -1025,6 +1025,16 @@ def _view_points(joints: np.ndarray, size: int, axes: tuple[int, int], flip_x: b
     return np.stack([0.5 * size + q[..., 0], 0.5 * size - q[..., 1]], axis=-1)
 
 
+def preview_source_frames(frames: int, video_fps: float, track_fps: float) -> np.ndarray:
+    """The video frame shown with each of a track's ``frames``: the last one at or before its time.
+
+    A track resampled to another rate (``export --fps``, or a slow video animated at the model's
+    rate) has more or fewer frames than the video; each keeps the picture of its own moment.
+    """
+    ratio = float(video_fps) / float(track_fps) if video_fps > 0 and track_fps > 0 else 1.0
+    return np.floor(np.arange(frames) * ratio + 1e-6).astype(np.int64)
+
+
 def write_preview(path: PathLike, source: PathLike, track: PoseTrack2D, result: PipelineResult,
                   start: float | None = None, panel: int = 320) -> Path:  # fmt: skip
     """An mp4 of three panels: the input with its 2D skeleton, the 3D result seen from the camera, and from the side.
@@ -1056,13 +1066,15 @@ def write_preview(path: PathLike, source: PathLike, track: PoseTrack2D, result: 
             from mocanet_anim.pose.video import iter_frames, probe  # noqa: PLC0415
 
             info = probe(src)
-            last = None
-            for fr in iter_frames(info, start, None, max(panel * 4, 64)):
-                img = cv2.resize(fr.image, (pw, panel), interpolation=cv2.INTER_AREA)
-                last = img
+            decoded = iter_frames(info, start, None, max(panel * 4, 64))
+            img, index = np.full((panel, pw, 3), 40, np.uint8), -1
+            for want in preview_source_frames(T, info.fps, track.fps):
+                while index < want:
+                    fr = next(decoded, None)
+                    if fr is None:
+                        break
+                    img, index = cv2.resize(fr.image, (pw, panel), interpolation=cv2.INTER_AREA), index + 1
                 yield img
-            while True:  # a resampled track may be longer than the decoded frames
-                yield last if last is not None else np.full((panel, pw, 3), 40, np.uint8)
         else:
             while True:
                 yield np.full((panel, pw, 3), 40, np.uint8)

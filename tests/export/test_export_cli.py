@@ -247,3 +247,68 @@ def test_real_video_to_glb_bvh_usd(shared_data, tmp_path, cli_runner, model_file
     assert q["checks"]["read_back"] == "ok" and q["upright"] and q["nan_free"]
     # measured, not asserted: with a stand-in model the rotations say nothing about the trained one
     assert isinstance(q["rotation_jumps"], list) and q["max_rotation_step_deg"]["degrees"] >= 0
+
+
+def _slow_track(walk_track: Path, tmp_path: Path, step: int = 3) -> Path:
+    """The walk track at a third of its rate (10 fps, 24 frames)."""
+    from mocanet_anim.types import PoseTrack2D
+
+    t = PoseTrack2D.load(walk_track)
+    slow = PoseTrack2D(t.keypoints[::step], t.confidence[::step], t.fps / step, t.image_size)
+    path = tmp_path / "slow.npz"
+    slow.save(path)
+    return path
+
+
+def test_slow_input_is_animated_at_the_model_rate(tmp_path, cli_runner, model_file, walk_track):
+    """Under 24 fps the animation is written at the model's 30 fps, same duration; --fps keeps any rate."""
+    slow = _slow_track(walk_track, tmp_path)
+    out, rep = tmp_path / "a.npz", tmp_path / "r.json"
+    res = invoke(cli_runner, ["export", slow, "--rig", "mixamo", "-o", out, "--model", model_file, "--report", rep])
+    anim = Animation.load(out)
+    assert anim.fps == 30.0 and anim.num_frames == 70  # (24 - 1) * 3 + 1: 2.3 s either way
+    report = json.loads(rep.read_text())
+    assert report["fps"] == 30.0 and report["source_fps"] == 10.0
+    assert "at 30 fps (the input is 10 fps)" in res.output
+    invoke(cli_runner, ["export", slow, "--rig", "mixamo", "-o", out, "--model", model_file, "--fps", "10"])
+    anim = Animation.load(out)
+    assert anim.fps == 10.0 and anim.num_frames == 24
+    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", out, "--model", model_file])
+    assert Animation.load(out).fps == 30.0 and Animation.load(out).num_frames == 70  # 30 fps stays
+
+
+def test_preview_shows_each_frames_own_moment(tmp_path, cli_runner, model_file):
+    """A 10 fps video animated at 30 fps: the preview's input panel holds each video frame 3 times."""
+    assert list(pipeline.preview_source_frames(7, 10.0, 30.0)) == [0, 0, 0, 1, 1, 1, 2]
+    assert list(pipeline.preview_source_frames(4, 30.0, 15.0)) == [0, 2, 4, 6]
+    assert list(pipeline.preview_source_frames(3, 25.0, 25.0)) == [0, 1, 2]
+    motion = render.synthetic_motion("walk", 20, 10.0, turn=30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=20.0, pitch=10.0)
+    video, prev = tmp_path / "slow.mp4", tmp_path / "p.mp4"
+    render.render_video(motion, video, cam, 10.0)
+    invoke(cli_runner, ["export", video, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file, "--preview", prev])
+    import imageio.v3 as iio
+
+    frames = iio.imread(prev)
+    assert frames.shape[0] == 58  # (20 - 1) * 3 + 1
+    src = iio.imread(video)
+    panel = frames[:, :, :320].astype(np.float64)
+    import cv2
+
+    want = np.stack([cv2.resize(f, (320, 320), interpolation=cv2.INTER_AREA) for f in src]).astype(np.float64)
+    # the panel is the video frame with the skeleton and a label drawn over it: the closest frame wins
+    band = (slice(40, 320), slice(0, 320))
+    err = np.array([[np.abs(panel[t][band] - want[s][band]).mean() for s in range(len(src))] for t in range(0, 58, 7)])
+    assert list(err.argmin(axis=1)) == list(pipeline.preview_source_frames(58, 10.0, 30.0)[::7])
+
+
+def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
+    """Whole real clips with the default model: no rotation jump the 2D track does not show."""
+    for rel in REAL_VIDEOS:
+        out, rep = tmp_path / "a.glb", tmp_path / "r.json"
+        invoke(cli_runner, ["export", shared_data / "video" / rel, "--rig", "mixamo", "-o", out, "--report", rep])
+        report = json.loads(rep.read_text())
+        q = report["quality"]
+        assert report["fps"] == 30.0 and report["source_fps"] in (5.0, 12.0)  # both clips are slow
+        assert q["checks"] == {"read_back": "ok", "gltf_validator": "ok"} and q["upright"] and q["nan_free"]
+        assert q["rotation_jumps"] == [], (rel, q["max_rotation_step_deg"])
