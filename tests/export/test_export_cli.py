@@ -303,12 +303,24 @@ def test_preview_shows_each_frames_own_moment(tmp_path, cli_runner, model_file):
 
 
 def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
-    """Whole real clips with the default model: no rotation jump the 2D track does not show."""
+    """Whole real clips with the default model: GLB, BVH and USD pass their checks, upright, finite,
+    preview and report written, and no rotation jump the 2D track does not show."""
     for rel in REAL_VIDEOS:
-        out, rep = tmp_path / "a.glb", tmp_path / "r.json"
-        invoke(cli_runner, ["export", shared_data / "video" / rel, "--rig", "mixamo", "-o", out, "--report", rep])
+        video, track = shared_data / "video" / rel, tmp_path / "track.npz"
+        out, rep, prev = tmp_path / "a.glb", tmp_path / "r.json", tmp_path / "p.mp4"
+        invoke(cli_runner, ["export", video, "--rig", "mixamo", "-o", out, "--report", rep, "--preview", prev])
         report = json.loads(rep.read_text())
         q = report["quality"]
         assert report["fps"] == 30.0 and report["source_fps"] in (5.0, 12.0)  # both clips are slow
         assert q["checks"] == {"read_back": "ok", "gltf_validator": "ok"} and q["upright"] and q["nan_free"]
         assert q["rotation_jumps"] == [], (rel, q["max_rotation_step_deg"])
+        import imageio.v3 as iio
+
+        assert len(iio.imread(prev)) == formats.read(out).num_frames
+        invoke(cli_runner, ["extract", video, "-o", track])
+        for ext in (".bvh", ".usda"):
+            invoke(cli_runner, ["export", track, "--rig", "mixamo", "-o", tmp_path / f"a{ext}", "--report", rep])
+            q = json.loads(rep.read_text())["quality"]
+            verdict = "usd_checker" if ext == ".usda" else "read_back"
+            assert q["checks"]["read_back"] == "ok" and q["checks"][verdict] == "ok", q["checks"]
+            assert q["upright"] and q["nan_free"] and q["rotation_jumps"] == [], (rel, ext, q["max_rotation_step_deg"])
