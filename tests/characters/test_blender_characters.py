@@ -8,6 +8,7 @@ Mixamo rig in centimetres under a 0.01 object scale (an FBX import). For each, t
 mapping must find the expected bone for every required role, the rest pose kind and the height
 must be right, and ``convert`` of a known motion onto the character, imported back into Blender,
 must give world joint positions whose limb directions match the motion within 5° (median).
+``export`` of a video rendered from held-out mocap onto each character is measured end to end the same way.
 """
 
 from __future__ import annotations
@@ -298,3 +299,51 @@ def test_embed_with_a_usd_character_writes_a_layer_for_its_skeleton(tmp_path, bp
     err = bone_direction_errors(animation_joints(back, resolve_rig(shot)), joints)
     assert np.median(err) < 5.0
     assert np.median(err[:, [2, 3, 5, 6, 9, 10, 12, 13]]) < 0.5  # arms and legs
+
+
+@pytest.fixture(scope="module")
+def rendered_clip(tmp_path_factory, shared_data):
+    """A held-out mocap motion (test split) rendered to video from a 3/4 view, its pose track, and its 3D truth
+    facing +Z the way ``export`` turns its result."""
+    from mocanet_anim import pipeline, render
+    from mocanet_anim.api import extract
+    from mocanet_anim.mocap import iter_mocap_files, load_mocap
+    from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
+
+    root = shared_data / "mocap"
+    groups = read_split(BUILTIN_SPLIT)["groups"]
+    bvh = next(p for p in iter_mocap_files(root) if groups.get(split_group(str(p.relative_to(root)))) == "test"
+               and "walk" in p.name)  # fmt: skip
+    truth = load_mocap(bvh, fps=30.0, end=3.0)
+    folder = tmp_path_factory.mktemp("rendered")
+    cam = render.fit_camera(truth.joints, 384, 384, yaw=-40.0, pitch=10.0)
+    video = folder / "clip.mp4"
+    render.render_video(truth, video, cam, 30.0)
+    track = folder / "clip.npz"
+    extract(video).save(track)
+    j = truth.joints.astype(np.float64)
+    return track, j @ pipeline._rot_y(pipeline.facing_yaw(j, 15)).T
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cli_runner, rendered_clip, case):
+    """``export`` of a rendered clip with the shipped model onto each character, imported into Blender.
+
+    The whole chain — MediaPipe, the model blended with MediaPipe's 3D, world recovery, IK on the
+    character, glTF, Blender — against the clip's known 3D. Monocular 3D is the limit here (about 15°
+    median on held-out motion, docs/RESULTS.md and bench_export --accuracy), far above the chain from
+    known 3D onto the character (< 5° above, < 2° on arms and legs); the bar catches a mapping,
+    rest-pose or axis error, which shows as tens of degrees.
+    """
+    track, truth = rendered_clip
+    _build(bpy_module, **CASES[case])
+    char = tmp_path / "char.glb"
+    _export(bpy_module, char)
+    out = tmp_path / "anim.glb"
+    res = invoke(cli_runner, ["export", track, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"])
+    frames = json.loads(res.stdout)["frames"]
+    assert frames == len(truth)
+    got = _imported_joints(bpy_module, out, resolve_rig(char), frames)
+    err = bone_direction_errors(got, truth)[:, 1:]  # the nose is a point on the head, not a joint
+    print(f"{case}: median limb direction error {np.median(err):.1f} deg")
+    assert np.median(err) < 20.0, np.median(err, axis=0).round(1)
