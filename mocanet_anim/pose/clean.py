@@ -9,9 +9,11 @@ All arrays are in pixels (x right, y down): keypoints ``(T, 15, 2)``, confidence
    timestamps).
 2. :func:`find_identity_jumps` flags frames where the tracked figure teleports or changes size
    abruptly: the tracker has jumped to another person.
-3. :func:`fill_gaps` interpolates frames where nobody was found (confidence 0 marks them) and
+3. :func:`fix_left_right_swaps` relabels frames where the detector swapped the left and right
+   arms or legs (continuity over the clip decides).
+4. :func:`fill_gaps` interpolates frames where nobody was found (confidence 0 marks them) and
    returns the gaps as frame ranges, long ones to be reported.
-4. :func:`savgol_smooth` applies a light zero-lag Savitzky–Golay filter over detected stretches.
+5. :func:`savgol_smooth` applies a light zero-lag Savitzky–Golay filter over detected stretches.
 """
 
 from __future__ import annotations
@@ -155,6 +157,74 @@ def find_identity_jumps(
             recent = []
         recent.append(float(size[b]))
     return jumps
+
+
+#: left/right joint pairs the detector can swap, as two groups that swap independently
+SWAP_GROUPS: tuple[tuple[tuple[int, int], ...], ...] = (
+    ((skeleton.R_SHOULDER, skeleton.L_SHOULDER), (skeleton.R_ELBOW, skeleton.L_ELBOW), (skeleton.R_WRIST, skeleton.L_WRIST)),
+    ((skeleton.R_HIP, skeleton.L_HIP), (skeleton.R_KNEE, skeleton.L_KNEE), (skeleton.R_ANKLE, skeleton.L_ANKLE)),
+)
+
+
+def fix_left_right_swaps(
+    points: np.ndarray, conf: np.ndarray, detected: np.ndarray, swap_cost: float = 0.01,
+    mirror_channel: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Undo frames where the detector swapped a person's left and right joints.
+
+    Pose estimators confuse a person seen from the front with one seen from behind (a bow, a
+    head turned away, a plain figure): the left and right arms, or legs, trade labels for some
+    frames, which in 2D is a jump of the whole limb across the body and after smoothing a limb
+    folded through the torso. Per group (arms with shoulders, legs with hips) each detected frame
+    is labelled as detected or swapped by dynamic programming over the clip: the cost is the
+    group's joint displacement between consecutive detected frames, in body sizes, plus
+    ``swap_cost`` per swapped frame, so the detector's labels stand unless continuity says
+    otherwise. A real turn moves the joints continuously and keeps its labels; of two stretches
+    that disagree, the shorter is relabelled.
+
+    Args:
+        points: ``(T, 15, C)``, pixels in the first two channels (further channels, such as 3D
+            landmarks, are swapped with them). conf: ``(T, 15)``. detected: ``(T,)`` bool.
+        swap_cost: cost of relabelling one frame, in body sizes of displacement.
+        mirror_channel: a channel negated on relabelled joints: the depth of 3D landmarks, since a
+            detector that took a front view for a back view placed them as the mirror image in depth.
+
+    Returns:
+        Points and confidences with the swaps undone, and the ``(T,)`` bool of frames changed.
+    """
+    pts = np.array(points, dtype=np.float64, copy=True)
+    cf = np.array(conf, dtype=np.float64, copy=True)
+    idx = np.flatnonzero(detected)
+    changed = np.zeros(len(detected), dtype=bool)
+    if len(idx) < 2:
+        return pts, cf, changed
+    size = np.maximum(body_size(pts[idx, :, :2]), 1e-6)
+    for group in SWAP_GROUPS:
+        a = np.array([r for r, _ in group] + [l for _, l in group])
+        b = np.array([l for _, l in group] + [r for r, _ in group])
+        g = pts[idx][:, a, :2]  # (N, J, 2) as detected
+        states = np.stack((g, pts[idx][:, b, :2]), axis=1)  # (N, 2, J, 2): 0 as detected, 1 swapped
+        ref = 0.5 * (size[1:] + size[:-1])
+        step = np.linalg.norm(states[1:, None] - states[:-1, :, None], axis=-1).mean(-1) / ref[:, None, None]  # (N-1, from, to)
+        unary = np.array([0.0, swap_cost])
+        cost = unary.copy()
+        back = np.zeros((len(idx), 2), dtype=np.int64)
+        for k in range(1, len(idx)):
+            total = cost[:, None] + step[k - 1]
+            back[k] = np.argmin(total, axis=0)
+            cost = total[back[k], [0, 1]] + unary
+        state = np.zeros(len(idx), dtype=np.int64)
+        state[-1] = int(np.argmin(cost))
+        for k in range(len(idx) - 1, 0, -1):
+            state[k - 1] = back[k, state[k]]
+        frames = idx[state == 1]
+        if frames.size:
+            pts[np.ix_(frames, a)] = points[np.ix_(frames, b)]
+            cf[np.ix_(frames, a)] = conf[np.ix_(frames, b)]
+            if mirror_channel is not None:
+                pts[np.ix_(frames, a, [mirror_channel])] *= -1.0
+            changed[frames] = True
+    return pts, cf, changed
 
 
 def find_gaps(detected: np.ndarray) -> list[Gap]:

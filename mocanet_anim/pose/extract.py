@@ -44,6 +44,8 @@ class ExtractOptions:
         smooth_window: Savitzky–Golay window in seconds (0 turns smoothing off).
         smooth_order: Savitzky–Golay polynomial order.
         max_gap: gaps up to this many seconds are filled silently; longer ones are reported.
+        fix_swaps: undo frames where the detector swapped the left and right arms or legs
+            (:func:`mocanet_anim.pose.clean.fix_left_right_swaps`).
         min_detection_confidence: MediaPipe person-detector threshold.
         min_tracking_confidence: MediaPipe tracking threshold.
     """
@@ -54,6 +56,7 @@ class ExtractOptions:
     smooth_window: float = 0.15
     smooth_order: int = 2
     max_gap: float = 0.5
+    fix_swaps: bool = True
     min_detection_confidence: float = 0.5
     min_tracking_confidence: float = 0.5
 
@@ -73,6 +76,7 @@ class ExtractReport:
         gaps: long gaps ``[start, end]`` (inclusive frames) where nobody was found.
         short_gaps: number of short gaps filled by interpolation.
         jumps: frames where tracking jumped to another person.
+        left_right_swaps: frames where swapped left/right arms or legs were relabelled.
         truncated: the file ended early (cut or damaged); the frames before were used.
         problem: ffmpeg's message about the damage, if any.
         seconds: wall-clock time of the decode + detection pass.
@@ -90,6 +94,7 @@ class ExtractReport:
     gaps: list[tuple[int, int]] = field(default_factory=list)
     short_gaps: int = 0
     jumps: list[dict[str, float]] = field(default_factory=list)
+    left_right_swaps: int = 0
     truncated: bool = False
     problem: str = ""
     seconds: float = 0.0
@@ -196,6 +201,9 @@ def extract_track(
             "the person must be in view (whole body, not too small)"
         )
     jumps = clean.find_identity_jumps(both_g[..., :2], det_g, info.fps)
+    swapped = np.zeros(len(det_g), dtype=bool)
+    if opts.fix_swaps:  # a relabelled frame's 3D landmarks are the mirror image in depth (channel 4: z)
+        both_g, conf_g, swapped = clean.fix_left_right_swaps(both_g, conf_g, det_g, mirror_channel=4)
     smoothed = clean.savgol_smooth(both_g, det_g, info.fps, opts.smooth_window, opts.smooth_order)
     filled, conf_f, gaps = clean.fill_gaps(smoothed, conf_g, det_g)
     max_gap_frames = max(1, int(round(opts.max_gap * info.fps)))
@@ -212,6 +220,7 @@ def extract_track(
         start=float(opts.start or 0.0),
         gaps=long_gaps,
         short_gaps=len(gaps) - len(long_gaps),
+        left_right_swaps=int(swapped.sum()),
         jumps=[
             {"frame": j.frame, "before": j.before, "displacement": round(j.displacement, 3), "size_ratio": round(j.size_ratio, 3)}
             for j in jumps

@@ -80,3 +80,36 @@ def test_real_basketball_tracked_in_every_frame(shared_data):
     assert report.frames == report.frames_detected == 40
     assert report.jumps == [] and report.gaps == [] and not report.truncated
     assert np.all(track.confidence[:, [skeleton.NECK, skeleton.MID_HIP]] > 0.5)
+
+
+def _wrong_labels(points: np.ndarray, truth: np.ndarray) -> int:
+    """Frames x groups whose left/right joints are nearer the truth's other side than their own."""
+    from mocanet_anim.pose import clean
+
+    n = 0
+    for group in clean.SWAP_GROUPS:
+        a = [r for r, _ in group] + [l for _, l in group]
+        b = [l for _, l in group] + [r for r, _ in group]
+        own = np.linalg.norm(points[:, a] - truth[:, a], axis=-1).mean(-1)
+        other = np.linalg.norm(points[:, a] - truth[:, b], axis=-1).mean(-1)
+        n += int((other < 0.5 * own).sum())
+    return n
+
+
+@pytest.mark.shared
+def test_left_right_swaps_undone_on_a_rendered_bow(shared_data, tmp_path):
+    """A held-out bow seen from the front: MediaPipe takes the bowing figure for one seen from
+    behind for a stretch of frames (arms and legs swapped); extraction relabels them."""
+    from mocanet_anim.mocap import load_mocap
+
+    motion = load_mocap(shared_data / "mocap/bandai_namco/dataset-1/data/dataset-1_bow_childish_001.bvh", fps=30.0, end=4.0)
+    cam = render.fit_camera(motion.joints, 384, 384, yaw=20.0, pitch=8.0)
+    clip = tmp_path / "bow.mp4"
+    render.render_video(motion, clip, cam, 30.0)
+    truth = render.project(motion, cam)
+    plain, plain_report = extract_track(clip, ExtractOptions(fix_swaps=False))
+    fixed, report = extract_track(clip)
+    before, after = _wrong_labels(plain.keypoints, truth), _wrong_labels(fixed.keypoints, truth)
+    assert plain_report.left_right_swaps == 0 and report.left_right_swaps > 0
+    print(f"frames x groups with swapped labels: {before} -> {after}; relabelled frames {report.left_right_swaps}")
+    assert after <= 0.6 * before, (before, after)

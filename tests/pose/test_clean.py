@@ -86,3 +86,46 @@ def test_smoothing_window_follows_fps(fps, changed):
     out = clean.savgol_smooth(pts, np.ones(30, bool), fps, window_s=0.15)
     assert (not np.allclose(out, pts)) is changed
     assert np.array_equal(clean.savgol_smooth(pts, np.ones(30, bool), fps, window_s=0.0), pts)
+
+
+def _swap(pts: np.ndarray, frames, group: int) -> np.ndarray:
+    out = np.array(pts, copy=True)
+    for r, l in clean.SWAP_GROUPS[group]:
+        out[frames, r], out[frames, l] = pts[frames, l], pts[frames, r]
+    return out
+
+
+@pytest.mark.parametrize("group", [0, 1])
+def test_left_right_swaps_are_undone(group):
+    pts = _figure(40)
+    world = np.random.default_rng(0).normal(size=(40, 15, 3))
+    both = np.concatenate((pts, world), axis=-1)
+    bad = _swap(both, slice(12, 20), group)
+    conf = np.tile(np.linspace(0.5, 1.0, 15), (40, 1))
+    bad_conf = _swap(conf[..., None], slice(12, 20), group)[..., 0]
+    fixed, cf, changed = clean.fix_left_right_swaps(bad, bad_conf, np.ones(40, bool), mirror_channel=4)
+    assert list(np.flatnonzero(changed)) == list(range(12, 20))
+    assert np.allclose(fixed[..., :4], both[..., :4]) and np.allclose(cf, conf)
+    joints = [j for pair in clean.SWAP_GROUPS[group] for j in pair]
+    assert np.allclose(fixed[12:20][:, joints, 4], -both[12:20][:, joints, 4])  # depth mirrored
+    assert np.allclose(np.delete(fixed, joints, axis=1), np.delete(both, joints, axis=1))
+
+
+def test_a_swap_to_the_end_and_undetected_frames():
+    pts = _figure(40)
+    det = np.ones(40, bool)
+    det[5:8] = False  # zeros there, as the detector leaves them
+    pts[5:8] = 0.0
+    bad = _swap(_swap(pts, slice(30, 40), 0), slice(30, 40), 1)  # the whole body from frame 30 on
+    fixed, _, changed = clean.fix_left_right_swaps(bad, np.ones((40, 15)), det)
+    assert list(np.flatnonzero(changed)) == list(range(30, 40)) and np.allclose(fixed, pts)
+
+
+@pytest.mark.parametrize("frames", [12, 45])
+def test_a_real_turn_keeps_its_labels(frames):
+    """A figure turning 180 degrees in 0.4 s or 1.5 s: its arms and legs cross over in 2D, continuously."""
+    motion = render.synthetic_motion("walk", frames, 30.0, turn=180.0)
+    cam = render.fit_camera(motion.joints, 320, 320)
+    pts = render.project(motion, cam)
+    fixed, _, changed = clean.fix_left_right_swaps(pts, np.ones((frames, 15)), np.ones(frames, bool))
+    assert not changed.any() and np.array_equal(fixed, pts)
