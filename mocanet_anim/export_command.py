@@ -277,7 +277,8 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 @click.option("--root-motion", type=click.Choice(["full", "in-place", "ground"]), default="full", show_default=True,
               help="full: the whole root path; in-place: no horizontal travel; ground: travel kept, feet on the ground every frame.")  # fmt: skip
 @click.option("--no-foot-lock", is_flag=True, help="Do not hold planted feet still.")
-@click.option("--smooth", type=float, default=0.1, show_default=True, help="3D smoothing window in seconds (0 turns it off).")
+@click.option("--smooth", type=float, default=0.2, show_default=True,
+              help="3D smoothing window in seconds (Savitzky-Golay, order 2; 0 turns it off).")
 @click.option("--pose3d-weight", type=float, default=0.5, show_default=True,
               help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the model alone).")  # fmt: skip
 @click.option("--preview", type=click.Path(path_type=Path), default=None,

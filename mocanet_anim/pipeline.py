@@ -82,7 +82,7 @@ class PipelineOptions:
 
     root_motion: str = "full"
     foot_lock: bool = True
-    smooth: float = 0.1
+    smooth: float = 0.2
     window: int = 64
     overlap: int = 32
     fov: float = 55.0

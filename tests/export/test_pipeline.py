@@ -279,3 +279,14 @@ def test_pipeline_uses_the_tracks_3d_landmarks_only_when_present(raw_model):
         return np.degrees(np.arccos(np.clip(np.sum(_unit_bones(res.camera_joints) * _unit_bones(true_cam), -1), -1, 1))).mean()
 
     assert err(fused) < err(plain)  # the untrained model is far off; the landmarks pull it toward the truth
+
+
+def test_default_smoothing_acts_at_30_fps():
+    """The default 3D smoothing window spans enough frames at 30 fps to filter (at least 5)."""
+    rng = np.random.default_rng(1)
+    t = np.arange(90) / 30.0
+    clean_path = np.stack([np.sin(2 * np.pi * 1.0 * t)] * 3, -1)[:, None, :].repeat(15, axis=1)  # 1 Hz motion
+    noisy = clean_path + rng.normal(0.0, 0.01, clean_path.shape)
+    out = P.smooth_joints(noisy, 30.0, P.PipelineOptions().smooth)
+    assert np.abs(out - clean_path).mean() < 0.7 * np.abs(noisy - clean_path).mean()  # noise reduced
+    assert np.abs(out - clean_path)[5:-5].max() < 0.05  # the 1 Hz motion itself kept
