@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from mocanet_anim import skeleton
+from mocanet_anim._viterbi import two_state_path
 from mocanet_anim.errors import InputError, ModelError
 from mocanet_anim.types import Animation, Joints3D, PoseTrack2D
 
@@ -409,17 +410,7 @@ def fix_depth_flips(joints: np.ndarray, flip_cost: float = 0.15) -> np.ndarray:
         unit = cand / np.maximum(np.linalg.norm(cand, axis=-1, keepdims=True), 1e-9)
         # turning angle between every pair of states of consecutive frames: (T-1, 2, 2)
         turn = np.arccos(np.clip(np.einsum("tik,tjk->tij", unit[:-1], unit[1:]), -1.0, 1.0))
-        unary = np.array([0.0, flip_cost])
-        cost = unary.copy()
-        back = np.zeros((T, 2), dtype=np.int64)
-        for t in range(1, T):
-            total = cost[:, None] + turn[t - 1]  # from state i to state j
-            back[t] = np.argmin(total, axis=0)
-            cost = total[back[t], [0, 1]] + unary
-        state = np.zeros(T, dtype=np.int64)
-        state[-1] = int(np.argmin(cost))
-        for t in range(T - 1, 0, -1):
-            state[t - 1] = back[t, state[t]]
+        state = two_state_path(turn, np.array([0.0, flip_cost]))
         out[:, child] = cand[np.arange(T), state]
     return _from_bone_vectors(J[:, skeleton.ROOT], out)
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocanet_anim import skeleton
+from mocanet_anim._viterbi import two_state_path
 
 
 @dataclass(frozen=True)
@@ -198,25 +199,15 @@ def fix_left_right_swaps(
     changed = np.zeros(len(detected), dtype=bool)
     if len(idx) < 2:
         return pts, cf, changed
-    size = np.maximum(body_size(pts[idx, :, :2]), 1e-6)
+    sub = pts[idx, :, :2]
+    size = np.maximum(body_size(sub), 1e-6)
+    ref = 0.5 * (size[1:] + size[:-1])
     for group in SWAP_GROUPS:
         a = np.array([r for r, _ in group] + [l for _, l in group])
         b = np.array([l for _, l in group] + [r for r, _ in group])
-        g = pts[idx][:, a, :2]  # (N, J, 2) as detected
-        states = np.stack((g, pts[idx][:, b, :2]), axis=1)  # (N, 2, J, 2): 0 as detected, 1 swapped
-        ref = 0.5 * (size[1:] + size[:-1])
+        states = np.stack((sub[:, a], sub[:, b]), axis=1)  # (N, 2, J, 2): 0 as detected, 1 swapped
         step = np.linalg.norm(states[1:, None] - states[:-1, :, None], axis=-1).mean(-1) / ref[:, None, None]  # (N-1, from, to)
-        unary = np.array([0.0, swap_cost])
-        cost = unary.copy()
-        back = np.zeros((len(idx), 2), dtype=np.int64)
-        for k in range(1, len(idx)):
-            total = cost[:, None] + step[k - 1]
-            back[k] = np.argmin(total, axis=0)
-            cost = total[back[k], [0, 1]] + unary
-        state = np.zeros(len(idx), dtype=np.int64)
-        state[-1] = int(np.argmin(cost))
-        for k in range(len(idx) - 1, 0, -1):
-            state[k - 1] = back[k, state[k]]
+        state = two_state_path(step, np.array([0.0, swap_cost]))
         frames = idx[state == 1]
         if frames.size:
             pts[np.ix_(frames, a)] = points[np.ix_(frames, b)]
