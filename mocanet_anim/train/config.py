@@ -61,6 +61,8 @@ class TrainConfig:
     w_limb: float = 0.0  # limb-length constancy over time (official stable_w, off there): 0 = off
     w_knee: float = 0.0  # knee-bend prior (not in the paper; docs/method.md): 0 = off
     knee_margin: float = 0.05  # the prior is zero once knee_bend >= this
+    w_elbow: float = 0.0  # elbow-bend prior (not in the paper; docs/method.md): 0 = off
+    elbow_margin: float = -0.2  # the prior is zero once an elbow's bend cosine to the arm's front >= this
     triplet_margin: float = 0.2
     triplet_keep: float = 0.5  # share of the hardest triplet terms kept per sample
     use_adv: bool = True  # ablation switch: adversarial loss

@@ -38,7 +38,7 @@ from mocanet_anim.train import evaluate
 from mocanet_anim.train.config import TrainConfig, config_to_toml
 from mocanet_anim.train.losses import discriminator_loss, generator_losses
 
-TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee")
+TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee", "elbow")
 COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
     "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
 

@@ -91,6 +91,53 @@ def knee_bend(joints: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     return torch.stack(out, dim=-1)
 
 
+def elbow_bend(joints: torch.Tensor, eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which way each elbow bends, ``(..., 15, 3)`` -> ``(cos, bend)``, each ``(..., 2)`` (right, left).
+
+    ``bend`` is the sine of the elbow angle; ``cos`` the cosine between the forearm's bend (its part
+    across the upper arm) and the upper arm's *front*: the body's forward direction carried along
+    by the smallest rotation that takes "hanging down" to the upper arm's direction (arm down: the
+    front is forward; raised forward: up; raised sideways: still forward; overhead: backward). An
+    elbow flexes towards that front, give or take the upper arm's own rotation (about ±90°): on the
+    shared mocap, of the frames bent over 17° (``bend`` > 0.3), 99.9 % have ``cos`` above −0.14; a
+    forearm mirrored in depth bends backwards instead.
+    """
+    up = joints[..., _J["neck"], :] - joints[..., _J["mid_hip"], :]
+    up = up / (up.norm(dim=-1, keepdim=True) + eps)
+    lat = joints[..., _J["l_hip"], :] - joints[..., _J["r_hip"], :]
+    lat = lat - (lat * up).sum(-1, keepdim=True) * up
+    lat = lat / (lat.norm(dim=-1, keepdim=True) + eps)
+    fwd = torch.linalg.cross(lat, up)
+    cos_out, bend_out = [], []
+    for side in ("r", "l"):
+        u = joints[..., _J[f"{side}_elbow"], :] - joints[..., _J[f"{side}_shoulder"], :]
+        u = u / (u.norm(dim=-1, keepdim=True) + eps)
+        f = joints[..., _J[f"{side}_wrist"], :] - joints[..., _J[f"{side}_elbow"], :]
+        f = f / (f.norm(dim=-1, keepdim=True) + eps)
+        b = f - (f * u).sum(-1, keepdim=True) * u
+        bend = b.norm(dim=-1)
+        # the front of the upper arm: rotate fwd by the shortest arc from -up to u (about lat when opposite)
+        c = (-up * u).sum(-1, keepdim=True)
+        k = torch.linalg.cross(-up, u)
+        sk = k.norm(dim=-1, keepdim=True)
+        k = torch.where(sk > 1e-4, k / (sk + eps), lat)
+        sn = torch.sqrt(torch.clamp(1.0 - c * c, min=0.0))
+        front = fwd * c + torch.linalg.cross(k, fwd) * sn + k * (k * fwd).sum(-1, keepdim=True) * (1.0 - c)
+        cos_out.append((b * front).sum(-1) / (bend + eps))
+        bend_out.append(bend)
+    return torch.stack(cos_out, dim=-1), torch.stack(bend_out, dim=-1)
+
+
+def elbow_prior(model: MoCaNet, X: torch.Tensor, margin: float) -> torch.Tensor:
+    """``mean(relu(margin - cos) * ramp(bend))`` of normalised 3D ``(B, 45, T)`` (:func:`elbow_bend`).
+
+    ``ramp`` rises from 0 at a bend sine of 0.2 to 1 at 0.4, so a nearly straight arm, whose bend
+    direction is noise, is left alone. Zero when no elbow bends backwards.
+    """
+    cos, bend = elbow_bend(_joints(model, X))
+    return (F.relu(margin - cos) * torch.clamp((bend - 0.2) / 0.2, 0.0, 1.0)).mean()
+
+
 def _joints(model: MoCaNet, X: torch.Tensor) -> torch.Tensor:
     """Normalised 3D ``(B, 45, T)`` -> root-relative joints ``(B, T, 15, 3)`` in metres."""
     slots = space.denormalize(space.from_channels(X, 3), model.mean, model.std)
@@ -157,12 +204,13 @@ class LossWeights:
     hand: float = 0.0
     limb: float = 0.0
     knee: float = 0.0
+    elbow: float = 0.0
 
 
 def weights_from_config(cfg) -> LossWeights:
     return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
                        cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v, cfg.w_hand,
-                       cfg.w_limb, cfg.w_knee)  # fmt: skip
+                       cfg.w_limb, cfg.w_knee, cfg.w_elbow)  # fmt: skip
 
 
 def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
@@ -212,6 +260,8 @@ def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor
         terms["hand"] = handedness_prior(model, dec[: 2 * B], cfg.hand_margin)
     if cfg.w_knee > 0:
         terms["knee"] = knee_prior(model, dec[: 2 * B], cfg.knee_margin)
+    if cfg.w_elbow > 0:
+        terms["elbow"] = elbow_prior(model, dec[: 2 * B], cfg.elbow_margin)
     if cfg.w_limb > 0:
         terms["limb"] = limb_length_variation(model, dec[: 2 * B])
     X_rec, X_s_rec = rot[:B], rot[B : 2 * B]

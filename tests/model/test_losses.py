@@ -9,6 +9,8 @@ from mocanet_anim.model import Discriminator, MoCaNet
 from mocanet_anim.train.config import TrainConfig
 from mocanet_anim.train.losses import (
     discriminator_loss,
+    elbow_bend,
+    elbow_prior,
     generator_losses,
     handedness,
     handedness_prior,
@@ -156,3 +158,46 @@ def test_knee_prior_is_zero_for_bent_knees_and_positive_for_hyperextended_ones(n
     seq = pose.expand(2, 64, 15, 3)
     assert knee_prior(model, model.joints_to_input(seq), 0.05) == 0
     assert knee_prior(model, model.joints_to_input(seq * torch.tensor([1.0, 1.0, -1.0])), 0.05) > 0
+
+
+def _arms(pose: torch.Tensor, right_wrist, left_wrist) -> torch.Tensor:
+    from mocanet_anim import skeleton
+
+    out = pose.clone()
+    out[skeleton.R_WRIST] = torch.tensor(right_wrist)
+    out[skeleton.L_WRIST] = torch.tensor(left_wrist)
+    return out
+
+
+def test_elbow_prior_is_zero_for_forward_bends_and_positive_for_backward_ones(nets):
+    from mocanet_anim.model.rotations import axis_rotation
+
+    model, _ = nets
+    # arms hanging, forearms bent 90 degrees forward (+z: the body faces the camera)
+    bent = _arms(_standing_pose(), (-0.25, 1.2, 0.25), (0.25, 1.2, 0.25))
+    cos, bend = elbow_bend(bent)
+    assert (bend > 0.9).all() and (cos > 0.9).all()
+    backwards = _arms(bent, (-0.25, 1.2, -0.25), (0.25, 1.2, -0.25))  # the forearms mirrored in depth
+    cos_b, _ = elbow_bend(backwards)
+    assert (cos_b < -0.9).all()
+    for axis, angle in (("y", 2.0), ("x", 0.4)):  # a property of the body: rotations keep it
+        R = axis_rotation(axis, torch.tensor(angle))
+        assert torch.allclose(elbow_bend(bent @ R.T)[0], cos, atol=1e-4)
+    # the upper arm raised forward: its front is up, so a forearm bent up is fine, one bent down is not
+    raised = _arms(_standing_pose(), (-0.25, 1.2, 0.25), (0.25, 1.2, 0.25))
+    from mocanet_anim import skeleton
+
+    raised[skeleton.R_ELBOW] = torch.tensor([-0.2, 1.45, 0.28])
+    raised[skeleton.L_ELBOW] = torch.tensor([0.2, 1.45, 0.28])
+    raised[skeleton.R_WRIST] = torch.tensor([-0.2, 1.7, 0.3])
+    raised[skeleton.L_WRIST] = torch.tensor([0.2, 1.2, 0.3])
+    cos_r, _ = elbow_bend(raised)
+    assert cos_r[0] > 0.9 and cos_r[1] < -0.9
+    seq = bent.expand(2, 64, 15, 3)
+    assert elbow_prior(model, model.joints_to_input(seq), -0.2) == 0
+    assert elbow_prior(model, model.joints_to_input(backwards.expand(2, 64, 15, 3)), -0.2) > 0
+    straight = _standing_pose().expand(2, 64, 15, 3)  # nearly straight arms: bend direction is noise, no cost
+    assert elbow_prior(model, model.joints_to_input(straight * torch.tensor([1.0, 1.0, -1.0])), -0.2) == 0
+    x = torch.zeros(2, 30, 64)
+    _, terms, _ = generator_losses(model, None, x, x, TrainConfig(use_adv=False, w_elbow=1.0))
+    assert "elbow" in terms and "hand" not in terms
