@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from mocanet_anim.rigs import rotations
+from mocanet_anim.rigs.kinematics import forward_kinematics
 from mocanet_anim.types import Animation
 
 
@@ -70,14 +71,12 @@ def rest_animation(anim: Animation) -> Animation:
 def world_matrices(anim: Animation, rest: bool = False) -> np.ndarray:
     """World joint matrices by the design's formula ``W_b = W_parent · T · R``.
 
-    Uses the rig layer's :func:`~mocanet_anim.rigs.forward_kinematics`.
+    Uses the rig layer's one forward kinematics (:func:`~mocanet_anim.rigs.kinematics.forward_kinematics`).
 
     Returns:
         ``(T, B, 4, 4)`` (or ``(B, 4, 4)`` for the rest pose when ``rest``), in the animation's
         world frame (metres, Y up).
     """
-    from mocanet_anim.rigs import forward_kinematics
-
     pos, rot = forward_kinematics(rest_animation(anim) if rest else anim)
     m = np.zeros(pos.shape[:2] + (4, 4))
     m[..., :3, :3] = rot

@@ -10,21 +10,33 @@ real size. The bones are then mapped onto the canonical joints (:mod:`mocanet_an
 
 from __future__ import annotations
 
+import base64
+import json
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from mocanet_anim.errors import FormatError, InputError, RigError
+from mocanet_anim.formats import gltf as fg
+from mocanet_anim.formats import registry
+from mocanet_anim.formats._commit import write_files
+from mocanet_anim.formats._math import decompose, quat_conj, quat_mul, trs_matrix
+from mocanet_anim.formats._usd_common import LAYER_EXTENSIONS, Y_TO_Z
+from mocanet_anim.formats.bvh_read import bvh_to_animation, read_bvh
+from mocanet_anim.formats.usd_author import add_animation_layer
 from mocanet_anim.rigs import mapping as rmap
-from mocanet_anim.rigs.rig import Rig
 from mocanet_anim.rigs import rotations as rot
+from mocanet_anim.rigs.rig import Rig
+from mocanet_anim.types import Animation
 
 __all__ = ["CHARACTER_EXTENSIONS", "CharacterSkeleton", "read_character_skeleton", "read_character"]
 
-#: Extensions accepted as character files.
-CHARACTER_EXTENSIONS = (".glb", ".gltf", ".usd", ".usda", ".usdc", ".usdz", ".bvh")
+#: Extensions accepted as character files: every format that holds a skeleton (the registry's
+#: animation formats; not the toolkit's ``.npz``).
+CHARACTER_EXTENSIONS = registry.extensions(kind="animation", readable=True)
 
 
 @dataclass
@@ -69,8 +81,6 @@ def _check_file(path: Path) -> None:
 
 def _gltf_duplicates(path: Path) -> None:
     """Reject a glTF skin whose joints share a name (a mapping by name would be ambiguous)."""
-    from mocanet_anim.formats import gltf as fg
-
     data = path.read_bytes()
     doc, _ = fg._load(data, path.parent, str(path))
     if not doc.skins:
@@ -96,7 +106,7 @@ def _usd_above(path: Path) -> tuple[np.ndarray, float, np.ndarray] | None:
         return None
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     up = UsdGeom.GetStageUpAxis(stage)
-    to_y = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]) if up == UsdGeom.Tokens.z else np.eye(3)
+    to_y = Y_TO_Z.T if up == UsdGeom.Tokens.z else np.eye(3)
     lin = m[:3, :3]
     s = float(np.cbrt(abs(np.linalg.det(lin))))
     r = lin / max(s, 1e-12)
@@ -114,8 +124,6 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
             Skeleton.
         RigError: duplicate joint names.
     """
-    from mocanet_anim import formats
-
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in CHARACTER_EXTENSIONS:
@@ -124,18 +132,16 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
     scale_above = 1.0
     if ext in (".glb", ".gltf"):
         _gltf_duplicates(path)
-        anim = formats.read(path)
+        anim = registry.read(path)
         fmt, units = "glTF", "m"
         # read_gltf folds the nodes above the root into it; report the scale it folded
         scale_above = _gltf_scale_above(path)
     elif ext == ".bvh":
-        from mocanet_anim.formats.bvh import bvh_to_animation, read_bvh
-
         data = read_bvh(path)
         anim = bvh_to_animation(data)
         fmt, units = "BVH", data.units
     else:
-        anim = formats.read(path)
+        anim = registry.read(path)
         fmt = "USD"
         mpu = float(anim.meta.get("meters_per_unit", 1.0) or 1.0)
         units = "cm" if abs(mpu - 0.01) < 1e-6 else "m"
@@ -164,8 +170,6 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
 
 
 def _gltf_scale_above(path: Path) -> float:
-    from mocanet_anim.formats import gltf as fg
-
     doc, _ = fg._load(path.read_bytes(), path.parent, str(path))
     parent_of = {c: i for i, n in enumerate(doc.nodes) for c in (n.children or [])}
     joints = set(doc.skins[0].joints)
@@ -230,9 +234,6 @@ def read_character(path: str | os.PathLike[str], explicit: dict[str, str] | None
 
 
 def _glb_chunks(data: bytes, where: str) -> tuple[dict, bytes]:
-    import json
-    import struct
-
     if data[:4] != b"glTF" or len(data) < 20:
         raise FormatError(f"{where}: not a GLB file")
     jlen, _ = struct.unpack_from("<I4s", data, 12)
@@ -265,14 +266,6 @@ def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathL
         RigError: the animation's joints are not the character's skin joints.
         FormatError: the output's kind (GLB or JSON glTF) differs from the character's.
     """
-    import base64
-    import json
-    import struct
-
-    from mocanet_anim._fsutil import write_bytes_atomic
-    from mocanet_anim.formats import gltf as fg
-    from mocanet_anim.formats._math import decompose, quat_conj, quat_mul, trs_matrix
-
     src, out = Path(character), Path(out)
     where = str(src)
     if src.suffix.lower() != out.suffix.lower():
@@ -371,7 +364,7 @@ def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathL
         uri = "data:application/octet-stream;base64," + base64.b64encode(new_bytes).decode("ascii")
         doc.setdefault("buffers", []).append({"byteLength": len(new_bytes), "uri": uri})
         outb = json.dumps(doc, indent=2).encode("utf-8")
-    return write_bytes_atomic(out, outb)
+    return write_files({out: outb}, out)[0]
 
 
 def embed_usd_layer(character: str | os.PathLike[str], anim, out: str | os.PathLike[str]) -> Path:
@@ -393,12 +386,8 @@ def embed_usd_layer(character: str | os.PathLike[str], anim, out: str | os.PathL
     """
     from pxr import Sdf, Usd
 
-    from mocanet_anim.formats._math import quat_mul
-    from mocanet_anim.formats.usd_author import add_animation_layer
-    from mocanet_anim.types import Animation
-
     src, out = Path(character), Path(out)
-    if out.suffix.lower() not in (".usda", ".usdc", ".usd"):
+    if out.suffix.lower() not in LAYER_EXTENSIONS:
         raise FormatError(f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{out.name}'")
     anim_local = anim
     above = _usd_above(src)

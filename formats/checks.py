@@ -14,6 +14,8 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from mocanet_anim.formats.usd import validate_stage
+
 #: The folder holding the validator's package.json, lockfile and runner script.
 CONFORMANCE_DIR = Path(__file__).resolve().parent / "conformance"
 VALIDATOR_SCRIPT = CONFORMANCE_DIR / "validate_gltf.js"
@@ -65,6 +67,4 @@ def validate_usd(path: str | Path) -> list[str]:
     Returns:
         One ``"<validator>: <message>"`` line per error.
     """
-    from mocanet_anim.formats.usd import validate_stage
-
     return validate_stage(path)

@@ -40,6 +40,7 @@ from mocanet_anim.formats._math import (
     world_matrices,
 )
 from mocanet_anim.formats._mesh import body_mesh
+from mocanet_anim.timeseries import interp_times
 from mocanet_anim.types import Animation
 
 GENERATOR = f"mocanet-anim {__version__}"
@@ -367,7 +368,7 @@ def _resample(times: np.ndarray, values: np.ndarray, grid: np.ndarray, interpola
     else:
         if quat:
             values = quat_continuous(values)
-        out = np.stack([np.interp(grid, times, values[:, k]) for k in range(values.shape[1])], axis=-1)
+        out = interp_times(grid, times, values)
     if quat:
         out = out / np.linalg.norm(out, axis=-1, keepdims=True)
     return out

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mocanet_anim.errors import FormatError, InputError
-from mocanet_anim.formats.registry import SUPPORTED_EXTENSIONS, format_for
+from mocanet_anim.formats.registry import extensions, format_for
+from mocanet_anim.rigs.root_bone import extract_root_bone, find_ground_root
 from mocanet_anim.types import Animation
 
 __all__ = ["Preset", "PRESETS", "PRESET_NAMES", "get_preset", "apply_preset", "preset_options"]
@@ -133,14 +134,12 @@ def preset_options(preset: str | Preset, fmt: PathLike) -> dict[str, str]:
     """
     p = get_preset(preset)
     path = _format_path(fmt)
-    if path.suffix.lower() == ".npz":  # an animation .npz: always metres, Y up
-        return {}
     try:
         spec = format_for(path)
     except FormatError:
         if Path(os.fspath(fmt)).suffix:
             raise
-        shown = ", ".join(e.lstrip(".") for e in SUPPORTED_EXTENSIONS + (".npz",))
+        shown = ", ".join(e.lstrip(".") for e in extensions(writable=True))
         raise FormatError(f"unknown output format '{os.fspath(fmt)}'; use one of {shown}") from None
     opts: dict[str, str] = {}
     if "units" in spec.options:
@@ -173,8 +172,6 @@ def apply_preset(
             not a root on the ground.
         FormatError: unknown format.
     """
-    from mocanet_anim.rigs.root_bone import extract_root_bone, find_ground_root
-
     p = get_preset(preset)
     opts = preset_options(p, fmt)
     if p.root_bone is None:

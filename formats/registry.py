@@ -1,8 +1,14 @@
 """The format registry: pick a writer or reader by file extension; the one place files are written.
 
 Writers are pure functions of an :class:`~mocanet_anim.types.Animation` (metres, Y up, facing +Z)
-returning bytes; :func:`write` puts them on disk through temporary files renamed into place, so a
-failed write leaves nothing behind and never touches an existing file.
+returning bytes; :func:`write` puts them on disk through the one atomic commit
+(:func:`~mocanet_anim.formats._commit.commit`: temporary files renamed into place), so a failed
+write leaves nothing behind and never touches an existing file.
+
+Every list of extensions derives from :data:`FORMATS` through :func:`extensions`: the files other
+applications read (``kind="animation"``: BVH, glTF/GLB, USD) and the toolkit's own interchange
+``.npz`` (``kind="interchange"``: an animation, or 3D joints), which :func:`write` and :func:`read`
+handle like any other format.
 
 Options: ``units`` (``"m"`` or ``"cm"``; BVH and USD) and ``up_axis`` (``"Y"`` or ``"Z"``; USD)
 default to the rig's own (``rig.units`` / ``rig.up``, e.g. ``"+Y"``) when a rig is given, else metres and Y.
@@ -13,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,66 +27,106 @@ from typing import Any
 
 import numpy as np
 
-from mocanet_anim._fsutil import atomic_path, check_output_path
+from mocanet_anim._fsutil import check_output_path
 from mocanet_anim.errors import FormatError, InputError, MocanetError
+from mocanet_anim.formats import bvh, gltf, usd
+from mocanet_anim.formats._commit import commit, write_files
 from mocanet_anim.formats._math import root_path_length
-from mocanet_anim.types import Animation
+from mocanet_anim.formats._usd_common import USD_EXTENSIONS
+from mocanet_anim.types import Animation, Joints3D
+
+__all__ = [
+    "FORMATS",
+    "KINDS",
+    "READABLE_EXTENSIONS",
+    "SUPPORTED_EXTENSIONS",
+    "FormatSpec",
+    "commit",
+    "extensions",
+    "format_for",
+    "inspect",
+    "read",
+    "resolve_options",
+    "write",
+]
 
 PathLike = str | os.PathLike[str]
+
+#: What a format holds: ``"animation"``, a skeleton and its motion (the files other applications
+#: read: BVH, glTF, USD); ``"interchange"``, the toolkit's own ``.npz`` (an animation on a rig, or 3D
+#: joints for ``--rig canonical``).
+KINDS: tuple[str, ...] = ("animation", "interchange")
 
 
 @dataclass(frozen=True)
 class FormatSpec:
-    """One file format: its name, extensions, and writer / reader (``None`` when absent)."""
+    """One file format: its name, extensions, and writer / reader (``None`` when absent).
+
+    Attributes:
+        name: shown by ``inspect`` and in messages.
+        extensions: the extensions that pick the format (lower case, with the dot).
+        writer: ``(data, path, **options) -> {path: bytes}`` (a ``.gltf`` also gives its ``.bin``).
+        reader: ``path -> Animation``.
+        options: which of ``"units"``, ``"up_axis"`` the format accepts.
+        kind: one of :data:`KINDS`.
+        read_only: extensions of :attr:`extensions` that are read but never written (``.usd``).
+        accepts: the data types the writer takes (3D joints only for the interchange ``.npz``).
+    """
 
     name: str
     extensions: tuple[str, ...]
     writer: Callable[..., Any] | None
     reader: Callable[[Path], Animation] | None
-    options: tuple[str, ...]  # which of "units", "up_axis" the format accepts
+    options: tuple[str, ...]
+    kind: str = "animation"
+    read_only: tuple[str, ...] = ()
+    accepts: tuple[type, ...] = (Animation,)
+
+    @property
+    def writes(self) -> tuple[str, ...]:
+        """The extensions this format writes (none without a writer)."""
+        return tuple(e for e in self.extensions if e not in self.read_only) if self.writer is not None else ()
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        """The extensions this format reads (none without a reader)."""
+        return self.extensions if self.reader is not None else ()
 
 
 def _write_glb(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
-    from mocanet_anim.formats import gltf
-
     return {path: gltf.write_glb(anim, **opts)}
 
 
 def _write_gltf(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
-    from mocanet_anim.formats import gltf
-
     bin_path = path.with_suffix(".bin")
     files = gltf.write_gltf(anim, bin_name=bin_path.name, **opts)
     return {path: files["gltf"], bin_path: files["bin"]}
 
 
 def _write_usd(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
-    from mocanet_anim.formats import usd
-
     return {path: usd.write_usd(anim, path.suffix.lower().lstrip("."), **opts)}
 
 
 def _write_bvh(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
-    from mocanet_anim.formats import bvh
-
     return {path: bvh.write_bvh(anim, **opts).encode("utf-8")}
 
 
-def _read_gltf(path: Path) -> Animation:
-    from mocanet_anim.formats import gltf
+def _write_npz(data: Animation | Joints3D, path: Path, **_: Any) -> dict[Path, bytes]:
+    # the .npz layout is the data type's own (``save``); it is serialised in a private folder and
+    # reaches ``path`` through the one commit like every other format
+    with tempfile.TemporaryDirectory(prefix="mocanet-npz-") as tmp:
+        return {path: data.save(Path(tmp) / "data.npz").read_bytes()}
 
+
+def _read_gltf(path: Path) -> Animation:
     return gltf.read_gltf(_read_bytes(path), base_dir=path.parent, where=str(path))
 
 
 def _read_usd(path: Path) -> Animation:
-    from mocanet_anim.formats import usd
-
     return usd.read_usd(path)
 
 
 def _read_bvh(path: Path) -> Animation:
-    from mocanet_anim.formats import bvh
-
     return bvh.read_bvh_animation(path)
 
 
@@ -91,14 +138,40 @@ FORMATS: tuple[FormatSpec, ...] = (
     FormatSpec("BVH", (".bvh",), _write_bvh, _read_bvh, ("units",)),
     FormatSpec("glTF", (".gltf",), _write_gltf, _read_gltf, ()),
     FormatSpec("GLB", (".glb",), _write_glb, _read_gltf, ()),
-    FormatSpec("USD", (".usda", ".usdc", ".usdz", ".usd"), _write_usd, _read_usd, ("units", "up_axis")),
-    FormatSpec("animation .npz", (".npz",), None, _read_npz, ()),
+    FormatSpec("USD", USD_EXTENSIONS, _write_usd, _read_usd, ("units", "up_axis"), read_only=(".usd",)),
+    FormatSpec("animation .npz", (".npz",), _write_npz, _read_npz, (), kind="interchange", accepts=(Animation, Joints3D)),
 )
 
-#: Extensions :func:`write` accepts (the extension picks the format).
-SUPPORTED_EXTENSIONS: tuple[str, ...] = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
+
+def extensions(*, kind: str | None = None, writable: bool = False, readable: bool = False) -> tuple[str, ...]:
+    """Extensions of the registered formats, in registry order (the one list every caller derives from).
+
+    Args:
+        kind: only formats of this kind (:data:`KINDS`: ``"animation"`` = BVH, glTF/GLB, USD;
+            ``"interchange"`` = the toolkit's ``.npz``); every format when ``None``.
+        writable: only extensions :func:`write` accepts.
+        readable: only extensions :func:`read` accepts.
+
+    Raises:
+        ValueError: an unknown ``kind``.
+    """
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"unknown format kind {kind!r}; use one of {', '.join(KINDS)}")
+    out: list[str] = []
+    for spec in FORMATS:
+        if kind is not None and spec.kind != kind:
+            continue
+        for ext in spec.extensions:
+            if (writable and ext not in spec.writes) or (readable and ext not in spec.reads):
+                continue
+            out.append(ext)
+    return tuple(out)
+
+
+#: Extensions of the files other applications read that :func:`write` makes (the extension picks the format).
+SUPPORTED_EXTENSIONS: tuple[str, ...] = extensions(kind="animation", writable=True)
 #: Extensions :func:`read` and :func:`inspect` accept.
-READABLE_EXTENSIONS: tuple[str, ...] = SUPPORTED_EXTENSIONS + (".usd", ".npz")
+READABLE_EXTENSIONS: tuple[str, ...] = extensions(readable=True)
 
 
 def format_for(path: PathLike, *, for_writing: bool = True) -> FormatSpec:
@@ -108,10 +181,10 @@ def format_for(path: PathLike, *, for_writing: bool = True) -> FormatSpec:
         FormatError: the extension is not one of the supported ones (the message lists them).
     """
     ext = Path(path).suffix.lower()
-    allowed = SUPPORTED_EXTENSIONS if for_writing else READABLE_EXTENSIONS
     for spec in FORMATS:
-        if ext in spec.extensions and ext in allowed:
+        if ext in (spec.writes if for_writing else spec.reads):
             return spec
+    allowed = extensions(writable=True) if for_writing else READABLE_EXTENSIONS
     what = "output" if for_writing else "input"
     shown = f"'{ext}'" if ext else "no extension"
     raise FormatError(f"{path}: unsupported {what} file type ({shown}); use one of {', '.join(allowed)}")
@@ -166,19 +239,8 @@ def resolve_options(
     return opts
 
 
-def _commit(files: dict[Path, bytes]) -> None:
-    """Write every file to a temporary sibling, then rename them all into place."""
-    with contextlib.ExitStack() as stack:
-        for target, data in files.items():
-            tmp = stack.enter_context(atomic_path(target, suffix=target.suffix))
-            with open(tmp, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-
-
 def write(
-    anim: Animation,
+    anim: Animation | Joints3D,
     path: PathLike,
     *,
     rig: Any = None,
@@ -189,8 +251,10 @@ def write(
     """Write ``anim`` to ``path`` in the format its extension names.
 
     Args:
-        anim: the animation (metres, Y up, facing +Z).
-        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz``. A ``.gltf`` also writes its
+        anim: the animation (metres, Y up, facing +Z); for a ``.npz`` also 3D joints
+            (:class:`~mocanet_anim.types.Joints3D`, the ``--rig canonical`` output).
+        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz``, or ``.npz`` (the toolkit's
+            interchange file: the data's own ``save`` layout). A ``.gltf`` also writes its
             ``.bin`` buffer beside it (same stem).
         rig: the rig the animation is on, when known; its ``units`` / ``up_axis`` are the defaults.
         units: ``"m"`` or ``"cm"`` (BVH, USD).
@@ -201,13 +265,19 @@ def write(
         The paths written (the ``.gltf`` first, then its ``.bin``).
 
     Raises:
-        FormatError: unknown extension, an option the format has no choice for, or a failed write.
+        FormatError: unknown extension, an option the format has no choice for, data the format
+            cannot hold (3D joints other than as ``.npz``), or a failed write.
         InputError: the output folder is missing or not writable, or the path is a folder.
     """
     path = Path(path)
     spec = format_for(path)
     check_output_path(path)
     opts = resolve_options(spec, path, rig=rig, units=units, up_axis=up_axis)
+    if not isinstance(anim, spec.accepts):
+        raise FormatError(
+            f"{path}: a {spec.name} file cannot hold {type(anim).__name__}; it holds an animation on a rig "
+            "(3D joints are written as .npz)"
+        )
     anim.validate(str(path))
     try:
         files = spec.writer(anim, path, mesh=mesh, **opts)
@@ -218,15 +288,7 @@ def write(
         raise FormatError(f"{path}: {msg}") from None
     for target in files:
         check_output_path(target)
-    try:
-        _commit(files)
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise FormatError(
-            f"{path}: could not write the file ({reason}); nothing was written: check the folder's permissions "
-            "and free space, or choose another output path"
-        ) from None
-    return list(files)
+    return write_files(files, path)
 
 
 def _read_bytes(path: Path) -> bytes:

@@ -23,7 +23,9 @@ USD matrices use row vectors (translation in the last row); they are transposed 
 
 Authoring onto an existing stage instead (a SkelAnimation bound to a character's Skeleton, takes as
 variants, a shot's time codes): :func:`author` and :func:`add_animation_layer`, defined in
-:mod:`mocanet_anim.formats.usd_author` and re-exported here.
+:mod:`mocanet_anim.formats.usd_author` and re-exported here. What both modules share (joint tokens,
+the units/axes edge transform) is in :mod:`mocanet_anim.formats._usd_common`; ``pxr`` is imported
+only when a USD file is written or read.
 """
 
 from __future__ import annotations
@@ -49,12 +51,31 @@ from mocanet_anim.formats._math import (
     world_matrices,
 )
 from mocanet_anim.formats._mesh import body_mesh
+from mocanet_anim.formats._usd_common import (
+    METERS_PER_UNIT,
+    USD_EXTENSIONS,
+    Y_TO_Z,
+    Y_TO_Z_QUAT,
+    edge_transform,
+    forget_cached_layer,
+    joint_tokens,
+)
+from mocanet_anim.formats.usd_author import AuthoredAnimation, add_animation_layer, author, joint_key
 from mocanet_anim.types import Animation
 
-METERS_PER_UNIT = {"m": 1.0, "cm": 0.01}
-#: Turns the toolkit's Y-up frame into a Z-up one (+90° about X): (x, y, z) -> (x, -z, y).
-_Y_TO_Z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-_Y_TO_Z_QUAT = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
+__all__ = [
+    "METERS_PER_UNIT",
+    "AuthoredAnimation",
+    "add_animation_layer",
+    "author",
+    "build_stage",
+    "joint_key",
+    "joint_tokens",
+    "read_usd",
+    "validate_stage",
+    "write_usd",
+]
+
 _ROOT = "/Character"
 _SKEL = "/Character/Skeleton"
 _ANIM = "/Character/Skeleton/Animation"
@@ -65,42 +86,6 @@ def _pxr():
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
     return Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
-
-
-def joint_tokens(names: tuple[str, ...] | list[str], parents: np.ndarray) -> list[str]:
-    """USD joint path tokens (``Hips``, ``Hips/Spine`` …) from rig names and parents.
-
-    The part up to the last ``:`` (a namespace such as ``mixamorig:``) is dropped and any other
-    character that is not a letter, digit or ``_`` becomes ``_``; siblings that collide get a suffix.
-    """
-    elems: list[str] = []
-    taken: dict[int, set[str]] = {}
-    for i, name in enumerate(names):
-        base = re.sub(r"[^A-Za-z0-9_]", "_", name.rsplit(":", 1)[-1]) or "joint"
-        if base[0].isdigit():
-            base = "_" + base
-        siblings = taken.setdefault(int(parents[i]), set())
-        elem, k = base, 1
-        while elem in siblings:
-            elem, k = f"{base}_{k}", k + 1
-        siblings.add(elem)
-        elems.append(elem)
-    paths: list[str] = []
-    for i, p in enumerate(parents.tolist()):
-        paths.append(elems[i] if p < 0 else f"{paths[p]}/{elems[i]}")
-    return paths
-
-
-def _edge_transform(units: str, up_axis: str) -> tuple[float, np.ndarray, np.ndarray]:
-    """(length factor, 3x3 axis change, axis-change quaternion) from the toolkit frame to the file's."""
-    if units not in METERS_PER_UNIT:
-        raise FormatError(f"USD: unknown units '{units}'; use m or cm")
-    if up_axis not in ("Y", "Z"):
-        raise FormatError(f"USD: unknown up axis '{up_axis}'; use Y or Z")
-    k = 1.0 / METERS_PER_UNIT[units]
-    if up_axis == "Z":
-        return k, _Y_TO_Z, _Y_TO_Z_QUAT
-    return k, np.eye(3), np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _row_major(m: np.ndarray) -> np.ndarray:
@@ -122,7 +107,7 @@ def build_stage(anim: Animation, *, units: str = "m", up_axis: str = "Y", mesh: 
     """
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     anim.validate()
-    k, axes, axes_q = _edge_transform(units, up_axis)
+    k, axes, axes_q = edge_transform(units, up_axis)
     num_frames, num_bones = anim.num_frames, anim.num_bones
     tokens = joint_tokens(anim.joint_names, anim.parents)
 
@@ -227,7 +212,7 @@ def write_usd(
     from pxr import UsdUtils
 
     kind = kind.lower()
-    if kind not in ("usda", "usdc", "usdz", "usd"):
+    if f".{kind}" not in USD_EXTENSIONS:
         raise FormatError(f"USD: unknown kind '{kind}'; use usda, usdc or usdz")
     stage = build_stage(anim, units=units, up_axis=up_axis, mesh=mesh)
     layer = stage.GetRootLayer()
@@ -287,15 +272,6 @@ def _fixed_zip_times(data: bytes) -> bytes:
 # reader
 
 
-def _forget_cached_layer(path: Path) -> None:
-    """Reload ``path`` if this process already holds its layer (the file may have been rewritten)."""
-    from pxr import Sdf
-
-    layer = Sdf.Layer.Find(str(path))
-    if layer is not None:
-        layer.Reload(force=True)
-
-
 def _open_stage(path: Path, where: str):
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     from pxr import Tf
@@ -309,7 +285,7 @@ def _open_stage(path: Path, where: str):
     if ext == ".usda" and not head.startswith(b"#usda"):
         raise FormatError(f"{where}: not a USD text file (no '#usda' header)")
     try:
-        _forget_cached_layer(path)
+        forget_cached_layer(path)
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
         first = str(exc).strip().splitlines()
@@ -359,8 +335,8 @@ def read_usd(path: str | Path) -> Animation:
 
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     up = UsdGeom.GetStageUpAxis(stage)
-    to_y = _Y_TO_Z.T if up == UsdGeom.Tokens.z else np.eye(3)
-    to_y_q = _Y_TO_Z_QUAT * np.array([1.0, -1.0, -1.0, -1.0]) if up == UsdGeom.Tokens.z else np.array([1.0, 0, 0, 0])
+    to_y = Y_TO_Z.T if up == UsdGeom.Tokens.z else np.eye(3)
+    to_y_q = Y_TO_Z_QUAT * np.array([1.0, -1.0, -1.0, -1.0]) if up == UsdGeom.Tokens.z else np.array([1.0, 0, 0, 0])
 
     rest = np.array(query.ComputeJointLocalTransforms(Usd.TimeCode.Default(), atRest=True), dtype=np.float64)
     rest = np.swapaxes(rest.reshape(num_bones, 4, 4), -1, -2)
@@ -418,7 +394,7 @@ def validate_stage(path: str | Path) -> list[str]:
     """
     from pxr import Usd, UsdValidation
 
-    _forget_cached_layer(Path(path))
+    forget_cached_layer(Path(path))
     stage = Usd.Stage.Open(str(path))
     registry = UsdValidation.ValidationRegistry()
     ctx = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
@@ -427,14 +403,3 @@ def validate_stage(path: str | Path) -> list[str]:
         if err.GetType() == UsdValidation.ValidationErrorType.Error:
             out.append(f"{err.GetValidator().GetMetadata().name if err.GetValidator() else '?'}: {err.GetMessage()}")
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# authoring onto existing stages (see formats/usd_author.py)
-
-from mocanet_anim.formats.usd_author import (  # noqa: E402  (re-exported; pxr is imported lazily there too)
-    AuthoredAnimation,
-    add_animation_layer,
-    author,
-    joint_key,
-)

@@ -43,31 +43,39 @@ Errors (nothing is authored when one is raised): :class:`~mocanet_anim.errors.In
 missing Skeleton, a bad path or bad time options, :class:`~mocanet_anim.errors.RigError` for joint
 names that do not match (the message lists them), :class:`~mocanet_anim.errors.FormatError` for a
 layer that cannot be edited or saved.
+
+The module holds the two entry points and what they return; the Skeleton matching and the samples
+are in :mod:`.usd_skeleton`, the Sdf spec writing in :mod:`.usd_specs`.
 """
 
 from __future__ import annotations
 
-import math
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import numpy.typing as npt
 
-from mocanet_anim.errors import FormatError, InputError, RigError
+from mocanet_anim.errors import FormatError, InputError
+from mocanet_anim.formats._commit import commit
+from mocanet_anim.formats._usd_common import LAYER_EXTENSIONS, exported_layer_bytes, forget_cached_layer
+from mocanet_anim.formats.usd_skeleton import (
+    as_stage,
+    check_editable,
+    check_time,
+    joint_key,
+    local_samples,
+    match_joints,
+    resolve_paths,
+)
+from mocanet_anim.formats.usd_specs import bind_animation, prim_spec, take_specs, widen_time_range, write_animation_spec
 from mocanet_anim.types import Animation
 
 if TYPE_CHECKING:  # pragma: no cover
     from pxr import Sdf, Usd
 
 __all__ = ["AuthoredAnimation", "add_animation_layer", "author", "joint_key"]
-
-_MIXAMO = re.compile(r"^mixamorig\d*[:_]", re.IGNORECASE)
-_F64 = npt.NDArray[np.float64]
-_NAME_OK = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
 @dataclass(frozen=True)
@@ -98,331 +106,6 @@ class AuthoredAnimation:
     time_codes: tuple[float, float] = (0.0, 0.0)
     time_codes_per_second: float = 24.0
     meta: dict[str, Any] = field(default_factory=dict, compare=False)
-
-
-def joint_key(name: str) -> str:
-    """The key joints are matched by: no Mixamo prefix, no ``namespace:``, lower case.
-
-    ``mixamorig:LeftArm``, ``mixamorig1_LeftArm`` and ``Hips/Spine/LeftArm`` all give ``leftarm``.
-    """
-    leaf = str(name).rsplit("/", 1)[-1]
-    leaf = _MIXAMO.sub("", leaf)
-    leaf = leaf.rsplit(":", 1)[-1]
-    return leaf.lower()
-
-
-def _listed(names: list[str] | tuple[str, ...], limit: int = 12) -> str:
-    shown = ", ".join(names[:limit])
-    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
-
-
-# --------------------------------------------------------------------------------------------
-# inputs
-
-
-def _as_stage(stage_or_layer: Any) -> tuple[Any, Any]:
-    """(stage, edit target) from a ``Usd.Stage`` or an ``Sdf.Layer``."""
-    from pxr import Sdf, Usd
-
-    if isinstance(stage_or_layer, Usd.Stage):
-        return stage_or_layer, stage_or_layer.GetEditTarget()
-    if isinstance(stage_or_layer, Sdf.Layer):
-        stage = Usd.Stage.Open(stage_or_layer)
-        return stage, Usd.EditTarget(stage_or_layer)
-    raise InputError(
-        f"author: expected a pxr Usd.Stage or Sdf.Layer, got {type(stage_or_layer).__name__}; "
-        "open the shot with Usd.Stage.Open(path) first"
-    )
-
-
-def _find_skeleton(stage: Any, skeleton_path: str | None) -> Any:
-    from pxr import Sdf, UsdSkel
-
-    skels = [p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
-    where = stage.GetRootLayer().identifier
-    if skeleton_path is None:
-        if not skels:
-            raise InputError(f"{where}: the stage has no Skeleton prim; reference a character asset with a UsdSkel Skeleton first")
-        if len(skels) > 1:
-            raise InputError(
-                f"{where}: the stage has {len(skels)} Skeletons ({_listed([str(p.GetPath()) for p in skels])}); "
-                "pass skeleton_path to pick one"
-            )
-        return UsdSkel.Skeleton(skels[0])
-    if not Sdf.Path.IsValidPathString(str(skeleton_path)) or not Sdf.Path(str(skeleton_path)).IsAbsolutePath():
-        raise InputError(f"{where}: '{skeleton_path}' is not an absolute USD prim path (such as /World/Char/Skeleton)")
-    prim = stage.GetPrimAtPath(str(skeleton_path))
-    if not prim or not prim.IsA(UsdSkel.Skeleton):
-        found = ", ".join(str(p.GetPath()) for p in skels) or "none"
-        what = "no prim" if not prim else f"a {prim.GetTypeName() or 'typeless'} prim, not a Skeleton,"
-        raise InputError(f"{where}: there is {what} at {skeleton_path}; the stage's Skeletons: {found}")
-    return UsdSkel.Skeleton(prim)
-
-
-@dataclass
-class _Match:
-    bones: list[int]  # animation bone of each authored joint
-    joints: list[int]  # skeleton joint index of each authored joint
-    tokens: list[str]  # skeleton joint paths
-    dropped: list[str]
-
-
-def _match_joints(anim: Animation, skel: Any, strict: bool) -> _Match:
-    from mocanet_anim.formats.usd import joint_tokens
-
-    tokens = [str(t) for t in (skel.GetJointsAttr().Get() or [])]
-    where = str(skel.GetPath())
-    if not tokens:
-        raise RigError(f"Skeleton {where} has no joints; author its 'joints' attribute first")
-    names_attr = skel.GetJointNamesAttr().Get()
-    names = [str(n) for n in names_attr] if names_attr is not None and len(names_attr) == len(tokens) else None
-    # full-path keys first (unambiguous), then leaf keys where the leaf is unique on the skeleton
-    by_path: dict[str, int] = {}
-    by_leaf: dict[str, list[int]] = {}
-    for index, tok in enumerate(tokens):
-        by_path.setdefault("/".join(joint_key(e) for e in tok.split("/")), index)
-        keys = {joint_key(tok)} | ({joint_key(names[index])} if names else set())
-        for k in keys:
-            by_leaf.setdefault(k, []).append(index)
-    anim_paths = joint_tokens(anim.joint_names, anim.parents)
-    bones: list[int] = []
-    joints: list[int] = []
-    missing: list[str] = []
-    for b, name in enumerate(anim.joint_names):
-        j: int | None = by_path.get("/".join(joint_key(e) for e in anim_paths[b].split("/")))
-        if j is None:
-            cands = by_leaf.get(joint_key(name), [])
-            j = cands[0] if len(cands) == 1 else None
-        if j is None:
-            missing.append(name)
-        else:
-            bones.append(b)
-            joints.append(j)
-    leaves = [t.rsplit("/", 1)[-1] for t in tokens]
-    if not bones or 0 not in bones:
-        lost = [anim.joint_names[0]] if bones else list(anim.joint_names)
-        raise RigError(
-            f"Skeleton {where}: no joint matches the animation's "
-            f"{'root ' if bones else ''}bone(s) {_listed(lost)} (the Skeleton has {_listed(leaves)}); "
-            "fit the animation to the character's rig first"
-        )
-    if missing and strict:
-        raise RigError(
-            f"Skeleton {where} has no joint for the animation's bone(s) {_listed(missing)} "
-            f"(the Skeleton has {_listed(leaves)}); fit to the character's rig, or pass strict=False to drop them"
-        )
-    dup = sorted({tokens[j] for j in joints if joints.count(j) > 1})
-    if dup:
-        raise RigError(f"Skeleton {where}: several bones of the animation match the joint(s) {_listed(dup)}; rename them")
-    return _Match(bones, joints, [tokens[j] for j in joints], missing)
-
-
-def _check_time(time_offset: float, time_scale: float) -> tuple[float, float]:
-    try:
-        off, scale = float(time_offset), float(time_scale)
-    except (TypeError, ValueError):
-        raise InputError(f"time_offset and time_scale must be numbers, got {time_offset!r} and {time_scale!r}") from None
-    if not math.isfinite(off):
-        raise InputError(f"time_offset must be a finite number of time codes, got {time_offset}")
-    if not math.isfinite(scale) or scale <= 0:
-        raise InputError(f"time_scale must be a positive number, got {time_scale}")
-    return off, scale
-
-
-def _check_name(what: str, value: str) -> str:
-    if not _NAME_OK.match(str(value)):
-        raise InputError(f"{what} '{value}' is not a valid USD name; use letters, digits and _ (not starting with a digit)")
-    return str(value)
-
-
-def _check_editable(layer: Any) -> None:
-    if not layer.permissionToEdit:
-        raise FormatError(
-            f"{layer.identifier}: the layer is read-only (permissionToEdit is off); author into another layer "
-            "or call SetPermissionToEdit(True) on it"
-        )
-
-
-def _resolve_paths(stage: Any, skeleton_path: str | None, animation_path: str | None, take: str | None,
-                   variant_set: str) -> tuple[Any, Any, Any]:  # fmt: skip
-    """(Skeleton, animation prim path, prim holding the variant set or ``None``), all checked."""
-    from pxr import Sdf
-
-    skel = _find_skeleton(stage, skeleton_path)
-    skel_path = skel.GetPath()
-    if animation_path is None:
-        anim_path = skel_path.AppendChild("Animation")
-    else:
-        if not Sdf.Path.IsValidPathString(str(animation_path)) or not Sdf.Path(str(animation_path)).IsAbsolutePath():
-            raise InputError(f"animation_path '{animation_path}' is not an absolute USD prim path")
-        anim_path = Sdf.Path(str(animation_path))
-        if not anim_path.IsPrimPath() or anim_path == Sdf.Path.absoluteRootPath:
-            raise InputError(f"animation_path '{animation_path}' is not a prim path")
-        existing = stage.GetPrimAtPath(anim_path)
-        if existing and existing.GetTypeName() not in ("", "SkelAnimation"):
-            raise InputError(f"animation_path {anim_path} holds a {existing.GetTypeName()} prim; choose another path")
-    holder = None
-    if take is not None:
-        _check_name("take", take)
-        _check_name("variant_set", variant_set)
-        holder = skel_path.GetCommonPrefix(anim_path)
-        if holder == Sdf.Path.absoluteRootPath:
-            raise InputError(
-                f"animation_path {anim_path} and the Skeleton {skel_path} share no prim to hold the '{variant_set}' "
-                "variant set; put the animation below the character's SkelRoot"
-            )
-    return skel, anim_path, holder
-
-
-# --------------------------------------------------------------------------------------------
-# sample computation
-
-
-def _local_samples(
-    anim: Animation, skel: Any, match: _Match, stage: Any, keep_rest_offsets: bool
-) -> tuple[_F64, _F64]:
-    """Local ``translations (T, J, 3)`` (stage units) and ``rotations (T, J, 4)`` (w, x, y, z)."""
-    from pxr import Usd, UsdGeom, UsdSkel
-
-    from mocanet_anim.formats._math import decompose, quat_continuous, quat_normalize, quat_to_matrix
-    from mocanet_anim.formats.usd import _edge_transform
-
-    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
-    up = "Z" if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z else "Y"
-    k = 1.0 / mpu
-    _, axes, _ = _edge_transform("m", up)
-    num_frames = anim.num_frames
-    rots = quat_normalize(anim.rotations[:, match.bones]).copy()  # (T, J, 4)
-    trans = np.broadcast_to(k * anim.rest_translations[match.bones], (num_frames, len(match.bones), 3)).copy()
-
-    query = UsdSkel.Cache().GetSkelQuery(skel)
-    topo = UsdSkel.Topology(skel.GetJointsAttr().Get())
-    rest_local = None
-    if query:
-        rest_local = np.array(query.ComputeJointLocalTransforms(Usd.TimeCode.Default(), atRest=True), dtype=np.float64)
-    if rest_local is not None and rest_local.size:
-        rest_local = np.swapaxes(rest_local.reshape(-1, 4, 4), -1, -2)  # column-vector layout
-    else:
-        rest_local = None
-    if keep_rest_offsets and rest_local is not None:
-        for i, j in enumerate(match.joints):
-            if match.bones[i] != 0:
-                trans[:, i] = rest_local[j, :3, 3]
-
-    # the root: the animation's world pose in the stage's units and axes, made local to the rest
-    # pose of whatever the Skeleton has above the matched joint
-    root_world = np.zeros((num_frames, 4, 4))
-    root_world[:, :3, :3] = axes @ quat_to_matrix(rots[:, 0])
-    root_world[:, :3, 3] = k * (anim.root_translation @ axes.T)
-    root_world[:, 3, 3] = 1.0
-    parent = topo.GetParent(match.joints[0])
-    if parent >= 0 and rest_local is not None:
-        above = np.eye(4)
-        chain = []
-        while parent >= 0:
-            chain.append(parent)
-            parent = topo.GetParent(parent)
-        for p in reversed(chain):
-            above = above @ rest_local[p]
-        root_world = np.linalg.inv(above) @ root_world
-    t0, q0, _ = decompose(root_world)
-    trans[:, 0], rots[:, 0] = t0, q0
-    return trans, quat_continuous(rots)
-
-
-
-# --------------------------------------------------------------------------------------------
-# Sdf authoring
-
-
-def _prim_spec(layer: Any, path: Any, define: str | None = None) -> Any:
-    """The prim spec at ``path`` in ``layer`` (overs created for missing ancestors)."""
-    from pxr import Sdf
-
-    spec = layer.GetPrimAtPath(path)
-    if spec is None:
-        spec = Sdf.CreatePrimInLayer(layer, path)
-    if define is not None:
-        spec.specifier = Sdf.SpecifierDef
-        spec.typeName = define
-    return spec
-
-
-def _attr(prim_spec: Any, name: str, type_name: Any, uniform: bool = False) -> Any:
-    from pxr import Sdf
-
-    old = prim_spec.properties.get(name)
-    if old is not None:
-        prim_spec.RemoveProperty(old)
-    variability = Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying
-    return Sdf.AttributeSpec(prim_spec, name, type_name, variability)
-
-
-def _write_animation_spec(
-    layer: Any, spec_path: Any, tokens: list[str], trans: _F64, rots: _F64, times: _F64
-) -> None:
-    """A ``def SkelAnimation`` at ``spec_path`` with one sample per frame at ``times``."""
-    from pxr import Sdf, Vt
-
-    spec = _prim_spec(layer, spec_path, define="SkelAnimation")
-    joints = _attr(spec, "joints", Sdf.ValueTypeNames.TokenArray, uniform=True)
-    joints.default = Vt.TokenArray(tokens)
-    t_attr = _attr(spec, "translations", Sdf.ValueTypeNames.Float3Array)
-    r_attr = _attr(spec, "rotations", Sdf.ValueTypeNames.QuatfArray)
-    s_attr = _attr(spec, "scales", Sdf.ValueTypeNames.Half3Array)
-    xyzw = np.ascontiguousarray(rots[..., [1, 2, 3, 0]], dtype=np.float32)
-    trans32 = np.ascontiguousarray(trans, dtype=np.float32)
-    ones = Vt.Vec3hArray.FromNumpy(np.ones((len(tokens), 3), dtype=np.float16))
-    for f, tc in enumerate(times.tolist()):
-        layer.SetTimeSample(t_attr.path, tc, Vt.Vec3fArray.FromNumpy(trans32[f]))
-        layer.SetTimeSample(r_attr.path, tc, Vt.QuatfArray.FromNumpy(xyzw[f]))
-        layer.SetTimeSample(s_attr.path, tc, ones)
-
-
-def _bind(layer: Any, skel_spec_path: Any, target: Any) -> None:
-    """``SkelBindingAPI`` and ``skel:animationSource = <target>`` on the Skeleton's spec."""
-    from pxr import Sdf
-
-    spec = _prim_spec(layer, skel_spec_path)
-    schemas = spec.GetInfo("apiSchemas") if spec.HasInfo("apiSchemas") else Sdf.TokenListOp()
-    if "SkelBindingAPI" not in schemas.GetAddedOrExplicitItems():
-        items = list(schemas.prependedItems)
-        if schemas.isExplicit:
-            schemas.explicitItems = list(schemas.explicitItems) + ["SkelBindingAPI"]
-        else:
-            schemas.prependedItems = items + ["SkelBindingAPI"]
-        spec.SetInfo("apiSchemas", schemas)
-    rel = spec.relationships.get("skel:animationSource")
-    if rel is None:
-        rel = Sdf.RelationshipSpec(spec, "skel:animationSource", custom=False)
-    rel.targetPathList.explicitItems = [target]
-
-
-def _variant_spec_path(layer: Any, holder: Any, set_name: str, take: str) -> Any:
-    """Create (if needed) the variant ``take`` of ``set_name`` on ``holder``; return its spec path."""
-    from pxr import Sdf
-
-    prim = _prim_spec(layer, holder)
-    vset = prim.variantSets.get(set_name)
-    if vset is None:
-        vset = Sdf.VariantSetSpec(prim, set_name)
-    if take not in vset.variants:
-        Sdf.VariantSpec(vset, take)
-    if set_name not in prim.variantSetNameList.prependedItems and set_name not in prim.variantSetNameList.explicitItems:
-        prim.variantSetNameList.prependedItems.append(set_name)
-    return holder.AppendVariantSelection(set_name, take)
-
-
-def _select(layer: Any, holder: Any, set_name: str, take: str) -> None:
-    _prim_spec(layer, holder).variantSelections[set_name] = take
-
-
-def _retarget_into(path: Any, old_prefix: Any, new_prefix: Any) -> Any:
-    return path.ReplacePrefix(old_prefix, new_prefix) if path.HasPrefix(old_prefix) else path
-
-
-# --------------------------------------------------------------------------------------------
-# public
 
 
 def author(
@@ -509,44 +192,35 @@ def _author(
     """:func:`author`; ``native_time`` puts frame ``i`` on time code ``i`` (an animation-only layer)."""
     from pxr import Sdf
 
-    stage, edit_target = _as_stage(stage_or_layer)
+    stage, edit_target = as_stage(stage_or_layer)
     anim.validate("author")
-    off, scale = _check_time(time_offset, time_scale)
-    skel, anim_path, holder = _resolve_paths(stage, skeleton_path, animation_path, take, variant_set)
+    off, scale = check_time(time_offset, time_scale)
+    skel, anim_path, holder = resolve_paths(stage, skeleton_path, animation_path, take, variant_set)
     skel_path = skel.GetPath()
-    match = _match_joints(anim, skel, strict)
+    match = match_joints(anim, skel, strict)
     target_layer = layer if layer is not None else edit_target.GetLayer()
-    _check_editable(target_layer)
+    check_editable(target_layer)
 
     tcps = float(stage.GetTimeCodesPerSecond())
     frames = np.arange(anim.num_frames, dtype=np.float64)
     times = frames if native_time else off + scale * frames * (tcps / float(anim.fps))
-    trans, rots = _local_samples(anim, skel, match, stage, keep_rest_offsets)
+    trans, rots = local_samples(anim, skel, match, stage, keep_rest_offsets)
 
     def to_spec(path: Any) -> Any:
         return path if layer is not None else edit_target.MapToSpecPath(path)
 
     with Sdf.ChangeBlock():
         if holder is not None:
-            vpath = _variant_spec_path(target_layer, to_spec(holder), variant_set, take)  # type: ignore[arg-type]
-            base = to_spec(holder)
-            anim_spec = _retarget_into(to_spec(anim_path), base, vpath)
-            skel_spec = _retarget_into(to_spec(skel_path), base, vpath)
-            if select:
-                _select(target_layer, base, variant_set, take)  # type: ignore[arg-type]
+            anim_spec, skel_spec = take_specs(target_layer, to_spec(holder), to_spec(anim_path), to_spec(skel_path),
+                                              variant_set, take, select)  # type: ignore[arg-type]  # fmt: skip
         else:
             anim_spec, skel_spec = to_spec(anim_path), to_spec(skel_path)
-        _write_animation_spec(target_layer, anim_spec, match.tokens, trans, rots, times)
-        _bind(target_layer, skel_spec, anim_path)
+        write_animation_spec(target_layer, anim_spec, match.tokens, trans, rots, times)
+        bind_animation(target_layer, skel_spec, anim_path)
         first, last = float(times[0]), float(times[-1])
         is_root = target_layer == stage.GetRootLayer()
         if is_root and extend_time_range:
-            lo, hi = first, last
-            if target_layer.HasStartTimeCode():
-                lo = min(lo, target_layer.startTimeCode)
-            if target_layer.HasEndTimeCode():
-                hi = max(hi, target_layer.endTimeCode)
-            target_layer.startTimeCode, target_layer.endTimeCode = lo, hi
+            widen_time_range(target_layer, first, last)
         elif not is_root and layer is not None and not target_layer.HasStartTimeCode():
             target_layer.startTimeCode, target_layer.endTimeCode = first, last
     return AuthoredAnimation(
@@ -564,22 +238,19 @@ def _author(
 
 
 def _save_layer(layer: Any, path: Path) -> None:
-    """Export ``layer`` to ``path`` atomically (text for ``.usda``, crate otherwise)."""
-    from pxr import Sdf, Tf
-
-    from mocanet_anim._fsutil import atomic_path
+    """Save ``layer`` as ``path`` (text for ``.usda``, crate otherwise) through the formats' one atomic commit."""
+    from pxr import Tf
 
     try:
-        with atomic_path(path, suffix=path.suffix) as tmp:
-            if not layer.Export(str(tmp), args={"format": "usda" if path.suffix.lower() == ".usda" else "usdc"}):
-                raise FormatError(f"{path}: the animation layer could not be written; nothing was written")
+        data = exported_layer_bytes(layer, path.suffix)
+        if data is None:
+            raise FormatError(f"{path}: the animation layer could not be written; nothing was written")
+        commit({path: data})
     except Tf.ErrorException as exc:
         raise FormatError(f"{path}: the animation layer could not be written ({str(exc).strip().splitlines()[-1][:120]})") from None
     except OSError as exc:
         raise FormatError(f"{path}: could not write the layer ({exc.strerror or exc}); check the folder's permissions") from None
-    found = Sdf.Layer.Find(str(path))
-    if found is not None:
-        found.Reload(force=True)
+    forget_cached_layer(path)
 
 
 def _asset_path(root: Any, path: Path) -> str:
@@ -651,13 +322,13 @@ def add_animation_layer(
     if not isinstance(stage, Usd.Stage):
         raise InputError(f"add_animation_layer: expected a pxr Usd.Stage, got {type(stage).__name__}")
     out = Path(path) if path is not None else None
-    if out is not None and out.suffix.lower() not in (".usda", ".usdc", ".usd"):
+    if out is not None and out.suffix.lower() not in LAYER_EXTENSIONS:
         raise FormatError(f"{out}: an animation layer is a .usda, .usdc or .usd file")
-    off, scale = _check_time(time_offset, time_scale)
+    off, scale = check_time(time_offset, time_scale)
     root = stage.GetRootLayer()
     edit_layer = stage.GetEditTarget().GetLayer() if mode == "reference" else root
-    _check_editable(edit_layer)
-    _check_editable(root)
+    check_editable(edit_layer)
+    check_editable(root)
     fps = float(anim.fps)
     new = Sdf.Layer.CreateAnonymous("animation.usda")
     new.timeCodesPerSecond = fps
@@ -675,11 +346,11 @@ def add_animation_layer(
         new.startTimeCode, new.endTimeCode = 0.0, float(anim.num_frames - 1)
         new.defaultPrim = Sdf.Path(info.skeleton_path).GetPrefixes()[0].name  # the top prim of the overs
     else:
-        skel, anim_path, _ = _resolve_paths(stage, skeleton_path, animation_path, take, variant_set)
-        match = _match_joints(anim, skel, strict)
+        skel, anim_path, _ = resolve_paths(stage, skeleton_path, animation_path, take, variant_set)
+        match = match_joints(anim, skel, strict)
         skel_path = skel.GetPath()
-        trans, rots = _local_samples(anim, skel, match, stage, keep_rest_offsets)
-        _write_animation_spec(new, Sdf.Path("/Animation"), match.tokens, trans, rots, np.arange(anim.num_frames, dtype=np.float64))
+        trans, rots = local_samples(anim, skel, match, stage, keep_rest_offsets)
+        write_animation_spec(new, Sdf.Path("/Animation"), match.tokens, trans, rots, np.arange(anim.num_frames, dtype=np.float64))
         new.defaultPrim = "Animation"
         new.startTimeCode, new.endTimeCode = 0.0, float(anim.num_frames - 1)
         info = AuthoredAnimation(new.identifier, str(skel_path), str(anim_path), take,
@@ -709,26 +380,17 @@ def add_animation_layer(
             anim_path = Sdf.Path(info.animation_path)
             if take is not None:
                 holder_path = skel_path.GetCommonPrefix(anim_path)
-                base = target.MapToSpecPath(holder_path)
-                vpath = _variant_spec_path(edit_layer, base, variant_set, take)
-                anim_spec = _retarget_into(target.MapToSpecPath(anim_path), base, vpath)
-                skel_spec = _retarget_into(target.MapToSpecPath(skel_path), base, vpath)
-                if select:
-                    _select(edit_layer, base, variant_set, take)
+                anim_spec, skel_spec = take_specs(edit_layer, target.MapToSpecPath(holder_path), target.MapToSpecPath(anim_path),
+                                                  target.MapToSpecPath(skel_path), variant_set, take, select)  # fmt: skip
                 holder = str(holder_path)
             else:
                 anim_spec, skel_spec = target.MapToSpecPath(anim_path), target.MapToSpecPath(skel_path)
                 holder = None
-            spec = _prim_spec(edit_layer, anim_spec, define="SkelAnimation")
+            spec = prim_spec(edit_layer, anim_spec, define="SkelAnimation")
             spec.referenceList.explicitItems = [Sdf.Reference(asset, Sdf.Path("/Animation"), Sdf.LayerOffset(off, scale))]
-            _bind(edit_layer, skel_spec, anim_path)
+            bind_animation(edit_layer, skel_spec, anim_path)
         if extend_time_range:
-            lo, hi = float(times[0]), float(times[-1])
-            if root.HasStartTimeCode():
-                lo = min(lo, root.startTimeCode)
-            if root.HasEndTimeCode():
-                hi = max(hi, root.endTimeCode)
-            root.startTimeCode, root.endTimeCode = lo, hi
+            widen_time_range(root, float(times[0]), float(times[-1]))
     result = AuthoredAnimation(
         layer=new.identifier,
         skeleton_path=info.skeleton_path,

@@ -32,31 +32,36 @@ one-line message: :class:`~mocanet_anim.errors.InputError` (missing or malformed
 :class:`~mocanet_anim.errors.ModelError` (a missing or broken model),
 :class:`~mocanet_anim.errors.ConfigError` (an unknown option).
 
-Importing this module is light: numpy and the data types only. pxr, torch and mediapipe are
-imported by the functions that need them.
+Importing this module is light: numpy and the torch-free layers (data types, rigs, formats, motion
+stages, the pipeline's chain). pxr, torch and mediapipe are imported by the functions that need them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from mocanet_anim import formats, skeleton
 from mocanet_anim.errors import ConfigError, InputError, ModelError
+from mocanet_anim.formats.usd_author import add_animation_layer, author
+from mocanet_anim.mocap import load_mocap as _load_mocap
+from mocanet_anim.model.infer import load_export_model, pad_to_model_length, track_to_model_space
+from mocanet_anim.model.infer import retarget as _retarget
+from mocanet_anim.pipeline import PipelineOptions, PipelineResult, run_pipeline
+from mocanet_anim.pose import ExtractOptions, extract_track
+from mocanet_anim.rigs import load_rig as _load_rig
+from mocanet_anim.rigs import solve_ik
+from mocanet_anim.rigs.rig import Rig
 from mocanet_anim.types import Animation, Joints3D, PoseTrack2D
 
 if TYPE_CHECKING:  # pragma: no cover
-    from pxr import Sdf, Usd
-
-    from mocanet_anim.formats.usd_author import AuthoredAnimation
     from mocanet_anim.model.net import MoCaNet
-    from mocanet_anim.pipeline import PipelineResult
-    from mocanet_anim.rigs.rig import Rig
 
 PathLike = str | os.PathLike[str]
 #: A float32 array: ``(T, 15, 2)`` 2D or ``(T, 15, 3)`` 3D joints.
@@ -87,6 +92,14 @@ __all__ = [
 ]
 
 
+def _check_options(settings: type[Any], what: str, options: dict[str, Any]) -> None:
+    """Refuse, with a ConfigError, option names that the dataclass ``settings`` has no field for."""
+    known = {f.name for f in dataclasses.fields(settings)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ConfigError(f"{what}: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+
+
 # --------------------------------------------------------------------------------------------
 # video -> 2D
 
@@ -111,12 +124,7 @@ def extract(video: PathLike, progress: Callable[[int, int, float], None] | None 
         ConfigError: an option that :class:`~mocanet_anim.pose.ExtractOptions` does not have.
         InputError: the video cannot be read, has no frames in the range, or nobody is in it.
     """
-    from mocanet_anim.pose import ExtractOptions, extract_track
-
-    known = {f.name for f in dataclasses.fields(ExtractOptions)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ConfigError(f"extract: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    _check_options(ExtractOptions, "extract", options)
     track, report = extract_track(video, ExtractOptions(**options), progress=progress)
     track.meta["warnings"] = report.warnings()
     return track
@@ -139,8 +147,7 @@ def load_model(path: PathLike | None = None) -> MoCaNet:
         ModelError: no default model is installed, or the file is missing, pickle-based, not a
             mocanet-anim model or corrupt.
     """
-    from mocanet_anim.model.net import MoCaNet
-    from mocanet_anim.pipeline import load_export_model
+    from mocanet_anim.model.net import MoCaNet  # noqa: PLC0415 - imports torch
 
     model = load_export_model(path)
     if not isinstance(model, MoCaNet):  # pragma: no cover - load_export_model always gives one
@@ -149,7 +156,7 @@ def load_model(path: PathLike | None = None) -> MoCaNet:
 
 
 def _model(model: MoCaNet | PathLike | None) -> MoCaNet:
-    from mocanet_anim.model.net import MoCaNet
+    from mocanet_anim.model.net import MoCaNet  # noqa: PLC0415 - imports torch
 
     if isinstance(model, MoCaNet):
         model.eval()
@@ -191,16 +198,9 @@ def lift(
         ModelError: no usable model.
         RigError: an unknown rig.
     """
-    from mocanet_anim.pipeline import PipelineOptions, run_pipeline
-
     track.validate("lift")
-    known = {f.name for f in dataclasses.fields(PipelineOptions)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ConfigError(f"lift: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    _check_options(PipelineOptions, "lift", options)
     opts = PipelineOptions(**options)
-    from mocanet_anim.rigs.rig import Rig
-
     other = target if isinstance(target, PoseTrack2D) else None
     if other is not None:
         other.validate("lift target")
@@ -245,16 +245,10 @@ def animate(
     Raises:
         InputError, ConfigError, ModelError, RigError: as :func:`lift`.
     """
-    from mocanet_anim.pipeline import PipelineOptions, run_pipeline
-    from mocanet_anim.rigs.rig import Rig
-
     track.validate("animate")
     if target is not None:
         target.validate("animate target")
-    known = {f.name for f in dataclasses.fields(PipelineOptions)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ConfigError(f"animate: unknown option(s) {', '.join(unknown)}; use {', '.join(sorted(known))}")
+    _check_options(PipelineOptions, "animate", options)
     the_rig = rig if isinstance(rig, Rig) else load_rig(rig)
     return run_pipeline(track, _model(model), the_rig, PipelineOptions(**options), target=target, stage=stage, ik=ik)
 
@@ -262,10 +256,8 @@ def animate(
 def _model_input(joints2d: PoseTrack2D | ArrayIn, what: str) -> FloatArray:
     """``(T, 15, 2)`` model units (metres-like, y up) from a pose track (pixels) or an array."""
     if isinstance(joints2d, PoseTrack2D):
-        from mocanet_anim.train.data import track_to_metres
-
         joints2d.validate(what)
-        return np.asarray(track_to_metres(joints2d.keypoints), dtype=np.float32)
+        return np.asarray(track_to_model_space(joints2d.keypoints)[0], dtype=np.float32)
     arr = np.asarray(joints2d, dtype=np.float32)
     if arr.ndim != 3 or arr.shape[1:] != (15, 2):
         raise InputError(f"{what}: 2D joints have shape {tuple(arr.shape)}, expected (T, 15, 2)")
@@ -306,16 +298,12 @@ def canonicalize(
         raise ConfigError(f"canonicalize: unknown mode '{mode}'; use view, structure or dual")
     src = _model_input(joints2d, "canonicalize")
     net = _model(model)
-    import torch
-
-    from mocanet_anim import skeleton
-    from mocanet_anim.model.infer import MIN_FRAMES
+    import torch  # noqa: PLC0415
 
     num_frames = src.shape[0]
     if num_frames < 2:
         raise InputError(f"canonicalize: a sequence of {num_frames} frame(s) is too short; give at least 2 frames")
-    padded = max(MIN_FRAMES, -(-num_frames // 8) * 8)
-    seq = np.concatenate((src, np.repeat(src[-1:], padded - num_frames, axis=0))) if padded > num_frames else src
+    seq = pad_to_model_length(src)
     with torch.no_grad():
         x = net.joints_to_input(torch.from_numpy(seq)[None])
         form = {"view": net.view_canonical, "structure": net.structure_canonical, "dual": net.dual_canonical}[mode]
@@ -351,8 +339,6 @@ def retarget(
         InputError: wrong shapes, non-finite values or fewer than 2 frames.
         ModelError: no usable model.
     """
-    from mocanet_anim.model.infer import retarget as _retarget
-
     src = _model_input(source, "retarget source")
     tgt = None if target is None else _model_input(target, "retarget target")
     out = _retarget(_model(model), src, tgt, canonical_view=canonical_view, canonical_structure=canonical_structure)
@@ -372,8 +358,6 @@ def load_rig(name_or_path: str | os.PathLike[str]) -> Rig:
     Raises:
         RigError: unknown name (the message lists the built-ins) or a malformed file.
     """
-    from mocanet_anim.rigs import load_rig as _load_rig
-
     return _load_rig(name_or_path)
 
 
@@ -394,8 +378,6 @@ def fit(joints: Joints3D | ArrayIn, rig: Rig | str, fps: float | None = None) ->
         InputError: wrong shape, no frames, non-finite values or a zero-height pose.
         RigError: an unknown rig.
     """
-    from mocanet_anim.rigs import solve_ik
-
     return solve_ik(joints, rig, fps=fps)
 
 
@@ -426,8 +408,6 @@ def load_mocap(
     Raises:
         InputError: the file is missing or malformed, or its skeleton is not recognised.
     """
-    from mocanet_anim.mocap import load_mocap as _load_mocap
-
     return _load_mocap(path, fps=fps, start=start, end=end, profile=profile, units=units, center=center)
 
 
@@ -462,8 +442,6 @@ def write(
         FormatError: unknown extension, an option the format does not take, or a failed write.
         InputError: the output folder is missing or not writable.
     """
-    from mocanet_anim import formats
-
     return formats.write(anim, path, rig=rig, units=units, up_axis=up_axis, mesh=mesh)
 
 
@@ -477,8 +455,6 @@ def read(path: PathLike) -> Animation:
         FormatError: unknown extension, or a truncated, corrupt or foreign file.
         InputError: the file is missing or unreadable.
     """
-    from mocanet_anim import formats
-
     return formats.read(path)
 
 
@@ -488,71 +464,4 @@ def inspect(path: PathLike) -> dict[str, Any]:
     Raises:
         FormatError, InputError: as :func:`read`.
     """
-    from mocanet_anim import formats
-
     return formats.inspect(path)
-
-
-def author(
-    anim: Animation,
-    stage_or_layer: Usd.Stage | Sdf.Layer,
-    skeleton_path: str | None = None,
-    animation_path: str | None = None,
-    *,
-    time_offset: float = 0.0,
-    time_scale: float = 1.0,
-    take: str | None = None,
-    variant_set: str = "take",
-    select: bool = True,
-    layer: Sdf.Layer | None = None,
-    strict: bool = True,
-    keep_rest_offsets: bool = False,
-    extend_time_range: bool = True,
-) -> AuthoredAnimation:
-    """Author ``anim`` onto an existing USD stage, bound to its Skeleton.
-
-    See :func:`mocanet_anim.formats.usd_author.author` for every argument. Frame ``i`` lands on
-    the stage time code ``time_offset + time_scale * i * timeCodesPerSecond / anim.fps``.
-
-    Raises:
-        InputError: no such Skeleton, or a bad path, name or time option.
-        RigError: joint names that do not match (the message lists them).
-        FormatError: a read-only layer.
-    """
-    from mocanet_anim.formats.usd_author import author as _author
-
-    return _author(anim, stage_or_layer, skeleton_path, animation_path, time_offset=time_offset,
-                   time_scale=time_scale, take=take, variant_set=variant_set, select=select, layer=layer,
-                   strict=strict, keep_rest_offsets=keep_rest_offsets, extend_time_range=extend_time_range)  # fmt: skip
-
-
-def add_animation_layer(
-    stage: Usd.Stage,
-    anim: Animation,
-    path: PathLike | None = None,
-    *,
-    mode: Literal["sublayer", "reference"] = "sublayer",
-    skeleton_path: str | None = None,
-    animation_path: str | None = None,
-    time_offset: float = 0.0,
-    time_scale: float = 1.0,
-    take: str | None = None,
-    variant_set: str = "take",
-    select: bool = True,
-    strict: bool = True,
-    keep_rest_offsets: bool = False,
-    extend_time_range: bool = True,
-) -> tuple[Sdf.Layer, AuthoredAnimation]:
-    """Save ``anim`` as an animation-only layer and add it to a shot as a sublayer or reference.
-
-    See :func:`mocanet_anim.formats.usd_author.add_animation_layer`.
-
-    Raises:
-        InputError, RigError, FormatError: as :func:`author`.
-    """
-    from mocanet_anim.formats.usd_author import add_animation_layer as _add
-
-    return _add(stage, anim, path, mode=mode, skeleton_path=skeleton_path, animation_path=animation_path,
-                time_offset=time_offset, time_scale=time_scale, take=take, variant_set=variant_set,
-                select=select, strict=strict, keep_rest_offsets=keep_rest_offsets,
-                extend_time_range=extend_time_range)  # fmt: skip

@@ -12,15 +12,16 @@ import os
 from pathlib import Path
 
 from mocanet_anim.errors import RigError
-from mocanet_anim.rigs.rig import Rig, load_rig
+from mocanet_anim.formats.character import CHARACTER_EXTENSIONS, embed_animation, embed_usd_layer, read_character
+from mocanet_anim.rigs.mapping import read_mapping_toml
+from mocanet_anim.rigs.loading import load_rig
+from mocanet_anim.rigs.rig import Rig
 
 __all__ = ["resolve_rig", "is_character_file", "check_embed", "write_embedded"]
 
 
 def is_character_file(spec: str | os.PathLike[str]) -> bool:
     """True if ``spec`` names a character file by its extension."""
-    from mocanet_anim.formats.character import CHARACTER_EXTENSIONS
-
     return Path(str(spec)).suffix.lower() in CHARACTER_EXTENSIONS
 
 
@@ -40,9 +41,6 @@ def resolve_rig(spec: str | os.PathLike[str] | Rig, map_file: str | os.PathLike[
     if isinstance(spec, Rig):
         return spec
     if is_character_file(spec):
-        from mocanet_anim.formats.character import read_character
-        from mocanet_anim.rigs.mapping import read_mapping_toml
-
         explicit = read_mapping_toml(map_file) if map_file is not None else None
         rig, _, _ = read_character(spec, explicit=explicit)
         return rig
@@ -77,8 +75,6 @@ def check_embed(rig: Rig, out: str | os.PathLike[str]) -> None:
 
 def write_embedded(rig: Rig, anim, out: str | os.PathLike[str]) -> Path:
     """Write ``anim`` for ``--embed`` (see :func:`check_embed`): a glTF copy or a USD animation layer."""
-    from mocanet_anim.formats.character import embed_animation, embed_usd_layer
-
     check_embed(rig, out)
     assert rig.path is not None
     if Path(rig.path).suffix.lower() in (".glb", ".gltf"):

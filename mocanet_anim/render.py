@@ -23,6 +23,7 @@ import numpy as np
 
 from mocanet_anim import skeleton as sk
 from mocanet_anim.errors import InputError
+from mocanet_anim.pose.preview import write_mp4
 from mocanet_anim.types import Joints3D, PoseTrack2D
 
 PathLike = str | os.PathLike[str]
@@ -373,8 +374,6 @@ def render_video(
     Returns:
         The true joints in pixels (confidence 1 inside the image, 0 outside).
     """
-    from mocanet_anim.pose.preview import write_mp4  # noqa: PLC0415 - shares the mp4 writer
-
     if fps is None:
         fps = joints.fps if isinstance(joints, Joints3D) else 30.0
     gt = project(joints, camera)

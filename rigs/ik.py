@@ -50,7 +50,9 @@ import numpy as np
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs import rotations as rot
-from mocanet_anim.rigs.rig import Drive, Rig, load_rig
+from mocanet_anim.rigs.kinematics import forward_kinematics
+from mocanet_anim.rigs.loading import load_rig
+from mocanet_anim.rigs.rig import Drive, Rig
 from mocanet_anim.types import Animation, Joints3D
 
 __all__ = ["solve", "forward_kinematics", "animation_joints", "SMOOTH_LO", "SMOOTH_HI"]
@@ -475,33 +477,6 @@ def _chain_gain(rig: Rig, dr: Drive, h0: np.ndarray, q0: np.ndarray) -> float:
     gain = float(np.clip(turned.max() / eps, 0.2, 1.0))
     rig._cache[key] = gain
     return gain
-
-
-def forward_kinematics(anim: Animation) -> tuple[np.ndarray, np.ndarray]:
-    """World pose of every bone, following the interchange format's formula.
-
-    ``W_b = W_parent · T(rest_translation_b) · R(rotations_b)``; the root uses
-    ``root_translation`` instead of its rest translation.
-
-    Args:
-        anim: the animation.
-
-    Returns:
-        ``(positions (T, B, 3) metres, rotations (T, B, 3, 3))`` of each bone's head and frame.
-    """
-    local = rot.quat_to_matrix(anim.rotations)  # (T, B, 3, 3)
-    t, nb = local.shape[:2]
-    pos = np.zeros((t, nb, 3))
-    world = np.zeros((t, nb, 3, 3))
-    offsets = np.asarray(anim.rest_translations, dtype=np.float64)
-    for b, p in enumerate(np.asarray(anim.parents).tolist()):
-        if p < 0:
-            pos[:, b] = anim.root_translation
-            world[:, b] = local[:, b]
-        else:
-            pos[:, b] = pos[:, p] + world[:, p] @ offsets[b]
-            world[:, b] = world[:, p] @ local[:, b]
-    return pos, world
 
 
 def animation_joints(anim: Animation, rig: Rig | str) -> np.ndarray:

@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs import rotations as rot
-from mocanet_anim.rigs.ik import forward_kinematics
+from mocanet_anim.rigs.kinematics import forward_kinematics
 from mocanet_anim.types import Animation
 
 __all__ = ["extract_root_bone", "heading_twist", "find_ground_root", "GROUND_TOLERANCE"]

@@ -62,3 +62,18 @@ def make_test_model(seed: int = 0, fps: float = 30.0):
         dec_last = [m for m in model.decoder.modules() if isinstance(m, torch.nn.Conv1d)][-1]
         dec_last.weight.mul_(0.02)
     return model.eval()
+
+
+def make_raw_model(seed: int = 1):
+    """A randomly initialised MoCaNet, statistics from one synthetic walk, no taming: its output
+    changes with every input frame (for the windowed-inference tests)."""
+    import torch
+
+    from mocanet_anim import render
+    from mocanet_anim.model import MoCaNet, space
+
+    torch.manual_seed(seed)
+    model = MoCaNet()
+    walk = render.synthetic_motion("walk", 64).joints
+    model.set_stats(*space.compute_stats(torch.from_numpy(walk[None])))
+    return model.eval()

@@ -12,6 +12,7 @@ person's left, as is the canonical skeleton's ``l_*``.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import time
 
@@ -84,8 +85,6 @@ class _QuietStderr:
     def restore(self) -> None:
         if self._saved is not None:
             with contextlib.suppress(Exception):
-                import ctypes  # noqa: PLC0415
-
                 ctypes.CDLL(None).fflush(None)
             os.dup2(self._saved, 2)
             os.close(self._saved)

@@ -1,7 +1,7 @@
 """MoCaNet training: configuration, data, losses, the training loop, checkpoints, evaluation.
 
 Entry points: :func:`mocanet_anim.train.loop.train` and the ``mocanet-anim train`` command
-(:mod:`mocanet_anim.train.command`).
+(:mod:`mocanet_anim.cli.train`).
 """
 
 from mocanet_anim.train.config import TrainConfig, load_config

@@ -31,10 +31,9 @@ import numpy as np
 from mocanet_anim import skeleton
 from mocanet_anim._fsutil import write_text_atomic
 from mocanet_anim.errors import InputError, MocanetError
+from mocanet_anim.model.infer import track_to_model_space
+from mocanet_anim.timeseries import REFERENCE_HEIGHT, resample  # noqa: F401 - REFERENCE_HEIGHT: re-exported
 
-#: 2D figure height (neck + spine + thigh + shin) that pose tracks are scaled to, in metres; the
-#: median 3D height of the shared mocap training clips.
-REFERENCE_HEIGHT = 1.37
 SPLIT_FORMAT = "mocanet-anim split"
 #: The split of the default model's run on the shared mocap (paths relative to the mocap folder).
 BUILTIN_SPLIT = Path(__file__).resolve().parents[1] / "data" / "mocap_split.json"
@@ -182,27 +181,10 @@ def track_to_metres(keypoints: np.ndarray) -> np.ndarray:
     """Pixels ``(T, 15, 2)`` (y down) -> model units (y up, metres-like, hip of frame 0 at 0).
 
     The scale makes the track's 2D height (:func:`mocanet_anim.skeleton.height` on 2D, which takes
-    the longest observed limbs) equal :data:`REFERENCE_HEIGHT`.
+    the longest observed limbs) equal :data:`REFERENCE_HEIGHT`: the normalisation ``export`` feeds
+    the model (:func:`mocanet_anim.model.infer.track_to_model_space`).
     """
-    xy = np.asarray(keypoints, dtype=np.float64) * np.array([1.0, -1.0])
-    xy = skeleton.recompute_neck_and_hip(xy)
-    h = skeleton.height(xy)
-    if not np.isfinite(h) or h <= 0:
-        raise InputError("pose track has no body extent (all joints at one point); check the track")
-    xy = (xy - xy[0, skeleton.ROOT]) * (REFERENCE_HEIGHT / h)
-    return xy.astype(np.float32)
-
-
-def resample(seq: np.ndarray, src_fps: float, fps: float) -> np.ndarray:
-    """Linear resampling in time of ``(T, ...)`` from ``src_fps`` to ``fps`` (grid ``t = k/fps``)."""
-    if abs(src_fps - fps) < 1e-6:
-        return seq
-    T = seq.shape[0]
-    t = np.arange(0.0, (T - 1) / src_fps + 1e-9, 1.0 / fps) * src_fps
-    i0 = np.clip(np.floor(t).astype(int), 0, T - 1)
-    i1 = np.minimum(i0 + 1, T - 1)
-    w = (t - i0).reshape((-1,) + (1,) * (seq.ndim - 1))
-    return (1 - w) * seq[i0] + w * seq[i1]
+    return track_to_model_space(keypoints)[0]
 
 
 def load_track_clips(folders: list[str], fps: float, min_frames: int) -> list[Clip]:

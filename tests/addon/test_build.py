@@ -35,9 +35,9 @@ def test_build_writes_the_package_version_even_if_the_source_differs(tmp_path, c
     assert f"{__version__}" in result.stdout
     with zipfile.ZipFile(out) as zf:
         assert tomllib.loads(zf.read("blender_manifest.toml").decode())["version"] == __version__
-    from mocanet_anim import addon_command  # noqa: PLC0415
+    from mocanet_anim import addon_package  # noqa: PLC0415
 
-    assert 'version = "9.9.9"' in addon_command.manifest_text(addon_command.addon_source(), "9.9.9")
+    assert 'version = "9.9.9"' in addon_package.manifest_text(addon_package.addon_source(), "9.9.9")
 
 
 def test_bad_output_paths(tmp_path, cli_runner):

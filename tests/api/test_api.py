@@ -93,7 +93,8 @@ def test_user_errors_are_the_documented_family(tmp_path):
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
-    torch = pytest.importorskip("torch")
+    import torch
+
     from mocanet_anim.model import MoCaNet, save_model
 
     torch.manual_seed(0)
@@ -120,9 +121,9 @@ def test_load_model_and_the_canonical_forms(model_file, track):
     with pytest.raises(InputError, match=r"\(T, 15, 2\)"):
         ma.canonicalize(np.zeros((10, 15, 3)), model=model)
     # a pose track (pixels) and its joints in model units give the same result
-    from mocanet_anim.train.data import track_to_metres
+    from mocanet_anim.model.infer import track_to_model_space
 
-    np.testing.assert_allclose(ma.canonicalize(track_to_metres(track.keypoints), "dual", model=model),
+    np.testing.assert_allclose(ma.canonicalize(track_to_model_space(track.keypoints)[0], "dual", model=model),
                                ma.canonicalize(track, "dual", model=model), atol=1e-6)  # fmt: skip
 
 
@@ -136,7 +137,6 @@ def test_retarget_shapes(model_file, track):
 
 
 def test_lift_gives_world_joints(model_file, track):
-    pytest.importorskip("mocanet_anim.pipeline")
     joints = ma.lift(track, model=model_file, target="mixamo")
     assert isinstance(joints, ma.Joints3D)
     assert joints.joints.shape == (30, 15, 3) and joints.fps == 30.0

@@ -279,7 +279,7 @@ def test_pose_track_is_not_a_convert_source(cli_runner, tmp_path):
 
 
 def test_internal_errors_are_one_line_without_traceback(cli_runner, tmp_path, monkeypatch):
-    import mocanet_anim.commands as commands
+    import mocanet_anim.conversion as commands
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated failure\nsecond line")

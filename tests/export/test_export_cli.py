@@ -207,23 +207,31 @@ def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track
 
 
 @pytest.mark.parametrize(
-    "args, fragment",
+    "args, fragment, code",
     [
-        (["--start", "1.0", "--end", "0.5"], "must be after"),
-        (["--preview", "p.gif"], "mp4"),
-        (["--report", "r.txt"], "json"),
-        (["-o", "a.fbx"], "unsupported output extension"),
-        (["--fps", "-3"], "--fps"),
-        (["--pose3d-weight", "1.5"], "--pose3d-weight"),
+        (["--start", "1.0", "--end", "0.5"], "must be after", 2),
+        (["--start", "-1"], "non-negative", 2),
+        (["--preview", "p.gif"], "mp4", 1),
+        (["--report", "r.txt"], "json", 1),
+        (["-o", "a.fbx"], "unsupported output extension", 1),
+        (["--fps", "-3"], "--fps", 2),
+        (["--fps", "nan"], "--fps", 2),
+        (["--jobs", "0"], "--jobs", 2),
+        (["--pose3d-weight", "1.5"], "--pose3d-weight", 1),
     ],
 )
-def test_bad_options(tmp_path, cli_runner, model_file, walk_track, args, fragment, monkeypatch):
+def test_bad_options(tmp_path, cli_runner, model_file, walk_track, args, fragment, code, monkeypatch):
+    """Bad option values are usage errors (exit 2, click's usage line); bad paths are input errors (exit 1)."""
     monkeypatch.chdir(tmp_path)
     base = ["export", walk_track, "--rig", "mixamo", "--model", model_file]
     if "-o" not in args:
         base += ["-o", "a.glb"]
-    res = invoke(cli_runner, base + args, exit_code=1)
-    assert_clean_error(res, fragment)
+    res = invoke(cli_runner, base + args, exit_code=code)
+    assert fragment in res.stderr and "Traceback" not in res.stderr
+    if code == 2:
+        assert "Usage:" in res.stderr
+    else:
+        assert_clean_error(res, fragment)
     no_new_files(tmp_path, set())
 
 

@@ -42,8 +42,9 @@ def test_canonicalize_each_form(tmp_path, cli_runner, model_file, walk_track, fl
 
 def test_bad_input(tmp_path, cli_runner, model_file, walk_track):
     before = {p.name for p in tmp_path.iterdir()}
+    usage = invoke(cli_runner, ["canonicalize", walk_track, "-o", tmp_path / "c.npz", "--model", model_file], exit_code=2)
+    assert "--view, --structure or --both" in usage.stderr, "a missing mode is a usage error"
     cases = [
-        (["canonicalize", walk_track, "-o", tmp_path / "c.npz", "--model", model_file], "--view, --structure or --both"),
         (["canonicalize", walk_track, "--view", "-o", tmp_path / "c.glb", "--model", model_file], "ending in .npz"),
         (["canonicalize", tmp_path / "missing.mp4", "--view", "-o", tmp_path / "c.npz", "--model", model_file], "not found"),
         (["retarget", walk_track, "--target", tmp_path / "nobody.mp4", "-o", tmp_path / "r.npz", "--model", model_file], "not found"),

@@ -12,6 +12,8 @@ from mocanet_anim.formats import usd
 from mocanet_anim.formats._math import character_height, world_matrices
 from mocanet_anim.types import Animation
 
+from _usd_stages import clip, make_clip, make_shot, shot  # noqa: F401  (the USD authoring tests' stages)
+
 #: A small humanoid-like tree (names with a namespace, as Mixamo's), offsets in metres (Y up,
 #: facing +Z, X to the character's left).
 NAMES = (

@@ -17,7 +17,7 @@ from mocanet_anim import formats
 from mocanet_anim.cli import LAZY_COMMANDS
 from mocanet_anim.errors import FormatError, InputError
 
-INSPECT = "mocanet_anim.formats.command:inspect_command"
+INSPECT = "mocanet_anim.cli.inspect:inspect_command"
 
 
 @pytest.fixture(autouse=True)

@@ -14,7 +14,9 @@ class Block:
 sys.meta_path.insert(0, Block())
 import numpy as np
 from mocanet_anim import formats
-from mocanet_anim.formats import bvh, checks, command, gltf, registry, usd  # noqa: F401
+import importlib, pkgutil
+for m in pkgutil.iter_modules(formats.__path__, "mocanet_anim.formats."):
+    importlib.import_module(m.name)
 from mocanet_anim.types import Animation
 a = Animation(["a", "b"], [-1, 0], [[0, 1, 0], [0, 0.5, 0]], [[1, 0, 0, 0]] * 2,
               np.tile([1.0, 0, 0, 0], (3, 2, 1)), np.zeros((3, 3)), 30.0)

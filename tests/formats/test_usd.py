@@ -9,6 +9,7 @@ from pxr import Usd, UsdGeom, UsdSkel
 from mocanet_anim import formats
 from mocanet_anim.formats import checks, usd
 from mocanet_anim.formats._math import world_matrices
+from mocanet_anim.formats._usd_common import forget_cached_layer
 
 
 @pytest.mark.parametrize("ext", ["usda", "usdc", "usdz"])
@@ -161,9 +162,7 @@ def test_a_scaled_skeleton_placement_is_baked_into_the_offsets(tmp_path):
     stage = Usd.Stage.Open(str(path))
     UsdGeom.Xformable(stage.GetDefaultPrim()).AddScaleOp().Set(Gf.Vec3f(0.01, 0.01, 0.01))
     stage.GetRootLayer().Save()
-    from mocanet_anim.formats import usd as usd_mod
-
-    usd_mod._forget_cached_layer(path)
+    forget_cached_layer(path)
     back = formats.read(path)
     want, _ = forward_kinematics(anim)
     got, _ = forward_kinematics(back)

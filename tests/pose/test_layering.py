@@ -16,7 +16,7 @@ def test_pose_layer_imports_neither_torch_nor_formats(walk_clip, tmp_path):
                 if name == "torch" or name.startswith("torch.") or name.startswith("mocanet_anim.formats"):
                     raise ImportError("blocked by the test: " + name)
         sys.meta_path.insert(0, Block())
-        import mocanet_anim.pose, mocanet_anim.pose.command, mocanet_anim.render
+        import mocanet_anim.pose, mocanet_anim.cli.extract, mocanet_anim.render
         from mocanet_anim.cli import main
         try:
             main(["extract", {str(walk_clip.path)!r}, "-o", {str(tmp_path / "t.npz")!r}, "--end", "0.2"])

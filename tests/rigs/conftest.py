@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from characters.char_helpers import synthetic_joints as character_motion
+from _characters import synthetic_joints as character_motion
 
 
 def synthetic_joints(num_frames: int = 240, seed: int = 0, amplitude: float = 1.0) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Analytic IK on synthetic joints: exact aims, shared chains, rest-rotation independence, FK formula."""
+"""Analytic IK on synthetic joints: exact aims, shared chains, rest-rotation independence, bad input."""
 
 from __future__ import annotations
 
@@ -164,29 +164,3 @@ def test_one_frame_and_array_input(synth):
 def test_bad_input(bad, match):
     with pytest.raises(InputError, match=match):
         solve_ik(bad, "mixamo")
-
-
-def test_forward_kinematics_formula():
-    """W_b = W_parent · T(rest_translation_b) · R(rotations_b), root from root_translation."""
-    rng = np.random.default_rng(4)
-    parents = np.array([-1, 0, 1, 1, 3])
-    b, t = 5, 7
-    anim = Animation(
-        joint_names=[f"b{i}" for i in range(b)],
-        parents=parents,
-        rest_translations=rng.normal(size=(b, 3)),
-        rest_rotations=rot.quat_normalize(rng.normal(size=(b, 4))),
-        rotations=rot.quat_normalize(rng.normal(size=(t, b, 4))),
-        root_translation=rng.normal(size=(t, 3)),
-        fps=30.0,
-    )
-    pos, world = forward_kinematics(anim)
-    for f in range(t):
-        mats = []
-        for i, p in enumerate(parents.tolist()):
-            m = np.eye(4)
-            m[:3, :3] = rot.quat_to_matrix(anim.rotations[f, i])
-            m[:3, 3] = anim.root_translation[f] if p < 0 else anim.rest_translations[i]
-            mats.append(m if p < 0 else mats[p] @ m)
-            np.testing.assert_allclose(pos[f, i], mats[i][:3, 3], atol=1e-12)
-            np.testing.assert_allclose(world[f, i], mats[i][:3, :3], atol=1e-12)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from mocanet_anim import render
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs import forward_kinematics, load_rig, solve_ik
 from mocanet_anim.rigs import rotations as rot
@@ -126,7 +127,6 @@ def test_a_full_turn_stays_continuous():
 
 def test_ik_walk_that_turns():
     """A walk solved by IK onto Mixamo: the root turns with the body and world poses are kept."""
-    render = pytest.importorskip("mocanet_anim.render")
     j = render.synthetic_motion("walk", 60, 30.0, turn=90.0)
     heading = np.radians(90.0) * np.arange(60) / 60.0
     step = np.stack([np.sin(heading), np.zeros(60), np.cos(heading)], -1) * (1.2 / 30.0)

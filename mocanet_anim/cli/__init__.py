@@ -1,0 +1,111 @@
+"""The ``mocanet-anim`` command line.
+
+One module per verb (``mocanet_anim/cli/<verb>.py``), loaded lazily, so ``mocanet-anim rigs`` never
+imports torch or mediapipe. Command bodies parse options and call the library; shared options are
+in :mod:`mocanet_anim.cli._options`, the output conventions in :mod:`mocanet_anim.cli._output`:
+results ("Wrote ...", summaries, ``--json`` objects) on stdout; progress, warnings and errors on
+stderr.
+
+Exit codes: 0 success; 1 a problem with the input (a one-line message on stderr); 2 misuse of the
+command line (click's usage errors); 123 an internal error (a bug: the traceback is shown with
+``--verbose``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import traceback
+from typing import Any
+
+import click
+
+from mocanet_anim._version import __version__
+from mocanet_anim.errors import MocanetError
+
+EXIT_INPUT = 1
+EXIT_INTERNAL = 123
+
+#: command name -> "module:attribute" of a click command, imported on first use.
+LAZY_COMMANDS: dict[str, str] = {
+    "rigs": "mocanet_anim.cli.rigs:rigs_command",
+    "convert": "mocanet_anim.cli.convert:convert_command",
+    "inspect": "mocanet_anim.cli.inspect:inspect_command",
+    "extract": "mocanet_anim.cli.extract:extract_command",
+    "export": "mocanet_anim.cli.export:export_command",
+    "train": "mocanet_anim.cli.train:train_command",
+    "rig": "mocanet_anim.cli.rig:rig_group",
+    "addon": "mocanet_anim.cli.addon:addon_group",
+    "evaluate": "mocanet_anim.cli.evaluate:evaluate_command",
+    "retarget": "mocanet_anim.cli.retarget:retarget_command",
+    "canonicalize": "mocanet_anim.cli.canonicalize:canonicalize_command",
+}
+
+
+class InputProblem(click.ClickException):
+    """A :class:`MocanetError` on its way out: ``Error: <message>`` on stderr, exit status 1."""
+
+    exit_code = EXIT_INPUT
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported only when they are run or listed.
+
+    It is also where errors cross into the command line: a :class:`MocanetError` becomes a
+    one-line message and exit status 1; any other exception is a bug, reported in one line with
+    exit status 123 (full traceback with ``--verbose``).
+    """
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(super().list_commands(ctx)) | set(LAZY_COMMANDS))
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in LAZY_COMMANDS:
+            module_name, attr = LAZY_COMMANDS[cmd_name].split(":")
+            try:
+                module = importlib.import_module(module_name)
+            except ModuleNotFoundError as exc:
+                if exc.name and module_name.startswith(exc.name):
+                    return None  # this command is not part of this installation
+                raise
+            command: click.Command = getattr(module, attr)
+            return command
+        return super().get_command(ctx, cmd_name)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        verbose = "--verbose" in sys.argv or bool(ctx.params.get("verbose"))
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.Exit, click.ClickException, click.exceptions.Abort):
+            raise
+        except MocanetError as exc:
+            if verbose:
+                traceback.print_exc()
+            raise InputProblem(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        except KeyboardInterrupt:
+            click.echo("Interrupted.", err=True)
+            raise click.exceptions.Exit(130) from None
+        except Exception as exc:  # noqa: BLE001 - the last line of defence
+            if verbose:
+                traceback.print_exc()
+            msg = str(exc).splitlines()[0] if str(exc) else ""
+            click.echo(
+                f"Internal error: {type(exc).__name__}: {msg} (a bug; rerun with --verbose and report it)",
+                err=True,
+            )
+            raise click.exceptions.Exit(EXIT_INTERNAL) from None
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="mocanet-anim")
+@click.option("--verbose", is_flag=True, help="Show full tracebacks on errors.")
+@click.pass_context
+def cli(ctx: click.Context, verbose: bool) -> None:
+    """Turn a video of a person into a 3D animation on a named rig (BVH, glTF/GLB, USD)."""
+    ctx.ensure_object(dict)
+    ctx.obj["verbose"] = verbose
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    cli.main(args=argv, prog_name="mocanet-anim")

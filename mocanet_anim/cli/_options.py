@@ -1,0 +1,114 @@
+"""Options several commands share, as decorators, and the click types that check their values.
+
+A bad value of an option is a usage error (click's ``BadParameter``: exit status 2 and the
+command's usage line), like an unknown option; a bad *input file* is a :class:`MocanetError`
+(exit status 1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+PRESETS = ("blender", "unity", "unreal", "godot")
+MODEL_HELP = "A .safetensors model from 'mocanet-anim train' [default: the packaged model]."
+PREVIEW_HELP = "Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side."
+
+
+class Seconds(click.ParamType):
+    """A non-negative, finite number of seconds."""
+
+    name = "seconds"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"'{value}' is not a number of seconds", param, ctx)
+        if not math.isfinite(x) or x < 0:
+            self.fail("must be a non-negative number of seconds", param, ctx)
+        return x
+
+
+class Positive(click.ParamType):
+    """A positive, finite number (float or int)."""
+
+    def __init__(self, kind: type = float, what: str = "number") -> None:
+        self.kind = kind
+        self.name = what
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        try:
+            x = self.kind(value)
+        except (TypeError, ValueError):
+            self.fail(f"'{value}' is not a {self.name}", param, ctx)
+        if not math.isfinite(x) or x <= 0:
+            self.fail(f"must be a positive {self.name}, got {value}", param, ctx)
+        return x
+
+
+SECONDS = Seconds()
+FPS = Positive(float, "frame rate")
+COUNT = Positive(int, "whole number")
+PATH = click.Path(path_type=Path)
+
+
+def _stack(*decorators: Callable[[F], F]) -> Callable[[F], F]:
+    def apply(f: F) -> F:
+        for d in reversed(decorators):
+            f = d(f)
+        return f
+
+    return apply
+
+
+def rig_options(required: bool) -> Callable[[F], F]:
+    """``--rig``, ``--map`` and ``--embed``: the target rig or character file."""
+    return _stack(
+        click.option("--rig", "rig_name", required=required, default=None,
+                     help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh)."),  # fmt: skip
+        click.option("--map", "map_file", default=None, type=PATH,
+                     help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect')."),  # fmt: skip
+        click.option("--embed", is_flag=True,
+                     help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it."),  # fmt: skip
+    )
+
+
+def file_options(preset_help: str = "") -> Callable[[F], F]:
+    """``--no-mesh`` and ``--preset``: what the written file holds and whose conventions it follows."""
+    return _stack(
+        click.option("--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh."),
+        click.option("--preset", type=click.Choice(PRESETS), default=None,
+                     help="Engine conventions: units and up axis where the format has them, and a ground-level 'root' bone "
+                          "carrying the root motion for unity, unreal and godot" + preset_help + "."),  # fmt: skip
+    )
+
+
+def span_options(what: str = "the input") -> Callable[[F], F]:
+    """``--start`` and ``--end`` in seconds."""
+    return _stack(
+        click.option("--start", type=SECONDS, default=None, help=f"First second of {what} to use."),
+        click.option("--end", type=SECONDS, default=None, help=f"Second of {what} to stop at."),
+    )
+
+
+def model_option() -> Callable[[F], F]:
+    """``--model``: a model file instead of the packaged one."""
+    return click.option("--model", "model_path", type=PATH, default=None, help=MODEL_HELP)
+
+
+def json_option(help: str = "JSON results on stdout and JSON progress lines on stderr.") -> Callable[[F], F]:
+    """``--json``."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def check_span(start: float | None, end: float | None) -> None:
+    """``--end`` after ``--start`` (a usage error otherwise)."""
+    if start is not None and end is not None and end <= start:
+        raise click.BadParameter(f"--end ({end:g} s) must be after --start ({start:g} s)", param_hint="'--end'")

@@ -1,0 +1,76 @@
+"""``mocanet-anim extract``: video → pose-track ``.npz`` (and an optional preview mp4).
+
+Output streams:
+
+* stdout: a one-paragraph summary; with ``--json``, a single JSON object (the summary) instead.
+* stderr: a progress bar with frames/s and ETA when stderr is a terminal; with ``--json``, one JSON
+  object per line instead, ``{"event": "progress", "stage": "pose" | "preview", "frame": n,
+  "total": N, "fps": f, "eta_s": s}``, at most about twice a second plus a last one per stage;
+  warnings (``Warning: ...``; with ``--json`` also in the summary's ``warnings`` list); errors as
+  one ``Error: ...`` line (exit status 1, no file written).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from mocanet_anim._fsutil import check_output_path
+from mocanet_anim.cli._options import PATH, SECONDS, json_option, span_options
+from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
+from mocanet_anim.errors import InputError
+
+
+def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
+    check_output_path(output)
+    if preview is not None:
+        check_output_path(preview)
+        if preview.suffix.lower() != ".mp4":
+            raise InputError(f"--preview {preview}: the preview is an mp4 video; give a file name ending in .mp4")
+        if preview.resolve() == output.resolve():
+            raise InputError("--preview and -o name the same file; give two different paths")
+    if video.exists() and output.exists() and video.resolve() == output.resolve():
+        raise InputError(f"-o {output} is the input video; choose another output path")
+
+
+@click.command("extract")
+@click.argument("video", type=click.Path(path_type=Path, dir_okay=True))
+@click.option("-o", "--output", type=PATH, required=True, help="Pose-track .npz to write.")
+@click.option("--preview", type=PATH, default=None, help="Also write an mp4 with the skeleton drawn over the video.")
+@span_options("the video")
+@click.option("--smooth", type=SECONDS, default=0.15, show_default=True, help="Smoothing window in seconds (Savitzky-Golay, order 2); 0 turns it off.")
+@click.option("--max-gap", type=SECONDS, default=0.5, show_default=True, help="Gaps (nobody detected) longer than this many seconds are reported.")
+@click.option("--max-side", type=click.IntRange(min=64), default=1920, show_default=True, help="Downscale larger frames to this longer side for detection.")
+@json_option("Print a JSON summary on stdout and JSON progress lines on stderr.")
+def extract_command(video: Path, output: Path, preview: Path | None, start: float | None, end: float | None, smooth: float,
+                    max_gap: float, max_side: int, as_json: bool) -> None:  # fmt: skip
+    """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
+    from mocanet_anim.pose.extract import ExtractOptions, extract_track, write_preview  # noqa: PLC0415
+
+    _check_paths(video, output, preview)
+    opts = ExtractOptions(start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap)
+    bar = Progress("pose", as_json)
+    track, report = extract_track(video, opts, progress=bar)  # the pose layer alone: no torch, no formats
+    bar.finish()
+    if preview is not None:
+        pbar = Progress("preview", as_json)
+        write_preview(video, track, preview, opts, progress=pbar)
+        pbar.finish()
+    track.save(output)
+    warnings = report.warnings()
+    for w in warnings:
+        warn(w)
+    if as_json:
+        summary = {"event": "done", "output": str(output), "preview": str(preview) if preview else None}
+        echo_json(summary | report.to_dict() | {"seconds": round(report.seconds, 3), "warnings": warnings})
+    else:
+        w, h = report.image_size
+        fps_proc = report.frames_decoded / report.seconds if report.seconds > 0 else 0.0
+        wrote(output, f"{report.frames} frames at {report.fps:g} fps, {w}x{h} px; person detected in "
+                      f"{report.frames_detected}/{report.frames} frames ({fps_proc:.1f} frames/s).")  # fmt: skip
+        if preview is not None:
+            wrote(preview, "preview with the skeleton and confidences.")
+    sys.stderr.flush()
+    sys.stdout.flush()

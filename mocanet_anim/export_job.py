@@ -1,0 +1,335 @@
+"""The export job: video(s) or pose track(s) -> animation files on a rig (``mocanet-anim export``).
+
+:func:`plan_exports` checks every path and option before any work and pairs each input with its
+output, preview and report; :func:`export_one` runs the whole chain for one input and writes its
+files; :func:`export_many` runs several, each failing alone. The command line only parses options
+and prints what these return; a Python caller gets the same job.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim._fsutil import check_output_path, write_text_atomic
+from mocanet_anim.errors import InputError, MocanetError
+from mocanet_anim.types import Joints3D, PoseTrack2D
+
+VIDEO_EXTENSIONS = (".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv")
+TRACK_EXTENSION = ".npz"
+MIN_OUTPUT_FPS = 24.0  # slower videos are animated at the model's rate unless --fps says otherwise
+
+#: ``stage(name, seconds)``: called after each stage of one input.
+StageCallback = Callable[[str, float], None]
+#: ``progress(done, total, elapsed_s)``: frames posed so far.
+ProgressCallback = Callable[[int, int, float], None]
+
+
+def output_extensions() -> tuple[str, ...]:
+    """What ``-o`` may end with."""
+    from mocanet_anim import formats  # noqa: PLC0415 - the format layer loads pygltflib
+
+    return formats.extensions(writable=True)
+
+
+def expand_inputs(inputs: tuple[Path, ...] | list[Path]) -> list[Path]:
+    """Video files and pose tracks named on the command line; a folder gives its videos and tracks (sorted)."""
+    out: list[Path] = []
+    for p in inputs:
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in VIDEO_EXTENSIONS + (TRACK_EXTENSION,))
+            if not found:
+                raise InputError(f"{p}: the folder holds no videos ({', '.join(VIDEO_EXTENSIONS)}) or pose tracks (.npz)")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def load_track(path: Path, start: float | None = None, end: float | None = None, *,
+               progress: ProgressCallback | None = None, stage: StageCallback | None = None) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:  # fmt: skip
+    """A pose track from a video (extracted) or a pose-track ``.npz``; with the extraction report and warnings."""
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    if path.suffix.lower() == TRACK_EXTENSION:
+        track = PoseTrack2D.load(path)
+        if start is not None or end is not None:
+            t = np.arange(track.num_frames) / track.fps
+            keep = (t >= (start or 0.0) - 1e-9) & (t <= (np.inf if end is None else end) + 1e-9)
+            if not keep.any():
+                raise InputError(f"{path}: no frames between --start and --end")
+            track = track.select(keep)
+        report = {"frames": track.num_frames, "frames_detected": int((track.confidence.max(axis=1) > 0).sum())}
+        return track, report, []
+    from mocanet_anim import api  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    track = api.extract(path, progress=progress, start=start, end=end)
+    if stage is not None:
+        stage("pose", time.perf_counter() - t0)
+    return track, dict(track.meta["report"]), list(track.meta["warnings"])
+
+
+def output_fps(track_fps: float, model, fps: float | None) -> float | None:
+    """The rate the animation is written at: ``fps`` if given, the model's rate (30) for sources
+    slower than :data:`MIN_OUTPUT_FPS`, else ``None`` (the input's own rate).
+
+    Keys of a 5 fps video are 0.2 s apart: a limb turns tens of degrees between two of them, and an
+    engine interpolates each rotation linearly over that gap. The model runs at its own rate anyway
+    (:func:`mocanet_anim.pipeline.at_model_rate`), so its in-between frames are kept.
+    """
+    if fps is not None:
+        return fps
+    if track_fps < MIN_OUTPUT_FPS:
+        return float(getattr(model, "fps", 30.0))
+    return None
+
+
+def resample_track(track: PoseTrack2D, fps: float) -> PoseTrack2D:
+    """The track resampled in time to ``fps`` (linear)."""
+    from mocanet_anim.timeseries import resample  # noqa: PLC0415
+
+    if abs(fps - track.fps) < 1e-9:
+        return track
+    kp = resample(track.keypoints, track.fps, fps)
+    conf = resample(track.confidence, track.fps, fps)
+    det = track.meta.get("detected")
+    meta = {}
+    if det is not None:
+        meta["detected"] = resample(det.astype(np.float64), track.fps, fps) > 0.5
+    lm = None if track.landmarks_3d is None else resample(track.landmarks_3d, track.fps, fps)
+    return PoseTrack2D(kp, np.clip(conf, 0, 1), fps, track.image_size, meta=meta, landmarks_3d=lm)
+
+
+@dataclass(frozen=True)
+class Planned:
+    """One input and the files its export writes."""
+
+    source: Path
+    output: Path
+    preview: Path | None = None
+    report: Path | None = None
+
+
+@dataclass(frozen=True)
+class ExportJob:
+    """What every input of one ``export`` run shares: model, rig, pipeline options and file options."""
+
+    model: Any
+    rig: Any
+    options: Any  # mocanet_anim.pipeline.PipelineOptions
+    target: PoseTrack2D | None = None
+    start: float | None = None
+    end: float | None = None
+    fps: float | None = None
+    mesh: bool = True
+    embed: bool = False
+    preset: str | None = None
+
+
+def _single_plan(source: Path, out: Path, preview: Path | None, report: Path | None) -> Planned:
+    exts = output_extensions()
+    check_output_path(out)
+    if out.suffix.lower() not in exts:
+        raise InputError(f"-o {out}: unsupported output extension '{out.suffix or '(none)'}': use one of {', '.join(exts)}")
+    pv = preview / f"{source.stem}.preview.mp4" if preview is not None and preview.is_dir() else preview
+    rp = report / f"{source.stem}.report.json" if report is not None and report.is_dir() else report
+    return Planned(source, out, pv, rp)
+
+
+def _folder_plan(sources: list[Path], out: Path, fmt: str | None, preview: Path | None, report: Path | None) -> list[Planned]:
+    exts = output_extensions()
+    if not out.is_dir():
+        raise InputError(f"-o {out}: with several inputs -o must be an existing folder (one file per input is written into it)")
+    ext = "." + (fmt or "glb").lower().lstrip(".")
+    if ext not in exts:
+        raise InputError(f"--format {fmt}: unsupported; use one of {', '.join(e.lstrip('.') for e in exts)}")
+    for extra, what in ((preview, "--preview"), (report, "--report")):
+        if extra is not None and not extra.is_dir():
+            raise InputError(f"{what} {extra}: with several inputs give an existing folder")
+    stems = [s.stem for s in sources]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise InputError(f"several inputs share the name '{dup[0]}': their outputs would collide; rename or export them separately")
+    return [Planned(s, out / f"{s.stem}{ext}", preview / f"{s.stem}.preview.mp4" if preview else None,
+                    report / f"{s.stem}.report.json" if report else None) for s in sources]  # fmt: skip
+
+
+def plan_exports(sources: list[Path], out: Path, fmt: str | None = None, preview: Path | None = None,
+                 report: Path | None = None) -> list[Planned]:  # fmt: skip
+    """Output, preview and report paths per input; checks every path before any work.
+
+    One input and ``out`` not a folder: ``out`` is the file (``preview``/``report`` files or
+    folders). Otherwise ``out`` is a folder and each input writes ``<stem>.<fmt>`` there.
+    """
+    if len(sources) == 1 and not out.is_dir():
+        plan = [_single_plan(sources[0], out, preview, report)]
+    else:
+        plan = _folder_plan(sources, out, fmt, preview, report)
+    for p in plan:
+        if p.source.exists() and p.output.exists() and p.source.resolve() == p.output.resolve():
+            raise InputError(f"-o {p.output} is the input {p.source}; choose another output path")
+        if p.preview is not None:
+            check_output_path(p.preview)
+            if p.preview.suffix.lower() != ".mp4":
+                raise InputError(f"--preview {p.preview}: the preview is an mp4 video; give a file name ending in .mp4")
+        if p.report is not None:
+            check_output_path(p.report)
+            if p.report.suffix.lower() != ".json":
+                raise InputError(f"--report {p.report}: the report is JSON; give a file name ending in .json")
+    return plan
+
+
+def _write_animation(result, job: ExportJob, src: Path, out: Path) -> tuple[list[Path], Any]:
+    """Write the pipeline's result to ``out``; returns the files written and the animation they hold."""
+    from mocanet_anim import formats  # noqa: PLC0415
+
+    rig, ext = job.rig, out.suffix.lower()
+    if rig.name == "canonical" and ext == TRACK_EXTENSION:
+        scale = rig.height / max(float(skeleton.height(result.joints)), 1e-9)
+        joints = Joints3D((result.joints * scale).astype(np.float32), result.fps, meta={"source": str(src)})
+        return formats.write(joints, out), result.animation
+    assert result.animation is not None
+    anim, popts = result.animation, {}
+    if job.preset is not None:
+        from mocanet_anim.formats.presets import apply_preset  # noqa: PLC0415
+
+        anim, popts = apply_preset(anim, job.preset, out, keep_skeleton=job.embed)
+    if job.embed:
+        from mocanet_anim.characters import write_embedded  # noqa: PLC0415
+
+        return [write_embedded(rig, anim, out)], anim
+    return formats.write(anim, out, rig=rig, mesh=job.mesh, **popts), anim
+
+
+def _quality(result, job: ExportJob, track: PoseTrack2D, out: Path, written_anim, ext_report: dict, warnings: list[str]) -> dict[str, Any]:
+    from mocanet_anim import pipeline  # noqa: PLC0415
+
+    quality = pipeline.quality_report(result, job.rig, track)
+    quality["checks"] = pipeline.check_written(out, written_anim)
+    quality["warnings"] = warnings
+    keys = ("frames", "frames_detected", "gaps", "short_gaps", "jumps", "truncated")
+    quality["extraction"] = {k: ext_report.get(k) for k in keys if k in ext_report}
+    jitter = np.linalg.norm(np.diff(track.keypoints, n=2, axis=0), axis=-1).mean() if track.num_frames > 2 else 0.0
+    quality["jitter_2d_px"] = round(float(jitter), 3)
+    return quality
+
+
+def export_one(item: Planned, job: ExportJob, *, stage: StageCallback | None = None,
+               progress: ProgressCallback | None = None) -> dict[str, Any]:  # fmt: skip
+    """Run the whole export of one input and write its files; returns the summary (raises on bad input).
+
+    The summary is the ``{"event": "done", ...}`` object of ``export --json``: input, output,
+    files, preview, report, rig, frames, fps, source_fps, seconds and the quality report.
+    """
+    from mocanet_anim import api, pipeline  # noqa: PLC0415
+
+    seconds: dict[str, float] = {}
+
+    def on_stage(name: str, s: float) -> None:
+        seconds[name] = s
+        if stage is not None:
+            stage(name, s)
+
+    src, out = item.source, item.output
+    t_all = time.perf_counter()
+    track, ext_report, warnings = load_track(src, job.start, job.end, progress=progress, stage=on_stage)
+    source_fps = float(track.fps)
+    fps = output_fps(source_fps, job.model, job.fps)
+    if fps is not None:
+        track = resample_track(track, fps)
+    if track.num_frames < 2:
+        raise InputError(f"{src}: only {track.num_frames} frame(s) to animate; give a clip of at least 2 frames")
+    joints_out = job.rig.name == "canonical" and out.suffix.lower() == TRACK_EXTENSION
+    result = api.animate(track, job.rig, job.model, target=job.target, ik=not joints_out, stage=on_stage,
+                         **dataclasses.asdict(job.options))  # fmt: skip
+    t0 = time.perf_counter()
+    written, written_anim = _write_animation(result, job, src, out)
+    on_stage("write", time.perf_counter() - t0)
+    quality = _quality(result, job, track, out, written_anim, ext_report, warnings)
+    if item.preview is not None:
+        t0 = time.perf_counter()
+        pipeline.write_preview(item.preview, src, track, result, start=job.start)
+        on_stage("preview", time.perf_counter() - t0)
+    if item.report is not None:
+        opts = job.options
+        doc = {"input": str(src), "output": str(out), "rig": job.rig.name, "root_motion": opts.root_motion,
+               "foot_lock": opts.foot_lock, "fps": result.fps, "source_fps": source_fps,
+               "pose3d_weight": result.world.get("pose3d_weight", 0.0), "quality": quality, "seconds": seconds}  # fmt: skip
+        write_text_atomic(item.report, json.dumps(doc, indent=2, default=json_default) + "\n")
+    return {"event": "done", "input": str(src), "output": str(out), "files": [str(p) for p in written],
+            "preview": str(item.preview) if item.preview else None, "report": str(item.report) if item.report else None,
+            "rig": job.rig.name, "frames": int(result.joints.shape[0]), "fps": result.fps, "source_fps": source_fps,
+            "seconds": round(time.perf_counter() - t_all, 3), "quality": quality}  # fmt: skip
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps`` fallback for numpy scalars and arrays (and anything else as text)."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def export_many(plan: list[Planned], job: ExportJob, jobs: int = 1, *, stage: Callable[[Planned, str, float], None] | None = None,
+                progress: Callable[[Planned], ProgressCallback | None] | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+    """Export every planned input, ``jobs`` at a time; yields each summary in plan order.
+
+    A bad input fails alone: its summary is ``{"event": "failed", "input": ..., "error": ...}``.
+    """
+
+    def guarded(item: Planned) -> dict[str, Any]:
+        try:
+            return export_one(item, job, stage=None if stage is None else (lambda n, s: stage(item, n, s)),
+                              progress=None if progress is None else progress(item))  # fmt: skip
+        except MocanetError as exc:
+            return {"event": "failed", "input": str(item.source), "error": str(exc)}
+
+    if jobs <= 1:
+        yield from map(guarded, plan)
+        return
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        yield from pool.map(guarded, plan)
+
+
+def check_joints_output(out: Path, preview: Path | None, inputs: list[Path]) -> None:
+    """Check the paths of a command that writes a 3D-joints ``.npz`` (and a preview) from ``inputs``."""
+    if out.suffix.lower() != TRACK_EXTENSION:
+        raise InputError(f"-o {out}: the output is a 3D-joints .npz; give a file name ending in .npz")
+    check_output_path(out)
+    if preview is not None:
+        check_output_path(preview)
+        if preview.suffix.lower() != ".mp4":
+            raise InputError(f"--preview {preview}: the preview is an mp4 video; give a file name ending in .mp4")
+        if preview.resolve() == out.resolve():
+            raise InputError("--preview and -o name the same file; give two different paths")
+    for p in inputs:
+        if not p.exists():
+            raise InputError(f"{p}: file not found")
+        if out.exists() and p.resolve() == out.resolve():
+            raise InputError(f"-o {out} is an input; choose another output path")
+
+
+def write_world_joints(out: Path, camera_joints: np.ndarray, source: Path, track: PoseTrack2D, preview: Path | None,
+                       start: float | None, what: str) -> Joints3D:  # fmt: skip
+    """The model's camera-frame joints in the world frame, written as a 3D-joints ``.npz`` (and a preview)."""
+    from mocanet_anim import formats, pipeline  # noqa: PLC0415
+
+    world, facts = pipeline.camera_to_world(camera_joints.astype(np.float64), track.fps)
+    joints = Joints3D(world.astype(np.float32), track.fps, meta={"source": str(source), "operation": what})
+    if preview is not None:
+        result = pipeline.PipelineResult(joints=world, camera_joints=camera_joints, animation=None,
+                                         contacts=np.zeros((world.shape[0], 2), bool), world=facts, fps=track.fps)  # fmt: skip
+        pipeline.write_preview(preview, source, track, result, start=start)
+    formats.write(joints, out)
+    return joints

@@ -1,0 +1,124 @@
+"""The feet: planted feet found (:func:`detect_contacts`) and held still (:func:`lock_feet`).
+
+Contacts are found on the unsmoothed world joints (ground at ``y = 0``); the lock runs after
+smoothing, so a planted ankle stays exactly still; the knee is re-solved with two-bone IK
+(:func:`two_bone`) and the pelvis lowered where a target is out of reach.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim.motion._common import ANKLES, LEGS, moving_average, runs, unit
+
+
+def detect_contacts(joints: np.ndarray, fps: float, speed: float = 0.3, height: float = 0.08,
+                    min_frames: int = 3) -> np.ndarray:  # fmt: skip
+    """Planted feet: ankle slower than ``speed`` and lower than ``height`` (both in body heights).
+
+    Args:
+        joints: ``(T, 15, 3)`` world frame, ground at ``y = 0``.
+        fps: frame rate.
+        speed: body heights per second. height: body heights above the clip's lowest ankle level.
+        min_frames: shorter contacts are dropped.
+
+    Returns:
+        ``(T, 2)`` bool, right and left ankle.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    T = j.shape[0]
+    h = skeleton.height(j)
+    a = moving_average(j[:, list(ANKLES)], 3)  # (T, 2, 3)
+    v = np.zeros((T, 2))
+    if T > 1:
+        d = np.linalg.norm(np.diff(a, axis=0), axis=-1) * fps  # (T-1, 2)
+        v[1:] = d
+        v[0] = d[0]
+        v[1:-1] = 0.5 * (d[:-1] + d[1:])
+    floor = np.percentile(a[..., 1], 5)
+    c = (v < speed * h) & (a[..., 1] - floor < height * h)
+    for k in range(2):  # drop short runs
+        for s, e in runs(c[:, k]):
+            if e - s < min_frames:
+                c[s:e, k] = False
+    return c
+
+
+def two_bone(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Re-solve a leg ``(T, 3)`` so the ankle reaches ``target``, keeping both lengths and the knee's plane.
+
+    Returns the new knee and ankle (the ankle stops short of a target out of reach).
+    """
+    l1 = np.linalg.norm(knee - hip, axis=-1)
+    l2 = np.linalg.norm(ankle - knee, axis=-1)
+    d_vec = target - hip
+    d = np.linalg.norm(d_vec, axis=-1)
+    d_c = np.clip(d, np.abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    n = d_vec / np.maximum(d, 1e-12)[:, None]
+    pole = (knee - hip) - ((knee - hip) * n).sum(-1, keepdims=True) * n
+    bad = np.linalg.norm(pole, axis=-1) < 1e-9
+    if bad.any():  # straight leg: bend the knee forward (+Z)
+        fwd = np.array([0.0, 0.0, 1.0])
+        pole[bad] = fwd - (fwd * n[bad]).sum(-1, keepdims=True) * n[bad]
+    pole = unit(pole)
+    a = (l1**2 - l2**2 + d_c**2) / (2 * d_c)
+    r = np.sqrt(np.maximum(l1**2 - a**2, 0.0))
+    new_knee = hip + a[:, None] * n + r[:, None] * pole
+    new_ankle = hip + d_c[:, None] * n
+    return new_knee, new_ankle
+
+
+def lock_feet(joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1) -> np.ndarray:
+    """Hold each planted ankle at one point for the whole contact, easing in and out.
+
+    In every contact the ankle's target is its mean position during the contact; ``blend`` seconds
+    before and after, the target is cross-faded with the free motion. Where a target is out of the
+    leg's reach the whole body is lowered just enough (as an animator drops the pelvis), then the
+    knees are re-solved (:func:`two_bone`) so thigh and shin keep their lengths.
+
+    Args:
+        joints: ``(T, 15, 3)`` world frame. contacts: ``(T, 2)`` bool (right, left).
+
+    Returns:
+        ``(T, 15, 3)`` float64.
+    """
+    out = np.array(joints, dtype=np.float64, copy=True)
+    T = out.shape[0]
+    nb = max(1, int(round(blend * fps)))
+    goals, masks = [], []
+    for k, (_hip_j, _knee_j, ankle_j) in enumerate(LEGS):
+        target = out[:, ankle_j].copy()
+        weight = np.zeros(T)
+        for s, e in runs(contacts[:, k]):
+            p = out[s:e, ankle_j].mean(axis=0)
+            for t in range(max(0, s - nb), min(T, e + nb)):
+                if s <= t < e:
+                    wt = 1.0
+                elif t < s:
+                    wt = 1.0 - (s - t) / (nb + 1)
+                else:
+                    wt = 1.0 - (t - e + 1) / (nb + 1)
+                if wt > weight[t]:
+                    weight[t] = wt
+                    target[t] = p
+        goals.append(out[:, ankle_j] + weight[:, None] * (target - out[:, ankle_j]))
+        masks.append(weight > 0)
+    # lower the body where a goal is out of reach: |goal - (hip - d*Y)| <= reach, smallest d >= 0
+    drop = np.zeros(T)
+    for (hip_j, knee_j, ankle_j), goal, m in zip(LEGS, goals, masks):
+        reach = (np.linalg.norm(out[:, knee_j] - out[:, hip_j], axis=-1) + np.linalg.norm(out[:, ankle_j] - out[:, knee_j], axis=-1)) * (1 - 1e-4)
+        g = goal - out[:, hip_j]  # hip -> goal
+        # |g + d Y|^2 = reach^2  ->  d^2 + 2 g_y d + |g|^2 - reach^2 = 0
+        c = (g**2).sum(-1) - reach**2
+        disc = np.maximum(g[:, 1] ** 2 - c, 0.0)
+        d = -g[:, 1] - np.sqrt(disc)  # the root nearer zero when the hip is above the goal
+        need = m & (c > 0)
+        drop[need] = np.maximum(drop[need], np.maximum(d[need], 0.0))
+    out[..., 1] -= drop[:, None]
+    for (hip_j, knee_j, ankle_j), goal, m in zip(LEGS, goals, masks):
+        if m.any():
+            knee, ankle = two_bone(out[m, hip_j], out[m, knee_j], out[m, ankle_j], goal[m])
+            out[m, knee_j] = knee
+            out[m, ankle_j] = ankle
+    return out

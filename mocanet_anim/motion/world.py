@@ -1,0 +1,169 @@
+"""The world frame: the root path from the 2D track, the up axis, the ground, the facing, root motion.
+
+* :func:`root_trajectory` -- the root path in the camera frame from the 2D hip track and the
+  per-frame body scale (perspective depth from apparent size).
+* :func:`camera_to_world` -- up axis (:func:`estimate_up`) and ground plane recovered, facing
+  (:func:`facing_yaw`) turned to +Z, the ground at ``y = 0`` (world frame: right-handed, Y up,
+  metres of the model's body, X to the character's left).
+* :func:`apply_root_motion_joints` -- the ``full``, ``in-place`` and ``ground`` root motions.
+* :func:`rig_ankle_height` -- where a planted ankle sits above the floor on a rig.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError
+from mocanet_anim.motion._common import ANKLES, moving_average, unit
+from mocanet_anim.pose.clean import body_size
+from mocanet_anim.rigs.rotations import shortest_arc_matrix
+
+ROOT_MOTION_MODES = ("full", "in-place", "ground")
+
+
+def root_trajectory(keypoints: np.ndarray, image_size: tuple[int, int], joints_cam: np.ndarray, fps: float,
+                    fov: float = 55.0) -> np.ndarray:  # fmt: skip
+    """The root path ``(T, 3)`` in the camera frame, model units, from the 2D hip track and body scale.
+
+    The apparent body size ``s_t`` (pixels; max of torso length and shoulder width, averaged over
+    half a second) and the 3D body's own size ``L`` give the depth ``d_t = f L / s_t`` (pinhole with
+    focal ``f`` from ``fov``); the hip pixel then unprojects to ``x = (u - c_x) d_t / f``, ``y = -(v - c_y) d_t / f``.
+    The path is relative to frame 0.
+
+    Args:
+        keypoints: ``(T, 15, 2)`` pixels of the pose track.
+        image_size: ``(width, height)``.
+        joints_cam: ``(T, 15, 3)`` the model's camera-frame joints (for ``L``).
+        fps: frame rate. fov: vertical field of view, degrees.
+    """
+    kp = skeleton.recompute_neck_and_hip(np.asarray(keypoints, dtype=np.float64))
+    size_px = moving_average(np.maximum(body_size(kp), 1e-3), max(1, int(round(0.5 * fps))))
+    L = float(np.median(body_size(np.asarray(joints_cam, dtype=np.float64))))
+    w, h = image_size
+    f = 0.5 * h / np.tan(np.radians(fov) / 2.0)
+    depth = f * L / size_px  # (T,)
+    hip = kp[:, skeleton.ROOT]
+    x = (hip[:, 0] - 0.5 * w) * depth / f
+    y = -(hip[:, 1] - 0.5 * h) * depth / f
+    path = np.stack([x, y, -depth], axis=-1)
+    return path - path[0]
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation ``(3, 3)`` taking unit vector ``a`` to unit vector ``b``."""
+    return np.asarray(shortest_arc_matrix(unit(a), unit(b)), dtype=np.float64)
+
+
+def _rot_y(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def estimate_up(joints: np.ndarray) -> tuple[np.ndarray, str]:
+    """The world's up direction in the joints' frame, and how it was found.
+
+    The body axis (mid-ankles to neck, its per-frame unit vectors averaged) gives a first estimate.
+    When the lower foot's positions over the clip span a plane (the person moves around), the
+    plane's normal is used instead, provided it lies within 30 degrees of the body axis.
+
+    Args:
+        joints: ``(T, 15, 3)``.
+
+    Returns:
+        ``(3,)`` unit vector and ``"ground plane"`` or ``"body axis"``.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    mid_ankle = 0.5 * (j[:, skeleton.R_ANKLE] + j[:, skeleton.L_ANKLE])
+    axis = unit(unit(j[:, skeleton.NECK] - mid_ankle).mean(axis=0))
+    h = skeleton.height(j)
+    # the lower ankle of each frame along the body axis
+    a = j[:, list(ANKLES)]  # (T, 2, 3)
+    low = a[np.arange(len(a)), np.argmin(a @ axis, axis=1)]  # (T, 3)
+    if len(low) >= 10:
+        centred = low - low.mean(axis=0)
+        _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+        spread = sv / np.sqrt(len(low))
+        normal = vt[2] * np.sign(vt[2] @ axis or 1.0)
+        if spread[1] > 0.25 * h and spread[2] < 0.2 * spread[1] and normal @ axis > np.cos(np.radians(30)):
+            return unit(normal), "ground plane"
+    return axis, "body axis"
+
+
+def facing_yaw(joints: np.ndarray, frames: int) -> float:
+    """Yaw (radians about +Y) that turns the body's mean facing over the first ``frames`` to +Z.
+
+    Facing is ``left x up`` with ``left`` the hip and shoulder lines (right to left), Y-up joints.
+    """
+    j = np.asarray(joints, dtype=np.float64)[: max(1, frames)]
+    left = (j[:, skeleton.L_HIP] - j[:, skeleton.R_HIP]) + (j[:, skeleton.L_SHOULDER] - j[:, skeleton.R_SHOULDER])
+    fwd = np.cross(left, np.array([0.0, 1.0, 0.0])).mean(axis=0)
+    if np.hypot(fwd[0], fwd[2]) < 1e-9:
+        return 0.0
+    return float(-np.arctan2(fwd[0], fwd[2]))
+
+
+def camera_to_world(joints_cam: np.ndarray, fps: float, ankle_height: float = 0.05) -> tuple[np.ndarray, dict[str, Any]]:
+    """Camera-frame joints -> world frame: Y up, facing +Z at the start, ground at ``y = 0``.
+
+    Args:
+        joints_cam: ``(T, 15, 3)``.
+        fps: frame rate (the facing is averaged over the first half second).
+        ankle_height: height of a planted ankle above the ground, as a fraction of
+            :func:`~mocanet_anim.skeleton.height` (the rig's, so its feet meet the floor).
+
+    Returns:
+        ``(T, 15, 3)`` world joints (the root of frame 0 above the origin) and facts about the
+        recovery: ``up_source``, ``camera_tilt_deg``, ``yaw_deg``, ``ground_offset``.
+    """
+    j = np.asarray(joints_cam, dtype=np.float64)
+    up, source = estimate_up(j)
+    R = _rotation_between(up, np.array([0.0, 1.0, 0.0]))
+    jw = j @ R.T
+    yaw = facing_yaw(jw, int(round(0.5 * fps)))
+    Ry = _rot_y(yaw)
+    jw = jw @ Ry.T
+    h = skeleton.height(jw)
+    lowest = np.min(jw[:, list(ANKLES), 1], axis=1)  # (T,)
+    ground = float(np.percentile(lowest, 5)) - ankle_height * h
+    jw[..., 1] -= ground
+    jw[..., 0] -= jw[0, skeleton.ROOT, 0]
+    jw[..., 2] -= jw[0, skeleton.ROOT, 2]
+    info = {
+        "up_source": source,
+        "camera_tilt_deg": float(np.degrees(np.arccos(np.clip(up @ np.array([0.0, 1.0, 0.0]), -1, 1)))),
+        "yaw_deg": float(np.degrees(yaw)),
+        "ground_offset": ground,
+    }
+    return jw, info
+
+
+def apply_root_motion_joints(joints: np.ndarray, mode: str, ankle_height: float = 0.05) -> np.ndarray:
+    """Root motion of world joints ``(T, 15, 3)``.
+
+    ``full`` keeps everything; ``in-place`` removes the root's horizontal path (X, Z) so the body
+    stays over the origin; ``ground`` keeps the horizontal path and moves the body vertically so that
+    in every frame the lower ankle is ``ankle_height`` body heights above the ground.
+    """
+    j = np.array(joints, dtype=np.float64, copy=True)
+    if mode == "full":
+        return j
+    if mode == "in-place":
+        j[..., 0] -= j[:, skeleton.ROOT : skeleton.ROOT + 1, 0]
+        j[..., 2] -= j[:, skeleton.ROOT : skeleton.ROOT + 1, 2]
+        return j
+    if mode == "ground":
+        low = np.min(j[:, list(ANKLES), 1], axis=1)
+        j[..., 1] += (ankle_height * skeleton.height(j) - low)[:, None]
+        return j
+    raise InputError(f"--root-motion must be one of {', '.join(ROOT_MOTION_MODES)}, got {mode!r}")
+
+
+def rig_ankle_height(rig) -> float:
+    """A planted ankle's height above the floor on ``rig``, as a fraction of its height."""
+    pos, _ = rig.rest_world()
+    rest = rig.canonical_rest_joints()
+    ratio = (min(rest[skeleton.R_ANKLE, 1], rest[skeleton.L_ANKLE, 1]) - pos[:, 1].min()) / max(rig.height, 1e-9)
+    return float(np.clip(ratio, 0.02, 0.12)) if ratio > 0.005 else 0.05

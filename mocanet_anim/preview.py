@@ -1,0 +1,96 @@
+"""The preview video of ``export --preview``: the input with its 2D skeleton beside the 3D result.
+
+Three panels per frame: the input video (or a blank panel for a pose-track input) with the track's
+skeleton, the 3D joints seen from the camera, and seen from the side (along -X).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim.pose.video import iter_frames, probe
+from mocanet_anim.types import PoseTrack2D
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mocanet_anim.pipeline import PipelineResult
+
+PathLike = str | os.PathLike[str]
+
+
+def _view_points(joints: np.ndarray, size: int, axes: tuple[int, int], flip_x: bool = False) -> np.ndarray:
+    """Orthographic drawing coordinates ``(T, 15, 2)`` of ``joints`` on a ``size`` square panel."""
+    p = np.asarray(joints, dtype=np.float64)[..., list(axes)]
+    if flip_x:
+        p[..., 0] = -p[..., 0]
+    lo, hi = p.reshape(-1, 2).min(axis=0), p.reshape(-1, 2).max(axis=0)
+    span = max(float((hi - lo).max()), 1e-6)
+    centre = 0.5 * (lo + hi)
+    q = (p - centre) / span * (0.85 * size)
+    return np.stack([0.5 * size + q[..., 0], 0.5 * size - q[..., 1]], axis=-1)
+
+
+def preview_source_frames(frames: int, video_fps: float, track_fps: float) -> np.ndarray:
+    """The video frame shown with each of a track's ``frames``: the last one at or before its time.
+
+    A track resampled to another rate (``export --fps``, or a slow video animated at the model's
+    rate) has more or fewer frames than the video; each keeps the picture of its own moment.
+    """
+    ratio = float(video_fps) / float(track_fps) if video_fps > 0 and track_fps > 0 else 1.0
+    return np.floor(np.arange(frames) * ratio + 1e-6).astype(np.int64)
+
+
+def write_preview(path: PathLike, source: PathLike, track: PoseTrack2D, result: PipelineResult,
+                  start: float | None = None, panel: int = 320) -> Path:  # fmt: skip
+    """An mp4 of three panels: the input with its 2D skeleton, the 3D result seen from the camera, and from the side.
+
+    Args:
+        path: the ``.mp4`` to write (atomically).
+        source: the input video (a pose-track input gets a blank first panel).
+        track: the pose track the result was made from (pixels).
+        result: :func:`run_pipeline`'s result (world joints; the side view looks along -X).
+        start: the ``--start`` the track was extracted with.
+        panel: panel height in pixels.
+    """
+    from mocanet_anim.pose.preview import draw_skeleton, write_mp4  # noqa: PLC0415 - imports cv2
+
+    T = result.joints.shape[0]
+    w_img, h_img = track.image_size
+    k = panel / max(h_img, 1)
+    pw = max(2, int(round(w_img * k)))
+    cam_view = _view_points(result.camera_joints, panel, (0, 1))  # x right, y up
+    side_view = _view_points(result.joints, panel, (2, 1))  # world Z to the right: the character's right side
+    ones = np.ones(skeleton.NUM_JOINTS)
+    src = Path(source)
+    is_video = src.suffix.lower() != ".npz"
+
+    def inputs():
+        if is_video:
+            import cv2  # noqa: PLC0415
+
+            info = probe(src)
+            decoded = iter_frames(info, start, None, max(panel * 4, 64))
+            img, index = np.full((panel, pw, 3), 40, np.uint8), -1
+            for want in preview_source_frames(T, info.fps, track.fps):
+                while index < want:
+                    fr = next(decoded, None)
+                    if fr is None:
+                        break
+                    img, index = cv2.resize(fr.image, (pw, panel), interpolation=cv2.INTER_AREA), index + 1
+                yield img
+        else:
+            while True:
+                yield np.full((panel, pw, 3), 40, np.uint8)
+
+    def frames():
+        for t, img in zip(range(T), inputs()):
+            left = draw_skeleton(img, track.keypoints[min(t, track.num_frames - 1)] * k, track.confidence[min(t, track.num_frames - 1)], True, f"input  frame {t}")
+            mid = draw_skeleton(np.full((panel, panel, 3), 235, np.uint8), cam_view[t], ones, True, "3D, camera view")
+            side = draw_skeleton(np.full((panel, panel, 3), 215, np.uint8), side_view[t], ones, True, "3D, side view")
+            yield np.concatenate((left, mid, side), axis=1)
+
+    return write_mp4(path, frames(), (pw + 2 * panel, panel), result.fps)

@@ -1,0 +1,75 @@
+"""Repairs of camera-frame joints: depth flips undone, the pose estimator's 3D blended in."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mocanet_anim import render, skeleton
+from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors
+from mocanet_anim.motion.world import _rot_y
+
+
+def test_depth_flips_of_a_few_frames_are_repaired_and_nothing_else_moves():
+    motion = render.synthetic_motion("walk", 60, 30.0, turn=30.0)
+    R = _rot_y(np.radians(40.0))
+    cam = motion.joints.astype(np.float64) @ R.T  # camera frame, the body turned 40 degrees
+    assert np.allclose(fix_depth_flips(cam), cam)  # a consistent clip is left alone
+    broken = cam.copy()
+    # mirror the right forearm in depth for frames 20-22 (the wrist moves, its 2D stays)
+    e, w = skeleton.JOINT_NAMES.index("r_elbow"), skeleton.JOINT_NAMES.index("r_wrist")
+    bone = broken[20:23, w] - broken[20:23, e]
+    broken[20:23, w] = broken[20:23, e] + bone * np.array([1.0, 1.0, -1.0])
+    assert not np.allclose(broken, cam)
+    fixed = fix_depth_flips(broken)
+    assert np.allclose(fixed[..., :2], broken[..., :2])  # the 2D projection is kept exactly
+    assert np.allclose(fixed, cam, atol=1e-9)
+
+
+def _camera_frame_walk() -> np.ndarray:
+    motion = render.synthetic_motion("walk", 40, 30.0, turn=30.0)
+    return motion.joints.astype(np.float64) @ _rot_y(np.radians(40.0)).T
+
+
+def _unit_bones(joints: np.ndarray) -> np.ndarray:
+    v = skeleton.limb_vectors(joints)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def test_blend_pose3d_mixes_bone_directions_and_keeps_the_models_lengths():
+    cam = _camera_frame_walk()  # the "model's" joints (x right, y up, z toward)
+    other = _rot_y(np.radians(50.0))  # the estimator sees the body turned 50 degrees further
+    truth = (cam - cam[:, skeleton.ROOT : skeleton.ROOT + 1]) @ other.T * 0.8  # another scale
+    landmarks = truth * np.array([1.0, -1.0, -1.0])  # in the estimator's axes (y down, z away)
+    assert np.allclose(blend_pose3d(cam, landmarks, 0.0), cam)
+    full = blend_pose3d(cam, landmarks, 1.0)
+    assert np.allclose(_unit_bones(full), _unit_bones(truth), atol=1e-9)  # the landmarks' directions
+    half = blend_pose3d(cam, landmarks, 0.5)
+    for out in (full, half):
+        assert np.allclose(out[:, skeleton.ROOT], cam[:, skeleton.ROOT])
+        assert np.allclose(skeleton.limb_lengths(out), skeleton.limb_lengths(cam))  # the model's lengths
+    # equal weights: each bone halfway between the two directions
+    a = np.arccos(np.clip(np.sum(_unit_bones(half) * _unit_bones(cam), -1), -1, 1))
+    b = np.arccos(np.clip(np.sum(_unit_bones(half) * _unit_bones(truth), -1), -1, 1))
+    assert np.allclose(a, b, atol=1e-9) and a.max() > 0.1
+
+
+def test_blend_pose3d_with_degenerate_landmarks_keeps_the_model():
+    cam = _camera_frame_walk()
+    landmarks = np.zeros_like(cam)  # every landmark bone has zero length
+    assert np.allclose(blend_pose3d(cam, landmarks, 0.5), cam)
+
+
+def test_bone_vectors_rebuild_the_joints_from_the_root():
+    cam = _camera_frame_walk()
+    bones = bone_vectors(cam)
+    assert np.all(bones[:, skeleton.ROOT] == 0.0)
+    for child, parent in enumerate(skeleton.PARENTS):
+        if parent >= 0:
+            assert np.allclose(bones[:, child], cam[:, child] - cam[:, parent])
+    assert np.allclose(from_bone_vectors(cam[:, skeleton.ROOT], bones), cam, atol=1e-12)
+
+
+def test_depth_flips_leave_short_clips_alone():
+    cam = _camera_frame_walk()[:2]
+    out = fix_depth_flips(cam)
+    assert np.array_equal(out, cam) and out is not cam

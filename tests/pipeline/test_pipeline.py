@@ -1,0 +1,86 @@
+"""The chain of :func:`mocanet_anim.pipeline.run_pipeline`: options, stages in order, results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mocanet_anim import render, skeleton
+from mocanet_anim.errors import InputError
+from mocanet_anim.pipeline import PIPELINE_STAGES, STAGES, PipelineOptions, run_pipeline
+from mocanet_anim.rigs import load_rig
+from mocanet_anim.types import PoseTrack2D
+
+
+def test_a_low_frame_rate_clip_is_run_at_the_model_rate(raw_model):
+    """A 10 fps track reaches the model at 30 fps (its training rate) and comes back at 10 fps."""
+    motion = render.synthetic_motion("walk", 88, 30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=30.0, pitch=5.0)
+    kp = render.project(motion, cam).astype(np.float64)
+    low = PoseTrack2D(kp[::3].astype(np.float32), np.ones((30, 15)), 10.0, (256, 256))
+    res = run_pipeline(low, raw_model, load_rig("canonical"), PipelineOptions(foot_lock=False), ik=False)
+    assert res.joints.shape == (30, 15, 3) and res.fps == 10.0
+
+
+def _unit_bones(joints: np.ndarray) -> np.ndarray:
+    v = skeleton.limb_vectors(joints)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def test_pipeline_uses_the_tracks_3d_landmarks_only_when_present(raw_model):
+    motion = render.synthetic_motion("walk", 48, 30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=30.0, pitch=5.0)
+    kp = render.project(motion, cam)
+    truth = motion.joints - motion.joints[:, skeleton.ROOT : skeleton.ROOT + 1]
+    pos, right, up, fwd = cam.basis()
+    landmarks = np.stack((truth @ right, -(truth @ up), truth @ fwd), axis=-1)  # estimator axes
+    rig = load_rig("canonical")
+    opts = PipelineOptions(foot_lock=False, smooth=0.0)
+    plain = run_pipeline(PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256)), raw_model, rig, opts, ik=False)
+    with_lm = PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256), landmarks_3d=landmarks)
+    fused = run_pipeline(with_lm, raw_model, rig, opts, ik=False)
+    off = run_pipeline(with_lm, raw_model, rig, PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.0), ik=False)
+    assert plain.world["pose3d_weight"] == 0.0 and fused.world["pose3d_weight"] == 0.5
+    assert np.allclose(off.joints, plain.joints)
+
+    def err(res):  # camera-frame bone directions against the truth's (x right, y up, z toward)
+        true_cam = landmarks * np.array([1.0, -1.0, -1.0])
+        return np.degrees(np.arccos(np.clip(np.sum(_unit_bones(res.camera_joints) * _unit_bones(true_cam), -1), -1, 1))).mean()
+
+    assert err(fused) < err(plain)  # the untrained model is far off; the landmarks pull it toward the truth
+
+
+def _walk_track(T: int = 40) -> PoseTrack2D:
+    motion = render.synthetic_motion("walk", T, 30.0)
+    cam = render.fit_camera(motion.joints, 256, 256, yaw=30.0, pitch=5.0)
+    return PoseTrack2D(render.project(motion, cam), np.ones((T, 15)), 30.0, (256, 256))
+
+
+@pytest.mark.parametrize("ik", [True, False])
+def test_the_stages_are_reported_once_each_in_order(raw_model, ik):
+    seen: list[str] = []
+    res = run_pipeline(_walk_track(), raw_model, load_rig("mixamo"), stage=lambda name, s: seen.append(name), ik=ik)
+    assert tuple(seen) == (PIPELINE_STAGES if ik else PIPELINE_STAGES[:-1])
+    assert list(res.seconds) == seen and all(s >= 0 for s in res.seconds.values())
+    assert (res.animation is not None) == ik
+    assert STAGES[1:-1] == PIPELINE_STAGES and STAGES[0] == "pose" and STAGES[-1] == "write"
+
+
+@pytest.mark.parametrize(
+    "bad, fragment",
+    [({"pose3d_weight": 1.5}, "pose3d-weight"), ({"root_motion": "sideways"}, "root-motion"),
+     ({"window": 20}, "multiple of 8"), ({"window": 36}, "multiple of 8"), ({"overlap": 64}, "overlap"),
+     ({"smooth": -0.1}, "smooth")],
+)  # fmt: skip
+def test_bad_options_are_refused(bad, fragment):
+    with pytest.raises(InputError, match=fragment):
+        PipelineOptions(**bad)
+
+
+def test_ground_and_in_place_root_motion(raw_model):
+    rig = load_rig("canonical")
+    track = _walk_track()
+    ground = run_pipeline(track, raw_model, rig, PipelineOptions(root_motion="ground"), ik=False)
+    inplace = run_pipeline(track, raw_model, rig, PipelineOptions(root_motion="in-place"), ik=False)
+    assert np.allclose(inplace.joints[:, skeleton.ROOT][:, [0, 2]], 0.0)
+    assert np.all(np.isfinite(ground.joints)) and ground.contacts.shape == (40, 2)
