@@ -45,8 +45,6 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("MOCANET_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
-
-
 def machine_line() -> str:
     return f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
@@ -100,14 +98,18 @@ def speed(args) -> None:
         print(f"{k:<14}{v:>10.3f}{100 * v / total:>8.1f}%")
     after = total - t_pose
     print(f"{'total':<14}{total:>10.3f}")
-    print(f"end to end: {n / total:.1f} frames/s (target >= 30); after pose: {100 * after / total:.2f}% of wall time (target <= 5%)")
-    print(f"baseline bare decode + MediaPipe: {base:.3f} s = {n / base:.1f} frames/s; ours / baseline speed = {base / total:.3f}")
+    print(
+        f"end to end: {n / total:.1f} frames/s (target >= 30); after pose: {100 * after / total:.2f}% of wall time (target <= 5%)"
+    )
+    print(
+        f"baseline bare decode + MediaPipe: {base:.3f} s = {n / base:.1f} frames/s; ours / baseline speed = {base / total:.3f}"
+    )
 
 
 def load_model_or_fixture(path: str | None):
     """The model at ``path``, or a randomly initialised one (same cost) when none is given."""
     if path:
-        from mocanet_anim.pipeline import load_export_model
+        from mocanet_anim.model.infer import load_export_model
 
         return load_export_model(path)
     from mocanet_anim.model import MoCaNet
@@ -132,8 +134,23 @@ def rss(args) -> None:
                 "try:\n main(sys.argv[1:])\nexcept SystemExit: pass\n"
                 "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)"
             )
-            proc = subprocess.run([sys.executable, "-c", code, "export", str(clip), "--rig", "mixamo", "-o", str(Path(tmp) / "o.glb"),
-                                   "--model", model], capture_output=True, text=True)  # fmt: skip
+            proc = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    code,
+                    "export",
+                    str(clip),
+                    "--rig",
+                    "mixamo",
+                    "-o",
+                    str(Path(tmp) / "o.glb"),
+                    "--model",
+                    model,
+                ],
+                capture_output=True,
+                text=True,
+            )
             kb = int(proc.stderr.strip().splitlines()[-1])
             from mocanet_anim import formats
 
@@ -178,7 +195,9 @@ def mediapipe_world(path: Path) -> np.ndarray:
                 vis = np.ones(33)
                 xy, _ = landmarks_to_canonical(lm[:, :2], vis)
                 z, _ = landmarks_to_canonical(lm[:, 2:], vis)
-                last = np.concatenate((xy, z), axis=-1) * np.array([1.0, -1.0, -1.0])  # y down, z away -> y up, z toward
+                last = np.concatenate((xy, z), axis=-1) * np.array(
+                    [1.0, -1.0, -1.0]
+                )  # y down, z away -> y up, z toward
             out.append(last if last is not None else np.zeros((15, 3)))
     first = next(i for i, v in enumerate(out) if v is not None and np.any(v))
     for i in range(first):
@@ -207,13 +226,15 @@ def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
 def accuracy(args) -> None:
     from mocanet_anim import formats, pipeline, render
     from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.model.infer import load_export_model
+    from mocanet_anim.motion.world import camera_to_world, facing_yaw, rig_ankle_height, rot_y
     from mocanet_anim.pose.extract import extract_track
     from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
     from mocanet_anim.types import Joints3D
 
     if not args.model:
         raise SystemExit("--accuracy needs --model PATH")
-    model = pipeline.load_export_model(args.model)
+    model = load_export_model(args.model)
     rig = load_rig("mixamo")
     views = [(20.0, 8.0), (-60.0, 15.0), (120.0, 5.0)]
     rows = []
@@ -237,33 +258,52 @@ def accuracy(args) -> None:
             model_only = animation_joints(formats.read(out), rig)
             # ground truth on the same rig, facing +Z the same way
             gtj = gt3.joints.astype(np.float64)
-            gtj = gtj @ pipeline._rot_y(pipeline.facing_yaw(gtj, 15)).T
+            gtj = gtj @ rot_y(facing_yaw(gtj, 15)).T
             gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
             # baseline: MediaPipe world landmarks -> same world recovery -> same IK
             mpw = mediapipe_world(clip)[: gt3.num_frames]
-            mpw_world, _ = pipeline.camera_to_world(mpw, 30.0, pipeline.rig_ankle_height(rig))
+            mpw_world, _ = camera_to_world(mpw, 30.0, rig_ankle_height(rig))
             base = animation_joints(solve_ik(Joints3D(mpw_world.astype(np.float32), 30.0), rig), rig)
             n = min(len(ours), len(gt_rig), len(base), len(model_only))
             h = rig.height
-            rows.append((bvh.name, yaw, n, mpjpe(ours[:n], gt_rig[:n], h), mpjpe(base[:n], gt_rig[:n], h),
-                         mpjpe(model_only[:n], gt_rig[:n], h)))  # fmt: skip
+            rows.append(
+                (
+                    bvh.name,
+                    yaw,
+                    n,
+                    mpjpe(ours[:n], gt_rig[:n], h),
+                    mpjpe(base[:n], gt_rig[:n], h),
+                    mpjpe(model_only[:n], gt_rig[:n], h),
+                )
+            )
             for key, pred in (("export", ours), ("model alone", model_only), ("baseline", base)):
                 angles.setdefault(key, []).append(bone_angles(pred[:n], gt_rig[:n]).ravel())
-            print(f"  {bvh.name:<40} yaw {yaw:>6.0f}  {n:>4} frames  export {rows[-1][3]:.4f}  "
-                  f"model alone {rows[-1][5]:.4f}  baseline {rows[-1][4]:.4f}", flush=True)  # fmt: skip
+            print(
+                f"  {bvh.name:<40} yaw {yaw:>6.0f}  {n:>4} frames  export {rows[-1][3]:.4f}  "
+                f"model alone {rows[-1][5]:.4f}  baseline {rows[-1][4]:.4f}",
+                flush=True,
+            )
     print(machine_line())
     print(f"model: {args.model}")
     ours_m = float(np.mean([r[3] for r in rows]))
     base_m = float(np.mean([r[4] for r in rows]))
     alone_m = float(np.mean([r[5] for r in rows]))
-    print(f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight 0.5) "
-          f"{ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
-          f"ratio export/baseline {ours_m / base_m:.3f} (target < 1), model alone/baseline {alone_m / base_m:.3f}")  # fmt: skip
+    print(
+        f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight 0.5) "
+        f"{ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
+        f"ratio export/baseline {ours_m / base_m:.3f} (target < 1), model alone/baseline {alone_m / base_m:.3f}"
+    )
     med = {k: float(np.median(np.concatenate(v))) for k, v in angles.items()}
-    print("median limb direction error, degrees (all frames and limbs): "
-          + ", ".join(f"{k} {v:.1f}" for k, v in med.items()))  # fmt: skip
+    print(
+        "median limb direction error, degrees (all frames and limbs): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in med.items())
+    )
     if args.json:
-        print(json.dumps({"ours": ours_m, "model_alone": alone_m, "baseline": base_m, "limb_angle_median": med, "clips": rows}))
+        print(
+            json.dumps(
+                {"ours": ours_m, "model_alone": alone_m, "baseline": base_m, "limb_angle_median": med, "clips": rows}
+            )
+        )
 
 
 def main() -> None:

@@ -24,16 +24,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import cpu_model
 from scipy.spatial.transform import Rotation
 
 from mocanet_anim import formats
 from mocanet_anim.rigs import load_rig
 from mocanet_anim.types import Animation
-from _common import cpu_model
 
 EXTS = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
-
-
 
 
 def long_animation(frames: int, fps: float = 30.0, seed: int = 0) -> tuple[Animation, object]:
@@ -55,7 +53,9 @@ def long_animation(frames: int, fps: float = 30.0, seed: int = 0) -> tuple[Anima
     local = Rotation.from_rotvec(rotvec.reshape(-1, 3)) * Rotation.from_quat(rest_q)
     rotations = local.as_quat().reshape(frames, b, 4)[..., [3, 0, 1, 2]]
     radius = 3.0
-    root = np.stack([radius * np.sin(0.1 * t), rest.rest_translations[0, 1] + 0.03 * np.sin(4 * t), radius * np.cos(0.1 * t)], -1)
+    root = np.stack(
+        [radius * np.sin(0.1 * t), rest.rest_translations[0, 1] + 0.03 * np.sin(4 * t), radius * np.cos(0.1 * t)], -1
+    )
     anim = Animation(rest.joint_names, rest.parents, rest.rest_translations, rest.rest_rotations, rotations, root, fps)
     return anim.validate(), rig
 
@@ -72,7 +72,7 @@ def time_ours(anim: Animation, rig: object, folder: Path, repeat: int) -> dict[s
     out = {}
     for ext in EXTS:
         path = folder / f"ours{ext}"
-        runs = [_timed(lambda: formats.write(anim, path, rig=rig)) for _ in range(repeat)]
+        runs = [_timed(lambda p=path: formats.write(anim, p, rig=rig)) for _ in range(repeat)]
         files = [path] + ([path.with_suffix(".bin")] if ext == ".gltf" else [])
         out[ext] = (min(r[0] for r in runs), min(r[1] for r in runs), sum(p.stat().st_size for p in files))
     return out
@@ -128,7 +128,9 @@ def main(argv: list[str] | None = None) -> None:
 
     print()
     print("seconds: wall clock (CPU time of the process in brackets); ours = best of --repeat runs")
-    print(f"{'format':<7} {'ours s':>14} {'MB':>6} {'Blender s':>16} {'MB':>6} {'speed-up wall (cpu)':>20}  targets: <= 2 s, >= 10x")
+    print(
+        f"{'format':<7} {'ours s':>14} {'MB':>6} {'Blender s':>16} {'MB':>6} {'speed-up wall (cpu)':>20}  targets: <= 2 s, >= 10x"
+    )
     for ext in EXTS:
         t, c, size = ours[ext]
         mine = f"{t:6.2f} ({c:5.2f})"
@@ -136,14 +138,18 @@ def main(argv: list[str] | None = None) -> None:
             bt, bc, bsize = theirs[ext]
             ratio, cratio = bt / t, bc / max(c, 1e-9)
             verdict = "met" if t <= 2.0 and ratio >= 10.0 else "NOT met"
-            print(f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {bt:7.2f} ({bc:6.2f}) {bsize / 1e6:6.1f} {ratio:9.1f}x ({cratio:5.1f}x)  {verdict}")
+            print(
+                f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {bt:7.2f} ({bc:6.2f}) {bsize / 1e6:6.1f} {ratio:9.1f}x ({cratio:5.1f}x)  {verdict}"
+            )
         else:
             verdict = "<= 2 s met" if t <= 2.0 else "<= 2 s NOT met"
             print(f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {'-':>16} {'-':>6} {'-':>20}  {verdict}")
     print()
     print("ours: mocanet_anim.formats.write (body mesh included); Blender: bpy 5.0.1 exporters, defaults plus")
     print("export_animations / export_animation, armature and mesh imported from our GLB (import not timed).")
-    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the machine slows both sides)")
+    print(
+        f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the machine slows both sides)"
+    )
 
 
 if __name__ == "__main__":

@@ -16,14 +16,12 @@ import platform
 import time
 
 import numpy as np
+from _common import cpu_model
 
 from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
 from mocanet_anim.rigs import rotations as rot
-from _common import cpu_model
 
 TARGET_FPS = 50_000
-
-
 
 
 def synthetic_joints(num_frames: int, seed: int = 0) -> np.ndarray:
@@ -68,11 +66,17 @@ def main() -> None:
     base_fps = n / (time.perf_counter() - t0)
 
     rows = [
-        ("machine", f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"),
+        (
+            "machine",
+            f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}",
+        ),
         ("rig", f"{rig.name} ({rig.num_bones} bones, {len(rig.driven_bones)} driven)"),
         ("frames", f"{args.frames}"),
         ("vectorised IK, best of " + str(args.repeat), f"{best:.3f} s wall = {fps:,.0f} frames/s"),
-        ("  same, on CPU time (less sensitive to a busy machine)", f"{min(cpu):.3f} s = {args.frames / min(cpu):,.0f} frames/s"),
+        (
+            "  same, on CPU time (less sensitive to a busy machine)",
+            f"{min(cpu):.3f} s = {args.frames / min(cpu):,.0f} frames/s",
+        ),
         (f"baseline: frame-by-frame loop ({n} frames)", f"{base_fps:,.0f} frames/s"),
         ("speed-up over baseline", f"{fps / base_fps:,.0f}x"),
         ("target (wall clock)", f"{TARGET_FPS:,} frames/s: {'met' if fps >= TARGET_FPS else 'NOT met'}"),

@@ -33,13 +33,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from _common import cpu_model
 
 from mocanet_anim import render
 from mocanet_anim.pose import extract_track
 from mocanet_anim.pose.preview import write_mp4
 from mocanet_anim.pose.video import ffmpeg_exe, iter_frames, probe
-
-from _common import cpu_model
 
 RESOLUTIONS = [(640, 360), (1280, 720), (1920, 1080)]
 
@@ -121,10 +120,44 @@ def peak_rss(path: Path, out: Path) -> tuple[float, float, float]:
 def loop_clip(src: Path, dst: Path, seconds: float, fps: float) -> Path:
     """Repeat ``src`` (re-timed to ``fps``) to ``seconds`` long without re-encoding the loops."""
     base = dst.with_name(dst.stem + "_base.mp4")
-    subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", "-i", str(src), "-r", f"{fps:g}",
-                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(base)], check=True)
-    subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", "-stream_loop", "-1", "-i", str(base),
-                    "-t", f"{seconds:g}", "-c", "copy", str(dst)], check=True)
+    subprocess.run(
+        [
+            ffmpeg_exe(),
+            "-hide_banner",
+            "-loglevel",
+            "error",
+            "-y",
+            "-i",
+            str(src),
+            "-r",
+            f"{fps:g}",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            str(base),
+        ],
+        check=True,
+    )
+    subprocess.run(
+        [
+            ffmpeg_exe(),
+            "-hide_banner",
+            "-loglevel",
+            "error",
+            "-y",
+            "-stream_loop",
+            "-1",
+            "-i",
+            str(base),
+            "-t",
+            f"{seconds:g}",
+            "-c",
+            "copy",
+            str(dst),
+        ],
+        check=True,
+    )
     return dst
 
 
@@ -139,7 +172,9 @@ def main() -> None:
     if args.quick:
         args.repeats = 1
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}")
-    print(f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time, best of {args.repeats}\n")
+    print(
+        f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time, best of {args.repeats}\n"
+    )
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         head = f"{'size':>10} | {'bare decode':>11} | {'bare dec+MP':>11} | {'pose (MP)':>9} | {'our decode':>10} | {'extract':>8} | {'extract/bare':>12} | detected"
@@ -153,7 +188,12 @@ def main() -> None:
             # best of `repeats`, baseline and ours interleaved, so both see the same machine load
             best: dict[str, tuple] = {}
             for _ in range(args.repeats):
-                for name, fn in (("dec", bare_decode), ("bare", bare_decode_pose), ("ours", our_decode), ("ext", our_extract)):
+                for name, fn in (
+                    ("dec", bare_decode),
+                    ("bare", bare_decode_pose),
+                    ("ours", our_decode),
+                    ("ext", our_extract),
+                ):
                     r = fn(clip)
                     if name not in best or r[1] < best[name][1]:
                         best[name] = r
@@ -171,12 +211,16 @@ def main() -> None:
         rows = [("20 s", 20.0, 30.0)]
         if not args.quick:
             rows.append(("5 min", 300.0, 30.0 if args.full else 10.0))
-        print(f"{'1080p clip':>12} | {'frames':>6} | {'python peak RSS':>15} | {'ffmpeg peak RSS':>15} | {'wall s':>7} | {'fps':>5}")
+        print(
+            f"{'1080p clip':>12} | {'frames':>6} | {'python peak RSS':>15} | {'ffmpeg peak RSS':>15} | {'wall s':>7} | {'fps':>5}"
+        )
         for label, seconds, fps in rows:
             clip = loop_clip(src, tmp / f"long{int(seconds)}.mp4", seconds, fps)
             n = probe(clip).expected_frames
             py_mb, ff_mb, wall = peak_rss(clip, tmp / "t.npz")
-            print(f"{label + f' @{fps:g}fps':>12} | {n:6d} | {py_mb:12.0f} MB | {ff_mb:12.0f} MB | {wall:7.1f} | {n / wall:5.1f}")
+            print(
+                f"{label + f' @{fps:g}fps':>12} | {n:6d} | {py_mb:12.0f} MB | {ff_mb:12.0f} MB | {wall:7.1f} | {n / wall:5.1f}"
+            )
         print("\ntargets: extract/bare >= 0.95; peak RSS <= 1 GB and flat in video length")
 
 

@@ -20,18 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
 import time
+
 from _common import cpu_model as _cpu_model
 
 TARGET_IT_S = 1.7
 TARGET_RSS_GB = 0.8
 OFFICIAL_IT_S = 1.1  # the issue's figure for the official code on this machine type (not measured here)
-
-
 
 
 def _measure(mode: str, threads: int, iters: int, warmup: int) -> dict:
@@ -85,8 +83,14 @@ def _measure(mode: str, threads: int, iters: int, warmup: int) -> dict:
         times.append(time.perf_counter() - t0)
     rss_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     med, best = sorted(times)[len(times) // 2], min(times)
-    return {"mode": mode, "per_s": 1.0 / med, "best_per_s": 1.0 / best, "frames_per_s": B * T / med,
-            "best_frames_per_s": B * T / best, "rss_gb": rss_gb}  # fmt: skip
+    return {
+        "mode": mode,
+        "per_s": 1.0 / med,
+        "best_per_s": 1.0 / best,
+        "frames_per_s": B * T / med,
+        "best_frames_per_s": B * T / best,
+        "rss_gb": rss_gb,
+    }
 
 
 def main() -> None:
@@ -105,25 +109,53 @@ def main() -> None:
     load_before = os.getloadavg()
     results = {}
     for mode in ("recon", "full", "infer"):
-        out = subprocess.run([sys.executable, __file__, "--child", mode, "--threads", str(args.threads),
-                              "--iters", str(args.iters), "--warmup", str(args.warmup)],
-                             check=True, capture_output=True, text=True)  # fmt: skip
+        out = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--child",
+                mode,
+                "--threads",
+                str(args.threads),
+                "--iters",
+                str(args.iters),
+                "--warmup",
+                str(args.warmup),
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         results[mode] = json.loads(out.stdout.strip().splitlines()[-1])
     load_after = os.getloadavg()
 
     full, recon, infer = results["full"], results["recon"], results["infer"]
     print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; torch {torch.__version__}, {args.threads} threads")
-    print(f"load average (1 min) before / after: {load_before[0]:.2f} / {load_after[0]:.2f} "
-          f"(the machine is shared: a load above {args.threads} means other jobs took CPU time)")  # fmt: skip
-    print(f"{args.iters} timed iterations after {args.warmup} warm-up, batch 64, T = 64 (inference: batch 256), "
-          "each measurement in its own process")
+    print(
+        f"load average (1 min) before / after: {load_before[0]:.2f} / {load_after[0]:.2f} "
+        f"(the machine is shared: a load above {args.threads} means other jobs took CPU time)"
+    )
+    print(
+        f"{args.iters} timed iterations after {args.warmup} warm-up, batch 64, T = 64 (inference: batch 256), "
+        "each measurement in its own process"
+    )
     print()
     print(f"{'measurement (median of the timed iterations; best)':<52} {'median':>14} {'best':>14} {'peak RSS':>9}")
-    print(f"{'baseline: reconstruction-only step':<52} {recon['per_s']:>9.2f} it/s {recon['best_per_s']:>9.2f} it/s {recon['rss_gb']:>6.2f} GB")
-    print(f"{'full training iteration (G + D, K = 3)':<52} {full['per_s']:>9.2f} it/s {full['best_per_s']:>9.2f} it/s {full['rss_gb']:>6.2f} GB")
-    print(f"{'  ratio full / reconstruction-only':<52} {full['per_s'] / recon['per_s']:>14.2f} {full['best_per_s'] / recon['best_per_s']:>14.2f}")
-    print(f"{'  ratio full / official (1.1 it/s, from the issue)':<52} {full['per_s'] / OFFICIAL_IT_S:>14.2f} {full['best_per_s'] / OFFICIAL_IT_S:>14.2f}")
-    print(f"{'inference cross(src, tgt, src), batch 256, T = 64':<52} {infer['frames_per_s']:>7.0f} frames/s {infer['best_frames_per_s']:>7.0f} frames/s {infer['rss_gb']:>4.2f} GB")
+    print(
+        f"{'baseline: reconstruction-only step':<52} {recon['per_s']:>9.2f} it/s {recon['best_per_s']:>9.2f} it/s {recon['rss_gb']:>6.2f} GB"
+    )
+    print(
+        f"{'full training iteration (G + D, K = 3)':<52} {full['per_s']:>9.2f} it/s {full['best_per_s']:>9.2f} it/s {full['rss_gb']:>6.2f} GB"
+    )
+    print(
+        f"{'  ratio full / reconstruction-only':<52} {full['per_s'] / recon['per_s']:>14.2f} {full['best_per_s'] / recon['best_per_s']:>14.2f}"
+    )
+    print(
+        f"{'  ratio full / official (1.1 it/s, from the issue)':<52} {full['per_s'] / OFFICIAL_IT_S:>14.2f} {full['best_per_s'] / OFFICIAL_IT_S:>14.2f}"
+    )
+    print(
+        f"{'inference cross(src, tgt, src), batch 256, T = 64':<52} {infer['frames_per_s']:>7.0f} frames/s {infer['best_frames_per_s']:>7.0f} frames/s {infer['rss_gb']:>4.2f} GB"
+    )
     ok = full["per_s"] >= TARGET_IT_S and full["rss_gb"] <= TARGET_RSS_GB
     print()
     print(f"target >= {TARGET_IT_S} it/s and <= {TARGET_RSS_GB} GB: {'met' if ok else 'NOT met'}")

@@ -18,4 +18,13 @@ from mocanet_anim.formats.registry import (
     write,
 )
 
-__all__ = ["FORMATS", "READABLE_EXTENSIONS", "SUPPORTED_EXTENSIONS", "extensions", "format_for", "inspect", "read", "write"]
+__all__ = [
+    "FORMATS",
+    "READABLE_EXTENSIONS",
+    "SUPPORTED_EXTENSIONS",
+    "extensions",
+    "format_for",
+    "inspect",
+    "read",
+    "write",
+]

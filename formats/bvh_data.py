@@ -223,7 +223,7 @@ class BvhData:
         """``(F, J, 3, 3)`` world rotation matrices of every joint."""
         return self.forward_kinematics(frames=frames)[1]
 
-    def with_units(self, units: str) -> "BvhData":
+    def with_units(self, units: str) -> BvhData:
         """Set the file's units (``"cm"``, ``"in"``, ``"m"``, ``"mm"``) instead of the inferred ones."""
         if units not in UNIT_SCALE:
             raise InputError(f"unknown units '{units}'; use one of {', '.join(UNIT_SCALE)}")

@@ -84,7 +84,9 @@ def _gltf_duplicates(path: Path) -> None:
     data = path.read_bytes()
     doc, _ = fg._load(data, path.parent, str(path))
     if not doc.skins:
-        raise FormatError(f"{path}: the glTF file has no skin, so no skeleton to use as a rig; export the character with its armature")
+        raise FormatError(
+            f"{path}: the glTF file has no skin, so no skeleton to use as a rig; export the character with its armature"
+        )
     seen: dict[str, int] = {}
     for n in doc.skins[0].joints or []:
         name = doc.nodes[n].name or f"joint{n}"
@@ -127,7 +129,9 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in CHARACTER_EXTENSIONS:
-        raise FormatError(f"{path}: '{ext or 'no extension'}' is not a character file; use {', '.join(CHARACTER_EXTENSIONS)}")
+        raise FormatError(
+            f"{path}: '{ext or 'no extension'}' is not a character file; use {', '.join(CHARACTER_EXTENSIONS)}"
+        )
     _check_file(path)
     scale_above = 1.0
     if ext in (".glb", ".gltf"):
@@ -194,7 +198,9 @@ def _has_joint_ancestor(j: int, parent_of: dict[int, int], joints: set[int]) -> 
     return False
 
 
-def read_character(path: str | os.PathLike[str], explicit: dict[str, str] | None = None) -> tuple[Rig, rmap.Mapping, CharacterSkeleton]:
+def read_character(
+    path: str | os.PathLike[str], explicit: dict[str, str] | None = None
+) -> tuple[Rig, rmap.Mapping, CharacterSkeleton]:
     """Read a character file and build its rig.
 
     Args:
@@ -247,7 +253,9 @@ def _glb_chunks(data: bytes, where: str) -> tuple[dict, bytes]:
     return doc, blob
 
 
-def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathLike[str], name: str | None = None) -> Path:
+def embed_animation(
+    character: str | os.PathLike[str], anim, out: str | os.PathLike[str], name: str | None = None
+) -> Path:
     """Write a copy of a glTF character with ``anim`` added as one more animation.
 
     Everything already in the file (meshes, materials, skins, images, other animations, extensions)
@@ -276,9 +284,13 @@ def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathL
         doc, blob = _glb_chunks(data, where)
     else:
         doc, blob = json.loads(data.decode("utf-8")), b""
-        external = [b.get("uri") for b in doc.get("buffers", []) if b.get("uri") and not str(b["uri"]).startswith("data:")]
+        external = [
+            b.get("uri") for b in doc.get("buffers", []) if b.get("uri") and not str(b["uri"]).startswith("data:")
+        ]
         if external and out.resolve().parent != src.resolve().parent:
-            raise FormatError(f"{where}: its buffers are separate files ({external[0]}); write the --embed copy in the same folder")
+            raise FormatError(
+                f"{where}: its buffers are separate files ({external[0]}); write the --embed copy in the same folder"
+            )
     gdoc, _ = fg._load(data, src.parent, where)
     skin = gdoc.skins[0]
     by_name = {}
@@ -320,7 +332,12 @@ def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathL
         nonlocal cursor
         raw = np.ascontiguousarray(arr, dtype="<f4").tobytes()
         views.append({"buffer": buf_index, "byteOffset": cursor, "byteLength": len(raw)})
-        acc = {"bufferView": base_view + len(views) - 1, "componentType": 5126, "count": int(arr.shape[0]), "type": kind}
+        acc = {
+            "bufferView": base_view + len(views) - 1,
+            "componentType": 5126,
+            "count": int(arr.shape[0]),
+            "type": kind,
+        }
         if minmax:
             acc["min"] = [float(arr.min())]
             acc["max"] = [float(arr.max())]
@@ -340,7 +357,9 @@ def embed_animation(character: str | os.PathLike[str], anim, out: str | os.PathL
         channels.append({"sampler": len(samplers) - 1, "target": {"node": by_name[jname], "path": "rotation"}})
     tr_acc = add(root_t_local, "VEC3")
     samplers.append({"input": t_acc, "output": tr_acc, "interpolation": "LINEAR"})
-    channels.append({"sampler": len(samplers) - 1, "target": {"node": by_name[anim.joint_names[0]], "path": "translation"}})
+    channels.append(
+        {"sampler": len(samplers) - 1, "target": {"node": by_name[anim.joint_names[0]], "path": "translation"}}
+    )
 
     new_bytes = b"".join(pieces)
     doc.setdefault("bufferViews", []).extend(views)
@@ -388,7 +407,9 @@ def embed_usd_layer(character: str | os.PathLike[str], anim, out: str | os.PathL
 
     src, out = Path(character), Path(out)
     if out.suffix.lower() not in LAYER_EXTENSIONS:
-        raise FormatError(f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{out.name}'")
+        raise FormatError(
+            f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{out.name}'"
+        )
     anim_local = anim
     above = _usd_above(src)
     if above is not None:
@@ -400,9 +421,15 @@ def embed_usd_layer(character: str | os.PathLike[str], anim, out: str | os.PathL
         rest_t = np.array(anim.rest_translations, dtype=np.float64)
         rest_t[1:] /= max(s_a, 1e-12)
         anim_local = Animation(
-            joint_names=anim.joint_names, parents=anim.parents, rest_translations=rest_t,
-            rest_rotations=anim.rest_rotations, rotations=rots, root_translation=root_t, fps=anim.fps, meta=dict(anim.meta),
-        )  # fmt: skip
+            joint_names=anim.joint_names,
+            parents=anim.parents,
+            rest_translations=rest_t,
+            rest_rotations=anim.rest_rotations,
+            rotations=rots,
+            root_translation=root_t,
+            fps=anim.fps,
+            meta=dict(anim.meta),
+        )
     layer = Sdf.Layer.OpenAsAnonymous(str(src))
     if layer is None:
         raise FormatError(f"{src}: not a readable USD file")

@@ -159,10 +159,14 @@ def _build(anim: Animation, mesh: bool, buffer_uri: str | None) -> tuple[g.GLTF2
         xyzw /= np.linalg.norm(xyzw, axis=-1, keepdims=True)
         out = builder.add(xyzw, "VEC4", _FLOAT, bounds=True)
         samplers.append(g.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
-        channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=b, path="rotation")))
+        channels.append(
+            g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=b, path="rotation"))
+        )
     out = builder.add(anim.root_translation.astype(np.float32), "VEC3", _FLOAT, bounds=True)
     samplers.append(g.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
-    channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=0, path="translation")))
+    channels.append(
+        g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=0, path="translation"))
+    )
     clip_name = str(anim.meta.get("name") or "Take")
     animation = g.Animation(name=clip_name, samplers=samplers, channels=channels, extras={"fps": float(anim.fps)})
 
@@ -274,7 +278,9 @@ def _load(data: bytes, base_dir: Path | None, where: str) -> tuple[g.GLTF2, list
     try:
         doc = json.loads(text.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{where}: not a glTF file (its JSON cannot be parsed: {exc.msg if hasattr(exc, 'msg') else exc})") from None
+        raise FormatError(
+            f"{where}: not a glTF file (its JSON cannot be parsed: {exc.msg if hasattr(exc, 'msg') else exc})"
+        ) from None
     if not isinstance(doc, dict) or "asset" not in doc:
         raise FormatError(f"{where}: not a glTF file (no 'asset' object)")
     version = str(doc.get("asset", {}).get("version", ""))
@@ -305,9 +311,13 @@ def _load(data: bytes, base_dir: Path | None, where: str) -> tuple[g.GLTF2, list
             try:
                 buffers.append(file.read_bytes())
             except OSError:
-                raise FormatError(f"{where}: its buffer file '{buf.uri}' is missing; keep it beside the .gltf") from None
+                raise FormatError(
+                    f"{where}: its buffer file '{buf.uri}' is missing; keep it beside the .gltf"
+                ) from None
         if len(buffers[-1]) < (buf.byteLength or 0):
-            raise FormatError(f"{where}: buffer {i} is shorter than declared ({len(buffers[-1])} < {buf.byteLength} bytes)")
+            raise FormatError(
+                f"{where}: buffer {i} is shorter than declared ({len(buffers[-1])} < {buf.byteLength} bytes)"
+            )
     return gltf, buffers
 
 
@@ -427,9 +437,7 @@ def _to_animation(gltf: g.GLTF2, buffers: list[bytes], where: str) -> Animation:
         if p is not None:
             kids[p].append(j)
     position = {j: i for i, j in enumerate(skin_joints)}
-    if skin_joints[0] == roots[0] and all(
-        position[joint_parent(j)] < position[j] for j in skin_joints[1:]
-    ):
+    if skin_joints[0] == roots[0] and all(position[joint_parent(j)] < position[j] for j in skin_joints[1:]):
         order = list(skin_joints)  # already parents first: keep the file's order
     else:
         stack = [roots[0]]

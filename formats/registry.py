@@ -139,7 +139,9 @@ FORMATS: tuple[FormatSpec, ...] = (
     FormatSpec("glTF", (".gltf",), _write_gltf, _read_gltf, ()),
     FormatSpec("GLB", (".glb",), _write_glb, _read_gltf, ()),
     FormatSpec("USD", USD_EXTENSIONS, _write_usd, _read_usd, ("units", "up_axis"), read_only=(".usd",)),
-    FormatSpec("animation .npz", (".npz",), _write_npz, _read_npz, (), kind="interchange", accepts=(Animation, Joints3D)),
+    FormatSpec(
+        "animation .npz", (".npz",), _write_npz, _read_npz, (), kind="interchange", accepts=(Animation, Joints3D)
+    ),
 )
 
 
@@ -194,8 +196,18 @@ def _norm_units(units: Any, where: str) -> str | None:
     if units is None:
         return None
     u = str(units).strip().lower()
-    aliases = {"m": "m", "metre": "m", "metres": "m", "meter": "m", "meters": "m",
-               "cm": "cm", "centimetre": "cm", "centimetres": "cm", "centimeter": "cm", "centimeters": "cm"}  # fmt: skip
+    aliases = {
+        "m": "m",
+        "metre": "m",
+        "metres": "m",
+        "meter": "m",
+        "meters": "m",
+        "cm": "cm",
+        "centimetre": "cm",
+        "centimetres": "cm",
+        "centimeter": "cm",
+        "centimeters": "cm",
+    }
     if u not in aliases:
         raise FormatError(f"{where}: unknown units '{units}'; use m or cm")
     return aliases[u]

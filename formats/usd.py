@@ -108,7 +108,7 @@ def build_stage(anim: Animation, *, units: str = "m", up_axis: str = "Y", mesh: 
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     anim.validate()
     k, axes, axes_q = edge_transform(units, up_axis)
-    num_frames, num_bones = anim.num_frames, anim.num_bones
+    num_frames = anim.num_frames
     tokens = joint_tokens(anim.joint_names, anim.parents)
 
     # transforms in the file's frame: only the root's change with the axes; every length scales by k
@@ -179,7 +179,9 @@ def build_stage(anim: Animation, *, units: str = "m", up_axis: str = "Y", mesh: 
         geom.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
         mb = UsdSkel.BindingAPI.Apply(geom.GetPrim())
         mb.CreateSkeletonRel().SetTargets([Sdf.Path(_SKEL)])
-        mb.CreateJointIndicesPrimvar(constant=False, elementSize=1).Set(Vt.IntArray.FromNumpy(body.joints.astype(np.int32)))
+        mb.CreateJointIndicesPrimvar(constant=False, elementSize=1).Set(
+            Vt.IntArray.FromNumpy(body.joints.astype(np.int32))
+        )
         mb.CreateJointWeightsPrimvar(constant=False, elementSize=1).Set(
             Vt.FloatArray.FromNumpy(np.ones(body.num_vertices, dtype=np.float32))
         )
@@ -290,7 +292,9 @@ def _open_stage(path: Path, where: str):
     except Tf.ErrorException as exc:
         first = str(exc).strip().splitlines()
         detail = next((ln.strip() for ln in first if ln.strip() and not ln.strip().startswith("Error")), "")
-        raise FormatError(f"{where}: not a readable USD file (truncated or corrupt{': ' + detail[:120] if detail else ''})") from None
+        raise FormatError(
+            f"{where}: not a readable USD file (truncated or corrupt{': ' + detail[:120] if detail else ''})"
+        ) from None
     if stage is None:
         raise FormatError(f"{where}: not a readable USD file")
     return stage
@@ -329,9 +333,15 @@ def read_usd(path: str | Path) -> Animation:
     parents = np.array([topo.GetParent(i) for i in range(num_bones)], dtype=np.int64)
     roots = np.flatnonzero(parents < 0)
     if len(roots) != 1 or parents[0] != -1 or np.any(parents[1:] >= np.arange(1, num_bones)):
-        raise FormatError(f"{where}: the Skeleton has {len(roots)} roots or is not ordered parents first; one root is needed")
+        raise FormatError(
+            f"{where}: the Skeleton has {len(roots)} roots or is not ordered parents first; one root is needed"
+        )
     names_attr = skel.GetJointNamesAttr().Get()
-    names = [str(n) for n in names_attr] if names_attr is not None and len(names_attr) == num_bones else [t.rsplit("/", 1)[-1] for t in tokens]
+    names = (
+        [str(n) for n in names_attr]
+        if names_attr is not None and len(names_attr) == num_bones
+        else [t.rsplit("/", 1)[-1] for t in tokens]
+    )
 
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     up = UsdGeom.GetStageUpAxis(stage)

@@ -167,9 +167,21 @@ def author(
         RigError: the animation's bones do not match the Skeleton's joints (the message lists them).
         FormatError: the target layer is read-only.
     """
-    return _author(anim, stage_or_layer, skeleton_path, animation_path, time_offset=time_offset,
-                   time_scale=time_scale, take=take, variant_set=variant_set, select=select, layer=layer,
-                   strict=strict, keep_rest_offsets=keep_rest_offsets, extend_time_range=extend_time_range)  # fmt: skip
+    return _author(
+        anim,
+        stage_or_layer,
+        skeleton_path,
+        animation_path,
+        time_offset=time_offset,
+        time_scale=time_scale,
+        take=take,
+        variant_set=variant_set,
+        select=select,
+        layer=layer,
+        strict=strict,
+        keep_rest_offsets=keep_rest_offsets,
+        extend_time_range=extend_time_range,
+    )
 
 
 def _author(
@@ -211,8 +223,9 @@ def _author(
 
     with Sdf.ChangeBlock():
         if holder is not None:
-            anim_spec, skel_spec = take_specs(target_layer, to_spec(holder), to_spec(anim_path), to_spec(skel_path),
-                                              variant_set, take, select)  # type: ignore[arg-type]  # fmt: skip
+            anim_spec, skel_spec = take_specs(
+                target_layer, to_spec(holder), to_spec(anim_path), to_spec(skel_path), variant_set, take, select
+            )  # type: ignore[arg-type]
         else:
             anim_spec, skel_spec = to_spec(anim_path), to_spec(skel_path)
         write_animation_spec(target_layer, anim_spec, match.tokens, trans, rots, times)
@@ -247,9 +260,13 @@ def _save_layer(layer: Any, path: Path) -> None:
             raise FormatError(f"{path}: the animation layer could not be written; nothing was written")
         commit({path: data})
     except Tf.ErrorException as exc:
-        raise FormatError(f"{path}: the animation layer could not be written ({str(exc).strip().splitlines()[-1][:120]})") from None
+        raise FormatError(
+            f"{path}: the animation layer could not be written ({str(exc).strip().splitlines()[-1][:120]})"
+        ) from None
     except OSError as exc:
-        raise FormatError(f"{path}: could not write the layer ({exc.strerror or exc}); check the folder's permissions") from None
+        raise FormatError(
+            f"{path}: could not write the layer ({exc.strerror or exc}); check the folder's permissions"
+        ) from None
     forget_cached_layer(path)
 
 
@@ -340,9 +357,22 @@ def add_animation_layer(
 
     if mode == "sublayer":
         # author at the shot's paths, on the clip's own timeline (offset 0, 1 frame per time code)
-        info = _author(anim, stage, skeleton_path, animation_path, time_offset=0.0, time_scale=1.0, take=take,
-                       variant_set=variant_set, select=select, layer=new, strict=strict,
-                       keep_rest_offsets=keep_rest_offsets, extend_time_range=False, native_time=True)  # fmt: skip
+        info = _author(
+            anim,
+            stage,
+            skeleton_path,
+            animation_path,
+            time_offset=0.0,
+            time_scale=1.0,
+            take=take,
+            variant_set=variant_set,
+            select=select,
+            layer=new,
+            strict=strict,
+            keep_rest_offsets=keep_rest_offsets,
+            extend_time_range=False,
+            native_time=True,
+        )
         new.startTimeCode, new.endTimeCode = 0.0, float(anim.num_frames - 1)
         new.defaultPrim = Sdf.Path(info.skeleton_path).GetPrefixes()[0].name  # the top prim of the overs
     else:
@@ -350,11 +380,21 @@ def add_animation_layer(
         match = match_joints(anim, skel, strict)
         skel_path = skel.GetPath()
         trans, rots = local_samples(anim, skel, match, stage, keep_rest_offsets)
-        write_animation_spec(new, Sdf.Path("/Animation"), match.tokens, trans, rots, np.arange(anim.num_frames, dtype=np.float64))
+        write_animation_spec(
+            new, Sdf.Path("/Animation"), match.tokens, trans, rots, np.arange(anim.num_frames, dtype=np.float64)
+        )
         new.defaultPrim = "Animation"
         new.startTimeCode, new.endTimeCode = 0.0, float(anim.num_frames - 1)
-        info = AuthoredAnimation(new.identifier, str(skel_path), str(anim_path), take,
-                                 variant_set if take else None, None, tuple(match.tokens), tuple(match.dropped))  # fmt: skip
+        info = AuthoredAnimation(
+            new.identifier,
+            str(skel_path),
+            str(anim_path),
+            take,
+            variant_set if take else None,
+            None,
+            tuple(match.tokens),
+            tuple(match.dropped),
+        )
 
     # the layer is complete: save it before the stage is touched
     if out is not None:
@@ -380,14 +420,23 @@ def add_animation_layer(
             anim_path = Sdf.Path(info.animation_path)
             if take is not None:
                 holder_path = skel_path.GetCommonPrefix(anim_path)
-                anim_spec, skel_spec = take_specs(edit_layer, target.MapToSpecPath(holder_path), target.MapToSpecPath(anim_path),
-                                                  target.MapToSpecPath(skel_path), variant_set, take, select)  # fmt: skip
+                anim_spec, skel_spec = take_specs(
+                    edit_layer,
+                    target.MapToSpecPath(holder_path),
+                    target.MapToSpecPath(anim_path),
+                    target.MapToSpecPath(skel_path),
+                    variant_set,
+                    take,
+                    select,
+                )
                 holder = str(holder_path)
             else:
                 anim_spec, skel_spec = target.MapToSpecPath(anim_path), target.MapToSpecPath(skel_path)
                 holder = None
             spec = prim_spec(edit_layer, anim_spec, define="SkelAnimation")
-            spec.referenceList.explicitItems = [Sdf.Reference(asset, Sdf.Path("/Animation"), Sdf.LayerOffset(off, scale))]
+            spec.referenceList.explicitItems = [
+                Sdf.Reference(asset, Sdf.Path("/Animation"), Sdf.LayerOffset(off, scale))
+            ]
             bind_animation(edit_layer, skel_spec, anim_path)
         if extend_time_range:
             widen_time_range(root, float(times[0]), float(times[-1]))

@@ -68,7 +68,9 @@ def find_skeleton(stage: Any, skeleton_path: str | None) -> Any:
     where = stage.GetRootLayer().identifier
     if skeleton_path is None:
         if not skels:
-            raise InputError(f"{where}: the stage has no Skeleton prim; reference a character asset with a UsdSkel Skeleton first")
+            raise InputError(
+                f"{where}: the stage has no Skeleton prim; reference a character asset with a UsdSkel Skeleton first"
+            )
         if len(skels) > 1:
             raise InputError(
                 f"{where}: the stage has {len(skels)} Skeletons ({listed([str(p.GetPath()) for p in skels])}); "
@@ -137,7 +139,9 @@ def match_joints(anim: Animation, skel: Any, strict: bool) -> JointMatch:
         )
     dup = sorted({tokens[j] for j in joints if joints.count(j) > 1})
     if dup:
-        raise RigError(f"Skeleton {where}: several bones of the animation match the joint(s) {listed(dup)}; rename them")
+        raise RigError(
+            f"Skeleton {where}: several bones of the animation match the joint(s) {listed(dup)}; rename them"
+        )
     return JointMatch(bones, joints, [tokens[j] for j in joints], missing)
 
 
@@ -145,7 +149,9 @@ def check_time(time_offset: float, time_scale: float) -> tuple[float, float]:
     try:
         off, scale = float(time_offset), float(time_scale)
     except (TypeError, ValueError):
-        raise InputError(f"time_offset and time_scale must be numbers, got {time_offset!r} and {time_scale!r}") from None
+        raise InputError(
+            f"time_offset and time_scale must be numbers, got {time_offset!r} and {time_scale!r}"
+        ) from None
     if not math.isfinite(off):
         raise InputError(f"time_offset must be a finite number of time codes, got {time_offset}")
     if not math.isfinite(scale) or scale <= 0:
@@ -155,7 +161,9 @@ def check_time(time_offset: float, time_scale: float) -> tuple[float, float]:
 
 def check_name(what: str, value: str) -> str:
     if not _NAME_OK.match(str(value)):
-        raise InputError(f"{what} '{value}' is not a valid USD name; use letters, digits and _ (not starting with a digit)")
+        raise InputError(
+            f"{what} '{value}' is not a valid USD name; use letters, digits and _ (not starting with a digit)"
+        )
     return str(value)
 
 
@@ -167,8 +175,9 @@ def check_editable(layer: Any) -> None:
         )
 
 
-def resolve_paths(stage: Any, skeleton_path: str | None, animation_path: str | None, take: str | None,
-                   variant_set: str) -> tuple[Any, Any, Any]:  # fmt: skip
+def resolve_paths(
+    stage: Any, skeleton_path: str | None, animation_path: str | None, take: str | None, variant_set: str
+) -> tuple[Any, Any, Any]:
     """(Skeleton, animation prim path, prim holding the variant set or ``None``), all checked."""
     from pxr import Sdf
 

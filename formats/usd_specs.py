@@ -38,9 +38,7 @@ def attr_spec(spec: Any, name: str, type_name: Any, uniform: bool = False) -> An
     return Sdf.AttributeSpec(spec, name, type_name, variability)
 
 
-def write_animation_spec(
-    layer: Any, spec_path: Any, tokens: list[str], trans: _F64, rots: _F64, times: _F64
-) -> None:
+def write_animation_spec(layer: Any, spec_path: Any, tokens: list[str], trans: _F64, rots: _F64, times: _F64) -> None:
     """A ``def SkelAnimation`` at ``spec_path`` with one sample per frame at ``times``."""
     from pxr import Sdf, Vt
 

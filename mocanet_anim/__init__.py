@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from mocanet_anim._version import __version__
+from mocanet_anim._version import __version__ as __version__
 
 if TYPE_CHECKING:  # the names as type checkers see them ("X as X": explicitly re-exported)
     from mocanet_anim.api import add_animation_layer as add_animation_layer
@@ -48,15 +48,29 @@ if TYPE_CHECKING:  # the names as type checkers see them ("X as X": explicitly r
 #: The module that defines each lazily exported name.
 _EXPORTS: dict[str, str] = {
     **dict.fromkeys(
-        ("add_animation_layer", "animate", "author", "canonicalize", "extract", "fit", "inspect", "lift",
-         "load_mocap", "load_model", "load_rig", "read", "retarget", "write"),
+        (
+            "add_animation_layer",
+            "animate",
+            "author",
+            "canonicalize",
+            "extract",
+            "fit",
+            "inspect",
+            "lift",
+            "load_mocap",
+            "load_model",
+            "load_rig",
+            "read",
+            "retarget",
+            "write",
+        ),
         "mocanet_anim.api",
     ),
     **dict.fromkeys(
         ("ConfigError", "FormatError", "InputError", "MocanetError", "ModelError", "RigError"), "mocanet_anim.errors"
     ),
     **dict.fromkeys(("Animation", "Joints3D", "PoseTrack2D"), "mocanet_anim.types"),
-}  # fmt: skip
+}
 
 __all__ = sorted([*_EXPORTS, "__version__"])
 

@@ -42,7 +42,9 @@ def addon_source() -> Path:
     here = Path(__file__).resolve().parents[1] / "addons" / "blender"
     if (here / MANIFEST).is_file():
         return here
-    raise ConfigError("the Blender add-on's sources are missing from this installation (addons/blender); reinstall mocanet-anim")
+    raise ConfigError(
+        "the Blender add-on's sources are missing from this installation (addons/blender); reinstall mocanet-anim"
+    )
 
 
 def manifest_text(source: Path, version: str = __version__) -> str:

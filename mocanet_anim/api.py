@@ -211,7 +211,9 @@ def lift(
     net = _model(model)
     result = run_pipeline(track, net, rig, opts, target=other, ik=False)
     joints = np.asarray(result.joints, dtype=np.float32)
-    return Joints3D(joints, float(result.fps), meta={"world": dict(result.world), "contacts": np.asarray(result.contacts)})
+    return Joints3D(
+        joints, float(result.fps), meta={"world": dict(result.world), "contacts": np.asarray(result.contacts)}
+    )
 
 
 def animate(

@@ -49,7 +49,9 @@ def inspect_character(file: Path, map_file: Path | None = None) -> tuple[dict, s
         "unmapped": [],
     }
     if not m.missing():
-        rig = rmap.build_rig(file.stem, sk.names, sk.parents, sk.offsets, sk.rest_rotations, m, units=sk.units, where=str(file))
+        rig = rmap.build_rig(
+            file.stem, sk.names, sk.parents, sk.offsets, sk.rest_rotations, m, units=sk.units, where=str(file)
+        )
         pos, _ = rig.rest_world()
         summary["height_m"] = round(float(pos[:, 1].max() - pos[:, 1].min()), 4)
         summary["skeleton_height_m"] = round(float(rig.height), 4)

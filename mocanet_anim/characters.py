@@ -13,8 +13,8 @@ from pathlib import Path
 
 from mocanet_anim.errors import RigError
 from mocanet_anim.formats.character import CHARACTER_EXTENSIONS, embed_animation, embed_usd_layer, read_character
-from mocanet_anim.rigs.mapping import read_mapping_toml
 from mocanet_anim.rigs.loading import load_rig
+from mocanet_anim.rigs.mapping import read_mapping_toml
 from mocanet_anim.rigs.rig import Rig
 
 __all__ = ["resolve_rig", "is_character_file", "check_embed", "write_embedded"]
@@ -65,10 +65,14 @@ def check_embed(rig: Rig, out: str | os.PathLike[str]) -> None:
     ext = Path(out).suffix.lower()
     if kind in (".glb", ".gltf"):
         if ext != kind:
-            raise RigError(f"--embed writes a copy of the character {Path(src).name}: give a {kind} output, not '{Path(out).name}'")
+            raise RigError(
+                f"--embed writes a copy of the character {Path(src).name}: give a {kind} output, not '{Path(out).name}'"
+            )
     elif kind in (".usd", ".usda", ".usdc", ".usdz"):
         if ext not in (".usda", ".usdc", ".usd"):
-            raise RigError(f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{Path(out).name}'")
+            raise RigError(
+                f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{Path(out).name}'"
+            )
     else:
         raise RigError("--embed needs --rig with a .glb, .gltf or USD character file")
 

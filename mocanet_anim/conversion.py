@@ -19,7 +19,6 @@ from mocanet_anim.errors import FormatError, InputError
 from mocanet_anim.types import Animation, Joints3D, load_any
 
 
-
 class OptionMisuse(InputError):
     """Options that do not go together (the command line reports it as a usage error, exit status 2)."""
 
@@ -29,7 +28,9 @@ def output_extension(path: Path) -> str:
     ext = path.suffix.lower()
     supported = formats.extensions(writable=True)
     if ext not in supported:
-        raise FormatError(f"unsupported output extension '{path.suffix or '(none)'}' for '{path}': use one of {', '.join(supported)}")
+        raise FormatError(
+            f"unsupported output extension '{path.suffix or '(none)'}' for '{path}': use one of {', '.join(supported)}"
+        )
     return ext
 
 
@@ -94,8 +95,16 @@ def apply_root_motion(anim: Animation, mode: str) -> Animation:
     root = anim.root_translation.copy()
     root[:, 0] = anim.rest_translations[0, 0]
     root[:, 2] = anim.rest_translations[0, 2]
-    return Animation(anim.joint_names, anim.parents, anim.rest_translations, anim.rest_rotations, anim.rotations, root,
-                     anim.fps, meta=dict(anim.meta))  # fmt: skip
+    return Animation(
+        anim.joint_names,
+        anim.parents,
+        anim.rest_translations,
+        anim.rest_rotations,
+        anim.rotations,
+        root,
+        anim.fps,
+        meta=dict(anim.meta),
+    )
 
 
 @dataclass(frozen=True)
@@ -139,7 +148,9 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
     data = load_source(src, opts.fps, opts.start, opts.end)
     if isinstance(data, Animation):
         if rig is not None and tuple(rig.bone_names) != tuple(data.joint_names):
-            raise InputError(f"{src}: is an animation on another rig than '{rig.name}'; drop --rig to convert it as it is")
+            raise InputError(
+                f"{src}: is an animation on another rig than '{rig.name}'; drop --rig to convert it as it is"
+            )
     elif rig is None:
         raise OptionMisuse("--rig is required for a mocap or 3D-joints source (see 'mocanet-anim rigs')")
     if isinstance(data, Joints3D) and rig is not None and rig.name == "canonical" and ext == ".npz":
@@ -159,5 +170,11 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
         write_embedded(rig, anim, out)
     else:
         formats.write(anim, out, rig=rig, units=units, up_axis=up_axis, mesh=opts.mesh)
-    return {"output": str(out), "kind": "animation", "rig": rig.name if rig is not None else None, "bones": anim.num_bones,
-            "frames": anim.num_frames, "fps": anim.fps}  # fmt: skip
+    return {
+        "output": str(out),
+        "kind": "animation",
+        "rig": rig.name if rig is not None else None,
+        "bones": anim.num_bones,
+        "frames": anim.num_frames,
+        "fps": anim.fps,
+    }

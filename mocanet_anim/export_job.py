@@ -46,17 +46,27 @@ def expand_inputs(inputs: tuple[Path, ...] | list[Path]) -> list[Path]:
     out: list[Path] = []
     for p in inputs:
         if p.is_dir():
-            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in VIDEO_EXTENSIONS + (TRACK_EXTENSION,))
+            found = sorted(
+                q for q in p.iterdir() if q.is_file() and q.suffix.lower() in VIDEO_EXTENSIONS + (TRACK_EXTENSION,)
+            )
             if not found:
-                raise InputError(f"{p}: the folder holds no videos ({', '.join(VIDEO_EXTENSIONS)}) or pose tracks (.npz)")
+                raise InputError(
+                    f"{p}: the folder holds no videos ({', '.join(VIDEO_EXTENSIONS)}) or pose tracks (.npz)"
+                )
             out.extend(found)
         else:
             out.append(p)
     return out
 
 
-def load_track(path: Path, start: float | None = None, end: float | None = None, *,
-               progress: ProgressCallback | None = None, stage: StageCallback | None = None) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:  # fmt: skip
+def load_track(
+    path: Path,
+    start: float | None = None,
+    end: float | None = None,
+    *,
+    progress: ProgressCallback | None = None,
+    stage: StageCallback | None = None,
+) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:
     """A pose track from a video (extracted) or a pose-track ``.npz``; with the extraction report and warnings."""
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -85,7 +95,7 @@ def output_fps(track_fps: float, model, fps: float | None) -> float | None:
 
     Keys of a 5 fps video are 0.2 s apart: a limb turns tens of degrees between two of them, and an
     engine interpolates each rotation linearly over that gap. The model runs at its own rate anyway
-    (:func:`mocanet_anim.pipeline.at_model_rate`), so its in-between frames are kept.
+    (:func:`mocanet_anim.model.infer.at_model_rate`), so its in-between frames are kept.
     """
     if fps is not None:
         return fps
@@ -140,16 +150,22 @@ def _single_plan(source: Path, out: Path, preview: Path | None, report: Path | N
     exts = output_extensions()
     check_output_path(out)
     if out.suffix.lower() not in exts:
-        raise InputError(f"-o {out}: unsupported output extension '{out.suffix or '(none)'}': use one of {', '.join(exts)}")
+        raise InputError(
+            f"-o {out}: unsupported output extension '{out.suffix or '(none)'}': use one of {', '.join(exts)}"
+        )
     pv = preview / f"{source.stem}.preview.mp4" if preview is not None and preview.is_dir() else preview
     rp = report / f"{source.stem}.report.json" if report is not None and report.is_dir() else report
     return Planned(source, out, pv, rp)
 
 
-def _folder_plan(sources: list[Path], out: Path, fmt: str | None, preview: Path | None, report: Path | None) -> list[Planned]:
+def _folder_plan(
+    sources: list[Path], out: Path, fmt: str | None, preview: Path | None, report: Path | None
+) -> list[Planned]:
     exts = output_extensions()
     if not out.is_dir():
-        raise InputError(f"-o {out}: with several inputs -o must be an existing folder (one file per input is written into it)")
+        raise InputError(
+            f"-o {out}: with several inputs -o must be an existing folder (one file per input is written into it)"
+        )
     ext = "." + (fmt or "glb").lower().lstrip(".")
     if ext not in exts:
         raise InputError(f"--format {fmt}: unsupported; use one of {', '.join(e.lstrip('.') for e in exts)}")
@@ -159,13 +175,23 @@ def _folder_plan(sources: list[Path], out: Path, fmt: str | None, preview: Path 
     stems = [s.stem for s in sources]
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:
-        raise InputError(f"several inputs share the name '{dup[0]}': their outputs would collide; rename or export them separately")
-    return [Planned(s, out / f"{s.stem}{ext}", preview / f"{s.stem}.preview.mp4" if preview else None,
-                    report / f"{s.stem}.report.json" if report else None) for s in sources]  # fmt: skip
+        raise InputError(
+            f"several inputs share the name '{dup[0]}': their outputs would collide; rename or export them separately"
+        )
+    return [
+        Planned(
+            s,
+            out / f"{s.stem}{ext}",
+            preview / f"{s.stem}.preview.mp4" if preview else None,
+            report / f"{s.stem}.report.json" if report else None,
+        )
+        for s in sources
+    ]
 
 
-def plan_exports(sources: list[Path], out: Path, fmt: str | None = None, preview: Path | None = None,
-                 report: Path | None = None) -> list[Planned]:  # fmt: skip
+def plan_exports(
+    sources: list[Path], out: Path, fmt: str | None = None, preview: Path | None = None, report: Path | None = None
+) -> list[Planned]:
     """Output, preview and report paths per input; checks every path before any work.
 
     One input and ``out`` not a folder: ``out`` is the file (``preview``/``report`` files or
@@ -211,11 +237,14 @@ def _write_animation(result, job: ExportJob, src: Path, out: Path) -> tuple[list
     return formats.write(anim, out, rig=rig, mesh=job.mesh, **popts), anim
 
 
-def _quality(result, job: ExportJob, track: PoseTrack2D, out: Path, written_anim, ext_report: dict, warnings: list[str]) -> dict[str, Any]:
-    from mocanet_anim import pipeline  # noqa: PLC0415
+def _quality(
+    result, job: ExportJob, track: PoseTrack2D, out: Path, written_anim, ext_report: dict, warnings: list[str]
+) -> dict[str, Any]:
+    from mocanet_anim.motion.quality import quality_report  # noqa: PLC0415
+    from mocanet_anim.readback import check_written  # noqa: PLC0415
 
-    quality = pipeline.quality_report(result, job.rig, track)
-    quality["checks"] = pipeline.check_written(out, written_anim)
+    quality = quality_report(result, job.rig, track)
+    quality["checks"] = check_written(out, written_anim)
     quality["warnings"] = warnings
     keys = ("frames", "frames_detected", "gaps", "short_gaps", "jumps", "truncated")
     quality["extraction"] = {k: ext_report.get(k) for k in keys if k in ext_report}
@@ -224,14 +253,16 @@ def _quality(result, job: ExportJob, track: PoseTrack2D, out: Path, written_anim
     return quality
 
 
-def export_one(item: Planned, job: ExportJob, *, stage: StageCallback | None = None,
-               progress: ProgressCallback | None = None) -> dict[str, Any]:  # fmt: skip
+def export_one(
+    item: Planned, job: ExportJob, *, stage: StageCallback | None = None, progress: ProgressCallback | None = None
+) -> dict[str, Any]:
     """Run the whole export of one input and write its files; returns the summary (raises on bad input).
 
     The summary is the ``{"event": "done", ...}`` object of ``export --json``: input, output,
     files, preview, report, rig, frames, fps, source_fps, seconds and the quality report.
     """
-    from mocanet_anim import api, pipeline  # noqa: PLC0415
+    from mocanet_anim import api  # noqa: PLC0415
+    from mocanet_anim.preview import write_preview  # noqa: PLC0415
 
     seconds: dict[str, float] = {}
 
@@ -250,26 +281,52 @@ def export_one(item: Planned, job: ExportJob, *, stage: StageCallback | None = N
     if track.num_frames < 2:
         raise InputError(f"{src}: only {track.num_frames} frame(s) to animate; give a clip of at least 2 frames")
     joints_out = job.rig.name == "canonical" and out.suffix.lower() == TRACK_EXTENSION
-    result = api.animate(track, job.rig, job.model, target=job.target, ik=not joints_out, stage=on_stage,
-                         **dataclasses.asdict(job.options))  # fmt: skip
+    result = api.animate(
+        track,
+        job.rig,
+        job.model,
+        target=job.target,
+        ik=not joints_out,
+        stage=on_stage,
+        **dataclasses.asdict(job.options),
+    )
     t0 = time.perf_counter()
     written, written_anim = _write_animation(result, job, src, out)
     on_stage("write", time.perf_counter() - t0)
     quality = _quality(result, job, track, out, written_anim, ext_report, warnings)
     if item.preview is not None:
         t0 = time.perf_counter()
-        pipeline.write_preview(item.preview, src, track, result, start=job.start)
+        write_preview(item.preview, src, track, result, start=job.start)
         on_stage("preview", time.perf_counter() - t0)
     if item.report is not None:
         opts = job.options
-        doc = {"input": str(src), "output": str(out), "rig": job.rig.name, "root_motion": opts.root_motion,
-               "foot_lock": opts.foot_lock, "fps": result.fps, "source_fps": source_fps,
-               "pose3d_weight": result.world.get("pose3d_weight", 0.0), "quality": quality, "seconds": seconds}  # fmt: skip
+        doc = {
+            "input": str(src),
+            "output": str(out),
+            "rig": job.rig.name,
+            "root_motion": opts.root_motion,
+            "foot_lock": opts.foot_lock,
+            "fps": result.fps,
+            "source_fps": source_fps,
+            "pose3d_weight": result.world.get("pose3d_weight", 0.0),
+            "quality": quality,
+            "seconds": seconds,
+        }
         write_text_atomic(item.report, json.dumps(doc, indent=2, default=json_default) + "\n")
-    return {"event": "done", "input": str(src), "output": str(out), "files": [str(p) for p in written],
-            "preview": str(item.preview) if item.preview else None, "report": str(item.report) if item.report else None,
-            "rig": job.rig.name, "frames": int(result.joints.shape[0]), "fps": result.fps, "source_fps": source_fps,
-            "seconds": round(time.perf_counter() - t_all, 3), "quality": quality}  # fmt: skip
+    return {
+        "event": "done",
+        "input": str(src),
+        "output": str(out),
+        "files": [str(p) for p in written],
+        "preview": str(item.preview) if item.preview else None,
+        "report": str(item.report) if item.report else None,
+        "rig": job.rig.name,
+        "frames": int(result.joints.shape[0]),
+        "fps": result.fps,
+        "source_fps": source_fps,
+        "seconds": round(time.perf_counter() - t_all, 3),
+        "quality": quality,
+    }
 
 
 def json_default(o: Any) -> Any:
@@ -281,8 +338,14 @@ def json_default(o: Any) -> Any:
     return str(o)
 
 
-def export_many(plan: list[Planned], job: ExportJob, jobs: int = 1, *, stage: Callable[[Planned, str, float], None] | None = None,
-                progress: Callable[[Planned], ProgressCallback | None] | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+def export_many(
+    plan: list[Planned],
+    job: ExportJob,
+    jobs: int = 1,
+    *,
+    stage: Callable[[Planned, str, float], None] | None = None,
+    progress: Callable[[Planned], ProgressCallback | None] | None = None,
+) -> Iterator[dict[str, Any]]:
     """Export every planned input, ``jobs`` at a time; yields each summary in plan order.
 
     A bad input fails alone: its summary is ``{"event": "failed", "input": ..., "error": ...}``.
@@ -290,8 +353,12 @@ def export_many(plan: list[Planned], job: ExportJob, jobs: int = 1, *, stage: Ca
 
     def guarded(item: Planned) -> dict[str, Any]:
         try:
-            return export_one(item, job, stage=None if stage is None else (lambda n, s: stage(item, n, s)),
-                              progress=None if progress is None else progress(item))  # fmt: skip
+            return export_one(
+                item,
+                job,
+                stage=None if stage is None else (lambda n, s: stage(item, n, s)),
+                progress=None if progress is None else progress(item),
+            )
         except MocanetError as exc:
             return {"event": "failed", "input": str(item.source), "error": str(exc)}
 
@@ -320,16 +387,32 @@ def check_joints_output(out: Path, preview: Path | None, inputs: list[Path]) -> 
             raise InputError(f"-o {out} is an input; choose another output path")
 
 
-def write_world_joints(out: Path, camera_joints: np.ndarray, source: Path, track: PoseTrack2D, preview: Path | None,
-                       start: float | None, what: str) -> Joints3D:  # fmt: skip
+def write_world_joints(
+    out: Path,
+    camera_joints: np.ndarray,
+    source: Path,
+    track: PoseTrack2D,
+    preview: Path | None,
+    start: float | None,
+    what: str,
+) -> Joints3D:
     """The model's camera-frame joints in the world frame, written as a 3D-joints ``.npz`` (and a preview)."""
-    from mocanet_anim import formats, pipeline  # noqa: PLC0415
+    from mocanet_anim import formats  # noqa: PLC0415
+    from mocanet_anim.motion.world import camera_to_world  # noqa: PLC0415
+    from mocanet_anim.pipeline import PipelineResult  # noqa: PLC0415
+    from mocanet_anim.preview import write_preview  # noqa: PLC0415
 
-    world, facts = pipeline.camera_to_world(camera_joints.astype(np.float64), track.fps)
+    world, facts = camera_to_world(camera_joints.astype(np.float64), track.fps)
     joints = Joints3D(world.astype(np.float32), track.fps, meta={"source": str(source), "operation": what})
     if preview is not None:
-        result = pipeline.PipelineResult(joints=world, camera_joints=camera_joints, animation=None,
-                                         contacts=np.zeros((world.shape[0], 2), bool), world=facts, fps=track.fps)  # fmt: skip
-        pipeline.write_preview(preview, source, track, result, start=start)
+        result = PipelineResult(
+            joints=world,
+            camera_joints=camera_joints,
+            animation=None,
+            contacts=np.zeros((world.shape[0], 2), bool),
+            world=facts,
+            fps=track.fps,
+        )
+        write_preview(preview, source, track, result, start=start)
     formats.write(joints, out)
     return joints

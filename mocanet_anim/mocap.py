@@ -29,11 +29,11 @@ import math
 import os
 import re
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -50,9 +50,7 @@ else:  # pragma: no cover
 PathLike = str | os.PathLike[str]
 
 #: Canonical joints read from a bone (the neck, mid-hip and nose are derived).
-MAPPED_JOINTS: tuple[str, ...] = tuple(
-    n for n in skeleton.JOINT_NAMES if n not in ("nose", "neck", "mid_hip")
-)
+MAPPED_JOINTS: tuple[str, ...] = tuple(n for n in skeleton.JOINT_NAMES if n not in ("nose", "neck", "mid_hip"))
 #: Every joint a profile must find: the mapped ones and the head (for the nose).
 NEEDED_JOINTS: tuple[str, ...] = ("head",) + MAPPED_JOINTS
 
@@ -240,7 +238,7 @@ def _sample_times(n: int, src_fps: float, fps: float, start: float, end: float) 
     return t
 
 
-def _settling_frames(canonical, n_frames: int, fps: float, prof: "MocapProfile") -> int:
+def _settling_frames(canonical, n_frames: int, fps: float, prof: MocapProfile) -> int:
     """How many frames after an added T-pose (frame 0) still blend out of it.
 
     Looks at the first ``prof.settle_frames`` steps after frame 0: the count is one past the last
@@ -336,9 +334,7 @@ def load_mocap_bvh(
     ref = joints[0] if need[0] == 0 else canonical(np.array([first]))[0][0]
     lengths = skeleton.group_lengths(ref)  # (8,) the nose is not used by these groups
     body = float(lengths[4] + lengths[6] + lengths[7])  # spine + thigh + shin
-    local_nose = body * (
-        prof.nose_forward * np.asarray(prof.head_forward) + prof.nose_up * np.asarray(prof.head_up)
-    )
+    local_nose = body * (prof.nose_forward * np.asarray(prof.head_forward) + prof.nose_up * np.asarray(prof.head_up))
     joints[:, skeleton.NOSE] = head_pos + np.einsum("fij,j->fi", head_rot, local_nose)
 
     # Interpolate at the sample times (exact copies when the grid falls on frames).

@@ -47,25 +47,25 @@ import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError, ModelError
-
-# The stage functions, importable from here as before the stages had modules of their own.
-from mocanet_anim.model.infer import DEFAULT_MODEL, at_model_rate, blend_weights, from_model_rate  # noqa: F401
-from mocanet_anim.model.infer import load_export_model, retarget_windows, rig_structure_sequence  # noqa: F401
-from mocanet_anim.model.infer import structure_code, track_to_model_space  # noqa: F401
-from mocanet_anim.motion._common import ANKLES as _ANKLES  # noqa: F401
-from mocanet_anim.motion._common import LEGS as _LEGS  # noqa: F401
+from mocanet_anim.model.infer import (
+    at_model_rate,
+    from_model_rate,
+    retarget_windows,
+    rig_structure_sequence,
+    structure_code,
+    track_to_model_space,
+)
 from mocanet_anim.motion.feet import detect_contacts, lock_feet
-from mocanet_anim.motion.quality import foot_skate_cm, limb_turn_2d, max_rotation_step, quality_report  # noqa: F401
-from mocanet_anim.motion.quality import rotation_jumps  # noqa: F401
 from mocanet_anim.motion.repairs import blend_pose3d, fix_depth_flips
 from mocanet_anim.motion.smoothing import smooth_joints
-from mocanet_anim.motion.world import ROOT_MOTION_MODES, _rot_y, apply_root_motion_joints  # noqa: F401
-from mocanet_anim.motion.world import camera_to_world, estimate_up, facing_yaw, rig_ankle_height  # noqa: F401
-from mocanet_anim.motion.world import root_trajectory  # noqa: F401
-from mocanet_anim.preview import preview_source_frames, write_preview  # noqa: F401
-from mocanet_anim.readback import check_written  # noqa: F401
+from mocanet_anim.motion.world import (
+    ROOT_MOTION_MODES,
+    apply_root_motion_joints,
+    camera_to_world,
+    rig_ankle_height,
+    root_trajectory,
+)
 from mocanet_anim.rigs import solve_ik
-from mocanet_anim.timeseries import REFERENCE_HEIGHT  # noqa: F401
 from mocanet_anim.types import Animation, Joints3D, PoseTrack2D
 
 #: The stages :func:`run_pipeline` reports to its ``stage`` callback, in order (``ik`` only with IK).
@@ -143,8 +143,15 @@ class PipelineResult:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None = None,
-                 target: PoseTrack2D | None = None, stage: StageFn | None = None, ik: bool = True) -> PipelineResult:  # fmt: skip
+def run_pipeline(
+    track: PoseTrack2D,
+    model,
+    rig,
+    options: PipelineOptions | None = None,
+    target: PoseTrack2D | None = None,
+    stage: StageFn | None = None,
+    ik: bool = True,
+) -> PipelineResult:
     """Pose track -> world joints -> animation on ``rig``.
 
     Args:
@@ -179,7 +186,9 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
     else:
         tgt2d = rig_structure_sequence(src2d, rig.canonical_rest_joints())
     model_fps = float(getattr(model, "fps", 30.0))
-    s_tgt = structure_code(model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window)
+    s_tgt = structure_code(
+        model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window
+    )
     cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
     cam = from_model_rate(cam, model_fps, fps, src2d.shape[0])
     pose3d = opts.pose3d_weight if track.landmarks_3d is not None else 0.0
@@ -211,5 +220,6 @@ def run_pipeline(track: PoseTrack2D, model, rig, options: PipelineOptions | None
     anim = solve_ik(Joints3D(smoothed.astype(np.float32), fps), rig) if ik else None
     if ik:
         done("ik")
-    return PipelineResult(joints=smoothed, camera_joints=cam, animation=anim, contacts=contacts, world=info, fps=fps,
-                          seconds=seconds)  # fmt: skip
+    return PipelineResult(
+        joints=smoothed, camera_joints=cam, animation=anim, contacts=contacts, world=info, fps=fps, seconds=seconds
+    )

@@ -44,8 +44,14 @@ def preview_source_frames(frames: int, video_fps: float, track_fps: float) -> np
     return np.floor(np.arange(frames) * ratio + 1e-6).astype(np.int64)
 
 
-def write_preview(path: PathLike, source: PathLike, track: PoseTrack2D, result: PipelineResult,
-                  start: float | None = None, panel: int = 320) -> Path:  # fmt: skip
+def write_preview(
+    path: PathLike,
+    source: PathLike,
+    track: PoseTrack2D,
+    result: PipelineResult,
+    start: float | None = None,
+    panel: int = 320,
+) -> Path:
     """An mp4 of three panels: the input with its 2D skeleton, the 3D result seen from the camera, and from the side.
 
     Args:
@@ -88,7 +94,13 @@ def write_preview(path: PathLike, source: PathLike, track: PoseTrack2D, result: 
 
     def frames():
         for t, img in zip(range(T), inputs()):
-            left = draw_skeleton(img, track.keypoints[min(t, track.num_frames - 1)] * k, track.confidence[min(t, track.num_frames - 1)], True, f"input  frame {t}")
+            left = draw_skeleton(
+                img,
+                track.keypoints[min(t, track.num_frames - 1)] * k,
+                track.confidence[min(t, track.num_frames - 1)],
+                True,
+                f"input  frame {t}",
+            )
             mid = draw_skeleton(np.full((panel, panel, 3), 235, np.uint8), cam_view[t], ones, True, "3D, camera view")
             side = draw_skeleton(np.full((panel, panel, 3), 215, np.uint8), side_view[t], ones, True, "3D, side view")
             yield np.concatenate((left, mid, side), axis=1)

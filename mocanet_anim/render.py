@@ -223,7 +223,9 @@ def _frame_parts(j: np.ndarray, cam: Camera, style: Style, scale: float) -> list
     # torso: a quad between shoulders and hips plus a thick spine, drawn as one shirt
     # (the outline passes just outside the shoulder and hip joints, as on a real body)
     ua, th = 0.3 * style.upper_arm_radius * scale, 0.8 * style.thigh_radius * scale
-    quad = np.stack([j[sk.R_SHOULDER] - ua * side, j[sk.L_SHOULDER] + ua * side, j[sk.L_HIP] + th * side, j[sk.R_HIP] - th * side])
+    quad = np.stack(
+        [j[sk.R_SHOULDER] - ua * side, j[sk.L_SHOULDER] + ua * side, j[sk.L_HIP] + th * side, j[sk.R_HIP] - th * side]
+    )
     uvq, dq = cam.project(quad)
     parts.append(_Part(float(dq.mean()), "poly", style.shirt, uvq))
     chest = j[sk.NECK] + 0.25 * (j[sk.MID_HIP] - j[sk.NECK])
@@ -287,17 +289,51 @@ def _draw(canvas: np.ndarray, parts: list[_Part], style: Style) -> None:
             eye_r = max(1, int(round(0.018 * ppm * k)))
             lw = max(1, int(round(0.012 * ppm)))
             for e in uv["eyes"]:
-                cv2.circle(canvas, tuple(np.rint(e * k).astype(np.int64).tolist()), int(eye_r * 1.6), (255, 255, 255), -1, cv2.LINE_AA, sub)
-                cv2.circle(canvas, tuple(np.rint(e * k).astype(np.int64).tolist()), eye_r, (30, 30, 40), -1, cv2.LINE_AA, sub)
+                cv2.circle(
+                    canvas,
+                    tuple(np.rint(e * k).astype(np.int64).tolist()),
+                    int(eye_r * 1.6),
+                    (255, 255, 255),
+                    -1,
+                    cv2.LINE_AA,
+                    sub,
+                )
+                cv2.circle(
+                    canvas, tuple(np.rint(e * k).astype(np.int64).tolist()), eye_r, (30, 30, 40), -1, cv2.LINE_AA, sub
+                )
             b0, b1 = uv["brows"]
             for b, o in ((b0, 0.4), (b1, 0.4)):
                 d = (b1 - b0) * o
                 p0, p1 = b - 0.5 * d, b + 0.5 * d
-                cv2.line(canvas, tuple(np.rint(p0 * k).astype(np.int64).tolist()), tuple(np.rint(p1 * k).astype(np.int64).tolist()), style.hair, lw + 1, cv2.LINE_AA, sub)
+                cv2.line(
+                    canvas,
+                    tuple(np.rint(p0 * k).astype(np.int64).tolist()),
+                    tuple(np.rint(p1 * k).astype(np.int64).tolist()),
+                    style.hair,
+                    lw + 1,
+                    cv2.LINE_AA,
+                    sub,
+                )
             m0, m1 = uv["mouth"]
-            cv2.line(canvas, tuple(np.rint(m0 * k).astype(np.int64).tolist()), tuple(np.rint(m1 * k).astype(np.int64).tolist()), (150, 40, 50), lw + 1, cv2.LINE_AA, sub)
+            cv2.line(
+                canvas,
+                tuple(np.rint(m0 * k).astype(np.int64).tolist()),
+                tuple(np.rint(m1 * k).astype(np.int64).tolist()),
+                (150, 40, 50),
+                lw + 1,
+                cv2.LINE_AA,
+                sub,
+            )
             n = uv["nose"][0]
-            cv2.circle(canvas, tuple(np.rint(n * k).astype(np.int64).tolist()), max(1, int(eye_r * 0.9)), (205, 140, 120), -1, cv2.LINE_AA, sub)
+            cv2.circle(
+                canvas,
+                tuple(np.rint(n * k).astype(np.int64).tolist()),
+                max(1, int(eye_r * 0.9)),
+                (205, 140, 120),
+                -1,
+                cv2.LINE_AA,
+                sub,
+            )
 
 
 def background(cam: Camera, style: Style = Style()) -> np.ndarray:
@@ -379,14 +415,16 @@ def render_video(
     gt = project(joints, camera)
     write_mp4(path, render_frames(joints, camera, style), (camera.width, camera.height), fps, quality)
     inside = (gt[..., 0] >= 0) & (gt[..., 0] < camera.width) & (gt[..., 1] >= 0) & (gt[..., 1] < camera.height)
-    return PoseTrack2D(keypoints=gt, confidence=inside.astype(np.float32), fps=fps, image_size=(camera.width, camera.height))
+    return PoseTrack2D(
+        keypoints=gt, confidence=inside.astype(np.float32), fps=fps, image_size=(camera.width, camera.height)
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # parametric motions
 
 
-def _rot_y(deg: np.ndarray) -> np.ndarray:
+def rot_y(deg: np.ndarray) -> np.ndarray:
     a = np.radians(deg)
     c, s = np.cos(a), np.sin(a)
     out = np.zeros(np.shape(a) + (3, 3))
@@ -394,7 +432,9 @@ def _rot_y(deg: np.ndarray) -> np.ndarray:
     return out
 
 
-def synthetic_motion(kind: str = "walk", frames: int = 60, fps: float = 30.0, turn: float = 0.0, stature: float = 1.0) -> Joints3D:
+def synthetic_motion(
+    kind: str = "walk", frames: int = 60, fps: float = 30.0, turn: float = 0.0, stature: float = 1.0
+) -> Joints3D:
     """A simple parametric motion on the canonical skeleton.
 
     Args:
@@ -456,7 +496,9 @@ def synthetic_motion(kind: str = "walk", frames: int = 60, fps: float = 30.0, tu
     j[:, sk.NECK] = spine * spine_dir
     j[:, sk.R_SHOULDER] = j[:, sk.NECK] + np.array([-0.19, -0.02, 0.0])
     j[:, sk.L_SHOULDER] = j[:, sk.NECK] + np.array([0.19, -0.02, 0.0])
-    j[:, sk.NOSE] = j[:, sk.NECK] + neck_len * np.stack([z0, np.cos(le) * 0.85, np.sin(le) * 0.85 + 0.5], -1) / np.hypot(0.85, 0.5)
+    j[:, sk.NOSE] = j[:, sk.NECK] + neck_len * np.stack(
+        [z0, np.cos(le) * 0.85, np.sin(le) * 0.85 + 0.5], -1
+    ) / np.hypot(0.85, 0.5)
     j[:, sk.R_ELBOW] = j[:, sk.R_SHOULDER] + upper * arm_dir(arm_r_f, arm_r_o, -1.0)
     j[:, sk.L_ELBOW] = j[:, sk.L_SHOULDER] + upper * arm_dir(arm_l_f, arm_l_o, 1.0)
     j[:, sk.R_WRIST] = j[:, sk.R_ELBOW] + fore * arm_dir(arm_r_f + elbow_r, arm_r_o, -1.0)
@@ -464,7 +506,7 @@ def synthetic_motion(kind: str = "walk", frames: int = 60, fps: float = 30.0, tu
     # lift so the lowest ankle sits at 8 cm (the squat's hips drop), turn, scale
     ground = np.minimum(j[:, sk.R_ANKLE, 1], j[:, sk.L_ANKLE, 1])
     j[..., 1] += (0.08 - ground)[:, None]
-    j = np.einsum("tij,tkj->tki", _rot_y(turn * t / max(t[-1], 1e-9)), j)
+    j = np.einsum("tij,tkj->tki", rot_y(turn * t / max(t[-1], 1e-9)), j)
     j = sk.recompute_neck_and_hip(j * stature)
     return Joints3D(joints=j.astype(np.float32), fps=fps, meta={"source": f"synthetic:{kind}"})
 

@@ -229,3 +229,17 @@ def group_scales_to_limb_scales(group_scales: np.ndarray, global_scale: float = 
         for k in limbs:
             out[..., k] = group_scales[..., g]
     return out * global_scale
+
+
+def body_size(points: np.ndarray) -> np.ndarray:
+    """A per-frame body size robust to turning and bending: max(torso length, shoulder width).
+
+    Args:
+        points: ``(..., 15, 2)``.
+
+    Returns:
+        ``(...)`` sizes in the input's units.
+    """
+    torso = np.linalg.norm(points[..., NECK, :] - points[..., MID_HIP, :], axis=-1)
+    shoulders = np.linalg.norm(points[..., R_SHOULDER, :] - points[..., L_SHOULDER, :], axis=-1)
+    return np.maximum(torso, shoulders)

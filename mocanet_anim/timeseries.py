@@ -68,3 +68,36 @@ def grid_frames(num_frames: int, src_fps: float, fps: float) -> int:
     """Frames of the ``fps`` grid ``k / fps`` inside a ``num_frames`` clip at ``src_fps``."""
     duration = (num_frames - 1) / src_fps
     return int(np.floor(duration * fps + 1e-9)) + 1
+
+
+def _savgol_matrix(window: int, order: int) -> np.ndarray:
+    """Rows: least-squares polynomial fit of ``window`` samples evaluated at each sample."""
+    x = np.arange(window, dtype=np.float64) - (window - 1) / 2.0
+    vander = np.vander(x, order + 1, increasing=True)  # (W, P)
+    return vander @ np.linalg.pinv(vander)  # (W, W): fitted values at each position
+
+
+def savgol(values: np.ndarray, window: int, order: int = 2) -> np.ndarray:
+    """Savitzky–Golay filter along axis 0 (edges fitted on the first/last full window).
+
+    Args:
+        values: ``(N, ...)``. window: odd number of samples. order: polynomial order (< window).
+
+    Returns:
+        Array of the same shape; unchanged when ``N < window``.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    n = values.shape[0]
+    if window < order + 2 or n < window:
+        return values.copy()
+    half = window // 2
+    proj = _savgol_matrix(window, order)
+    flat = values.reshape(n, -1)
+    out = np.empty_like(flat)
+    centre = proj[half]  # (W,)
+    # windows over the interior: out[i] = sum_j centre[j] * flat[i - half + j]
+    stacked = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)  # (n-W+1, C, W)
+    out[half : n - half] = stacked @ centre
+    out[:half] = proj[:half] @ flat[:window]
+    out[n - half :] = proj[half + 1 :] @ flat[n - window :]
+    return out.reshape(values.shape)

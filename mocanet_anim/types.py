@@ -205,7 +205,7 @@ class PoseTrack2D:
     def num_frames(self) -> int:
         return int(self.keypoints.shape[0])
 
-    def validate(self, where: str = "pose track") -> "PoseTrack2D":
+    def validate(self, where: str = "pose track") -> PoseTrack2D:
         t = self.keypoints.shape[0] if self.keypoints.ndim else 0
         _check_shape(where, "keypoints", self.keypoints, (None, skeleton.NUM_JOINTS, 2))
         _check_frames(where, t)
@@ -223,11 +223,17 @@ class PoseTrack2D:
             _check_finite(where, "landmarks_3d", self.landmarks_3d)
         return self
 
-    def select(self, frames: Array) -> "PoseTrack2D":
+    def select(self, frames: Array) -> PoseTrack2D:
         """The track restricted to ``frames`` (indices or a boolean mask), 3D landmarks included."""
         lm = None if self.landmarks_3d is None else self.landmarks_3d[frames]
-        return PoseTrack2D(self.keypoints[frames], self.confidence[frames], self.fps, self.image_size,
-                           self.joint_names, landmarks_3d=lm)  # fmt: skip
+        return PoseTrack2D(
+            self.keypoints[frames],
+            self.confidence[frames],
+            self.fps,
+            self.image_size,
+            self.joint_names,
+            landmarks_3d=lm,
+        )
 
     def save(self, path: PathLike) -> Path:
         self.validate(str(path))
@@ -243,7 +249,7 @@ class PoseTrack2D:
         return _save_npz(path, arrays)
 
     @classmethod
-    def load(cls, path: PathLike) -> "PoseTrack2D":
+    def load(cls, path: PathLike) -> PoseTrack2D:
         where = str(path)
         d = _read_npz(path, cls.KIND, cls.KEYS)
         size = np.asarray(d["image_size"])
@@ -291,7 +297,7 @@ class Joints3D:
     def num_frames(self) -> int:
         return int(self.joints.shape[0])
 
-    def validate(self, where: str = "3D joints") -> "Joints3D":
+    def validate(self, where: str = "3D joints") -> Joints3D:
         _check_shape(where, "joints", self.joints, (None, skeleton.NUM_JOINTS, 3))
         _check_frames(where, self.joints.shape[0])
         _check_finite(where, "joints", self.joints)
@@ -311,7 +317,7 @@ class Joints3D:
         )
 
     @classmethod
-    def load(cls, path: PathLike) -> "Joints3D":
+    def load(cls, path: PathLike) -> Joints3D:
         where = str(path)
         d = _read_npz(path, cls.KIND, cls.KEYS)
         j = cls(
@@ -363,8 +369,15 @@ class Animation:
 
     def rest_pose(self) -> Animation:
         """A one-frame animation holding the rest pose (rest rotations, rest root translation)."""
-        return Animation(self.joint_names, self.parents, self.rest_translations, self.rest_rotations,
-                         self.rest_rotations[None], self.rest_translations[:1], self.fps)  # fmt: skip
+        return Animation(
+            self.joint_names,
+            self.parents,
+            self.rest_translations,
+            self.rest_rotations,
+            self.rest_rotations[None],
+            self.rest_translations[:1],
+            self.fps,
+        )
 
     @property
     def num_frames(self) -> int:
@@ -374,7 +387,7 @@ class Animation:
     def num_bones(self) -> int:
         return len(self.joint_names)
 
-    def validate(self, where: str = "animation") -> "Animation":
+    def validate(self, where: str = "animation") -> Animation:
         b = len(self.joint_names)
         if b == 0:
             raise InputError(f"{where}: the animation has no bones")
@@ -421,7 +434,7 @@ class Animation:
         )
 
     @classmethod
-    def load(cls, path: PathLike) -> "Animation":
+    def load(cls, path: PathLike) -> Animation:
         where = str(path)
         d = _read_npz(path, cls.KIND, cls.KEYS)
         parents = np.asarray(d["parents"])

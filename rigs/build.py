@@ -17,11 +17,10 @@ from mocanet_anim import skeleton
 from mocanet_anim.errors import RigError
 from mocanet_anim.rigs import rotations as rot
 from mocanet_anim.rigs.rig import Drive, Rig, Site
-from mocanet_anim.rigs.roles import REQUIRED_ROLES, Mapping, unresolved_message
+from mocanet_anim.rigs.roles import Mapping, unresolved_message
 from mocanet_anim.rigs.tree import chain_between, common_ancestor, rest_world
 
 __all__ = ["build_rig", "rest_pose_kind"]
-
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -107,7 +106,9 @@ def build_rig(
     head = b["head"]
     neck_top = b.get("neck", head)
     if chain_between(parents, chest, neck_top) is None:
-        raise RigError(f"{where}: the head '{names[head]}' is not below the chest '{names[chest]}'; fix the mapping with --map")
+        raise RigError(
+            f"{where}: the head '{names[head]}' is not below the chest '{names[chest]}'; fix the mapping with --map"
+        )
     neck_chain = chain(neck_top, head, "head")
     # a neck bone that hangs from a spine bone below the chest: start the neck chain at the chest's child
     full = chain(chest, head, "head")[1:]

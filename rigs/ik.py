@@ -368,7 +368,7 @@ def _refine_chain(
             moved = np.arccos(np.clip(_dot(got, prev_got), -1.0, 1.0))
             g = np.where(prev_step > 1e-9, np.clip(moved / np.maximum(prev_step, 1e-300), 0.1, 1.0), g)
         corr = rot.shortest_arc_quat(got, an)
-        step = (err / g)  # the chain rotation applied this time
+        step = err / g  # the chain rotation applied this time
         eq = rot.quat_multiply(rot.quat_power(corr, 1.0 / g), eq)
         prev_got, prev_step = got, step
         if it >= 1 and depth == 0 and bad.mean() < 0.25:
@@ -376,7 +376,9 @@ def _refine_chain(
             idx = np.flatnonzero(bad)
             sub_delta = [None if d is None else d[idx] for d in delta]
             sub_final = {k: v[idx] for k, v in final.items()}
-            sub, sub_eq = _refine_chain(rig, dr, eq[idx], dp[idx], None, an[idx], a0p[idx], sub_delta, sub_final, h0, q0, 1)
+            sub, sub_eq = _refine_chain(
+                rig, dr, eq[idx], dp[idx], None, an[idx], a0p[idx], sub_delta, sub_final, h0, q0, 1
+            )
             chain = _chain_deltas(dr, eq, dp)
             eq = eq.copy()
             eq[idx] = sub_eq
@@ -472,7 +474,9 @@ def _chain_gain(rig: Rig, dr: Drive, h0: np.ndarray, q0: np.ndarray) -> float:
             delta[b] = ident
     get = _delta_getter(delta, parents, chain)
     heads: dict[int, np.ndarray] = {}
-    v = _site_position(rig, jb, get, h0, q0, parents, heads, 2) - _site_position(rig, ja, get, h0, q0, parents, heads, 2)
+    v = _site_position(rig, jb, get, h0, q0, parents, heads, 2) - _site_position(
+        rig, ja, get, h0, q0, parents, heads, 2
+    )
     turned = np.arccos(np.clip(rot.normalize(v) @ a0, -1.0, 1.0))
     gain = float(np.clip(turned.max() / eps, 0.2, 1.0))
     rig._cache[key] = gain

@@ -35,11 +35,13 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 
 _UNITS = {"cm": 0.01, "m": 1.0}
 _AXES = {
-    "+X": (1.0, 0.0, 0.0), "-X": (-1.0, 0.0, 0.0),
-    "+Y": (0.0, 1.0, 0.0), "-Y": (0.0, -1.0, 0.0),
-    "+Z": (0.0, 0.0, 1.0), "-Z": (0.0, 0.0, -1.0),
-}  # fmt: skip
-
+    "+X": (1.0, 0.0, 0.0),
+    "-X": (-1.0, 0.0, 0.0),
+    "+Y": (0.0, 1.0, 0.0),
+    "-Y": (0.0, -1.0, 0.0),
+    "+Z": (0.0, 0.0, 1.0),
+    "-Z": (0.0, 0.0, -1.0),
+}
 
 
 def list_rigs() -> list[str]:
@@ -131,8 +133,10 @@ class _Parser:
 
     # typed field readers -------------------------------------------------------------
     def vec(self, value: Any, n: int, line: int, what: str) -> np.ndarray:
-        ok = isinstance(value, list) and len(value) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ok = (
+            isinstance(value, list)
+            and len(value) == n
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         )
         if not ok:
             raise self.fail(line, f"{what} must be a list of {n} numbers, got {value!r}")
@@ -220,7 +224,9 @@ class _Parser:
     def parse_bones(self, scale: float, basis: np.ndarray):
         bones = self.data.get("bones")
         if not isinstance(bones, list) or not bones or not all(isinstance(b, dict) for b in bones):
-            raise self.fail(self.loc.line("bones", 0), "missing or empty '[[bones]]' list: define at least the root bone")
+            raise self.fail(
+                self.loc.line("bones", 0), "missing or empty '[[bones]]' list: define at least the root bone"
+            )
         names: list[str] = []
         parents: list[int] = []
         offsets: list[np.ndarray] = []
@@ -290,7 +296,9 @@ class _Parser:
         joints = self.data.get("joints")
         jline = self.loc.line("joints", 0)
         if not isinstance(joints, dict):
-            raise self.fail(jline, "missing '[joints]' table: say where each of the 15 canonical joints sits on the rig")
+            raise self.fail(
+                jline, "missing '[joints]' table: say where each of the 15 canonical joints sits on the rig"
+            )
         unknown = [k for k in joints if k not in skeleton.JOINT_INDEX]
         if unknown:
             self.joint(unknown[0], self.loc.line("joints", 0, unknown[0]), "[joints]")
@@ -305,7 +313,7 @@ class _Parser:
             if not isinstance(spec, dict):
                 raise self.fail(
                     line,
-                    f"{what}: must be a table such as {{ bone = \"Name\" }} or {{ between = [\"A\", \"B\"] }}",
+                    f'{what}: must be a table such as {{ bone = "Name" }} or {{ between = ["A", "B"] }}',
                 )
             has_bone, has_between = "bone" in spec, "between" in spec
             if has_bone == has_between:
@@ -377,7 +385,10 @@ class _Parser:
                     aline if "aim" in d else head,
                     f"{what}: field 'aim' must be two canonical joints [from, to], got {aim!r}",
                 )
-            aim_t = (self.joint(aim[0], aline, f"{what}: field 'aim'"), self.joint(aim[1], aline, f"{what}: field 'aim'"))
+            aim_t = (
+                self.joint(aim[0], aline, f"{what}: field 'aim'"),
+                self.joint(aim[1], aline, f"{what}: field 'aim'"),
+            )
             if aim_t[0] == aim_t[1]:
                 raise self.fail(aline, f"{what}: field 'aim' needs two different joints")
             twist = plane = bend = None
@@ -388,7 +399,10 @@ class _Parser:
                 tw = d["twist"]
                 if not isinstance(tw, list) or len(tw) != 2:
                     raise self.fail(tline, f"{what}: field 'twist' must be two canonical joints [from, to], got {tw!r}")
-                twist = (self.joint(tw[0], tline, f"{what}: field 'twist'"), self.joint(tw[1], tline, f"{what}: field 'twist'"))
+                twist = (
+                    self.joint(tw[0], tline, f"{what}: field 'twist'"),
+                    self.joint(tw[1], tline, f"{what}: field 'twist'"),
+                )
             if "plane" in d:
                 pline = self.loc.line("drive", i, "plane")
                 pl = d["plane"]
@@ -403,7 +417,9 @@ class _Parser:
                         pline,
                         f"{what}: 'plane' needs 'bend', the rest direction in which the limb's end moves when it bends",
                     )
-                bend = rot.normalize(basis @ self.vec(d["bend"], 3, self.loc.line("drive", i, "bend"), f"{what}: field 'bend'"))
+                bend = rot.normalize(
+                    basis @ self.vec(d["bend"], 3, self.loc.line("drive", i, "bend"), f"{what}: field 'bend'")
+                )
                 if np.linalg.norm(bend) < 0.5:
                     raise self.fail(self.loc.line("drive", i, "bend"), f"{what}: field 'bend' is a zero vector")
             elif "bend" in d:

@@ -138,7 +138,9 @@ def auto_map(
             if role not in ROLES:
                 raise RigError(f"{where}: mapping role '{role}' is unknown; roles are {', '.join(ROLES)}")
             if bname not in names:
-                raise RigError(f"{where}: the mapping gives '{bname}' for {role}, but the skeleton has no bone of that name")
+                raise RigError(
+                    f"{where}: the mapping gives '{bname}' for {role}, but the skeleton has no bone of that name"
+                )
             m.bones[role] = names.index(bname)
             m.source[role] = "map"
     prof = map_by_profiles(names)
@@ -179,7 +181,7 @@ def mapping_toml(names: list[str] | tuple[str, ...], m: Mapping, source_file: st
         if role in m.bones:
             lines.append(f"{role} = {_toml_str(names[m.bones[role]])}  # {m.source.get(role, '')}")
         else:
-            lines.append(f"# {role} = \"\"  # not found")
+            lines.append(f'# {role} = ""  # not found')
     return "\n".join(lines) + "\n"
 
 
@@ -205,7 +207,7 @@ def read_mapping_toml(path: str | Path) -> dict[str, str]:
         raise RigError(f"{p}: TOML syntax error: {exc}") from None
     table = data.get("map")
     if not isinstance(table, dict):
-        raise RigError(f"{p}: no [map] table; write lines such as l_upper_arm = \"LeftArm\" under [map]")
+        raise RigError(f'{p}: no [map] table; write lines such as l_upper_arm = "LeftArm" under [map]')
     out: dict[str, str] = {}
     for k, v in table.items():
         if k not in ROLES:

@@ -178,7 +178,7 @@ class Rig:
             meta={"rig": self.name},
         )
 
-    def with_rest_rotations(self, rest_rotations: np.ndarray, keep_world: bool = True) -> "Rig":
+    def with_rest_rotations(self, rest_rotations: np.ndarray, keep_world: bool = True) -> Rig:
         """A copy of the rig with other local rest rotations.
 
         Args:
@@ -202,4 +202,12 @@ class Rig:
                 Site(s.bones, np.stack([rw[b].T @ (old_rw[b] @ p) for b, p in zip(s.bones, s.points)]))
                 for s in self.sites
             )
-        return replace(self, parents=self.parents.copy(), offsets=offsets, rest_rotations=new_q, sites=sites, drives=drives, _cache={})
+        return replace(
+            self,
+            parents=self.parents.copy(),
+            offsets=offsets,
+            rest_rotations=new_q,
+            sites=sites,
+            drives=drives,
+            _cache={},
+        )

@@ -19,7 +19,7 @@ ROLES: tuple[str, ...] = ("pelvis", "neck", "head") + tuple(f"{s}_{r}" for r in 
 REQUIRED_ROLES: tuple[str, ...] = tuple(r for r in ROLES if r != "neck" and not r.endswith("clavicle"))
 
 _MAP_HELP = (
-    "write a mapping TOML with a [map] table of role = \"bone name\" (roles: "
+    'write a mapping TOML with a [map] table of role = "bone name" (roles: '
     + ", ".join(REQUIRED_ROLES)
     + "; 'mocanet-anim rig inspect FILE -o map.toml' writes one to edit) and pass it with --map"
 )

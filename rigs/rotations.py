@@ -97,12 +97,18 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     wx, wy, wz = w * x, w * y, w * z
     m = np.stack(
         [
-            1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
+            1 - 2 * (yy + zz),
+            2 * (xy - wz),
+            2 * (xz + wy),
+            2 * (xy + wz),
+            1 - 2 * (xx + zz),
+            2 * (yz - wx),
+            2 * (xz - wy),
+            2 * (yz + wx),
+            1 - 2 * (xx + yy),
         ],
         axis=-1,
-    )  # fmt: skip
+    )
     return m.reshape(q.shape[:-1] + (3, 3))
 
 
@@ -119,7 +125,12 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     w = 0.5 * np.sqrt(np.maximum(1.0 + trace, 0.0))
     inv = 0.25 / np.maximum(w, 1e-300)
     q = np.stack(
-        [w, (m[..., 2, 1] - m[..., 1, 2]) * inv, (m[..., 0, 2] - m[..., 2, 0]) * inv, (m[..., 1, 0] - m[..., 0, 1]) * inv],
+        [
+            w,
+            (m[..., 2, 1] - m[..., 1, 2]) * inv,
+            (m[..., 0, 2] - m[..., 2, 0]) * inv,
+            (m[..., 1, 0] - m[..., 0, 1]) * inv,
+        ],
         axis=-1,
     )
     slow = trace <= -0.5
@@ -134,9 +145,7 @@ def _matrix_to_quat_robust(m: np.ndarray) -> np.ndarray:
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
     # 4|w|^2, 4|x|^2, 4|y|^2, 4|z|^2
-    diag = np.stack(
-        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=-1
-    )
+    diag = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=-1)
     best = np.argmax(diag, axis=-1)
     # candidate k (unnormalised, 4 * q * q_k) has component k equal to diag_k, the others from
     # off-diagonal sums and differences; pick each component from the best candidate
@@ -177,7 +186,9 @@ def rotation_6d_to_matrix(d6: np.ndarray) -> np.ndarray:
     b1 = normalize(a1)
     b1 = np.where(np.linalg.norm(b1, axis=-1, keepdims=True) < 0.5, np.array([1.0, 0.0, 0.0]), b1)
     b2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1
-    small = np.linalg.norm(b2, axis=-1, keepdims=True) < 1e-9 * np.maximum(np.linalg.norm(a2, axis=-1, keepdims=True), 1.0)
+    small = np.linalg.norm(b2, axis=-1, keepdims=True) < 1e-9 * np.maximum(
+        np.linalg.norm(a2, axis=-1, keepdims=True), 1.0
+    )
     b2 = np.where(small, any_perpendicular(b1), normalize(b2))
     # second Gram–Schmidt pass: nearly parallel columns leave rounding error after the first
     b2 = normalize(b2 - np.sum(b1 * b2, axis=-1, keepdims=True) * b1)

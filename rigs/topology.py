@@ -17,7 +17,6 @@ from mocanet_anim.rigs.tree import chain_between, children, common_ancestor, res
 __all__ = ["map_by_topology", "topology_facing"]
 
 
-
 def _leaf_of(kids: list[list[int]], b: int) -> list[int]:
     out, stack = [], [b]
     while stack:
@@ -79,7 +78,13 @@ def _lateral_axis(pos: np.ndarray, high: list[int]) -> np.ndarray | None:
 
 
 def _sided_topology(
-    parents: np.ndarray, pos: np.ndarray, kids: list[list[int]], low: list[int], high: list[int], side: np.ndarray, span: float
+    parents: np.ndarray,
+    pos: np.ndarray,
+    kids: list[list[int]],
+    low: list[int],
+    high: list[int],
+    side: np.ndarray,
+    span: float,
 ) -> tuple[Mapping, dict[str, int]]:
     """Roles with ``l_`` on the ``+side`` half of the body (the caller decides which half is the left).
 
@@ -104,8 +109,14 @@ def _sided_topology(
     chest = common_ancestor(parents, l_hand_leaf, r_hand_leaf)
     if chain_between(parents, pelvis, chest) is None:
         return m, {}
-    others = [b for b in high if b not in (l_hand_leaf, r_hand_leaf) and chain_between(parents, chest, b) is not None
-              and common_ancestor(parents, b, l_hand_leaf) == chest and common_ancestor(parents, b, r_hand_leaf) == chest]  # fmt: skip
+    others = [
+        b
+        for b in high
+        if b not in (l_hand_leaf, r_hand_leaf)
+        and chain_between(parents, chest, b) is not None
+        and common_ancestor(parents, b, l_hand_leaf) == chest
+        and common_ancestor(parents, b, r_hand_leaf) == chest
+    ]
     if not others:
         return m, {}
     top_leaf = max(others, key=lambda b: pos[b, 1])
@@ -149,7 +160,9 @@ def _sided_topology(
     return m, {"l": l_leaf, "r": r_leaf}
 
 
-def _facing_cues(pos: np.ndarray, kids: list[list[int]], m: Mapping, foot_leaves: dict[str, int], span: float) -> dict[str, np.ndarray]:
+def _facing_cues(
+    pos: np.ndarray, kids: list[list[int]], m: Mapping, foot_leaves: dict[str, int], span: float
+) -> dict[str, np.ndarray]:
     """Horizontal vectors that point the way the character faces, one per cue found in the rest pose.
 
     * ``toes``: from each ankle (the foot bone) to its foot's lowest leaf (the toe end): toes point forward.
@@ -196,7 +209,9 @@ def _swap_sides(m: Mapping) -> Mapping:
     return out
 
 
-def topology_facing(parents: np.ndarray, offsets: np.ndarray, rest_rotations: np.ndarray) -> tuple[np.ndarray, str] | None:
+def topology_facing(
+    parents: np.ndarray, offsets: np.ndarray, rest_rotations: np.ndarray
+) -> tuple[np.ndarray, str] | None:
     """The horizontal direction the character faces in its rest pose, and the cue that told it.
 
     Returns:
@@ -208,7 +223,9 @@ def topology_facing(parents: np.ndarray, offsets: np.ndarray, rest_rotations: np
     return None if found is None else (found[1], found[2])
 
 
-def _topology(parents: np.ndarray, offsets: np.ndarray, rest_rotations: np.ndarray) -> tuple[Mapping, np.ndarray, str] | None:
+def _topology(
+    parents: np.ndarray, offsets: np.ndarray, rest_rotations: np.ndarray
+) -> tuple[Mapping, np.ndarray, str] | None:
     pos, _ = rest_world(parents, offsets, rest_rotations)
     kids = children(parents)
     leaves = [b for b in range(len(parents)) if not kids[b]]

@@ -13,7 +13,6 @@ from mocanet_anim.rigs.kinematics import world_pose
 __all__ = ["ancestors", "chain_between", "children", "common_ancestor", "rest_world"]
 
 
-
 def children(parents: np.ndarray) -> list[list[int]]:
     """The children of each bone, ``[[child, ...] for each bone]``."""
     kids: list[list[int]] = [[] for _ in range(len(parents))]

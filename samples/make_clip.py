@@ -35,7 +35,9 @@ def main(folder: Path) -> None:
     truth = render.render_video(joints, folder / "clip.mp4", cam, quality=6)
     truth.save(folder / "clip_truth.npz")
     size_kb = (folder / "clip.mp4").stat().st_size / 1024
-    print(f"wrote {folder / 'clip.mp4'} ({joints.num_frames} frames, {SIZE[0]}x{SIZE[1]}, {size_kb:.0f} KB) and clip_truth.npz")
+    print(
+        f"wrote {folder / 'clip.mp4'} ({joints.num_frames} frames, {SIZE[0]}x{SIZE[1]}, {size_kb:.0f} KB) and clip_truth.npz"
+    )
 
 
 if __name__ == "__main__":

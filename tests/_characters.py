@@ -10,8 +10,14 @@ from mocanet_anim.rigs import rotations as rot
 from mocanet_anim.rigs.rig import Rig
 
 
-def synthetic_joints(num_frames: int = 60, seed: int = 0, amplitude: float = 0.8, min_freq: float = 0.3,
-                     bob: float = 0.02, speed: float = 1.0) -> np.ndarray:  # fmt: skip
+def synthetic_joints(
+    num_frames: int = 60,
+    seed: int = 0,
+    amplitude: float = 0.8,
+    min_freq: float = 0.3,
+    bob: float = 0.02,
+    speed: float = 1.0,
+) -> np.ndarray:
     """``(T, 15, 3)`` canonical joints, metres: every driven bone of the canonical rig swings smoothly
     about a random axis (up to about 70° times ``amplitude``, ``min_freq``-1 Hz), the root walks
     forward at ``speed`` m/s with a vertical ``bob``."""
@@ -21,7 +27,9 @@ def synthetic_joints(num_frames: int = 60, seed: int = 0, amplitude: float = 0.8
     t = np.arange(num_frames) / 30.0
     for b in rig.driven_bones:
         axis = np.broadcast_to(rng.normal(size=3), (num_frames, 3))
-        angle = amplitude * rng.uniform(0.2, 1.2) * np.sin(2 * np.pi * rng.uniform(min_freq, 1.0) * t + rng.uniform(0, 6))
+        angle = (
+            amplitude * rng.uniform(0.2, 1.2) * np.sin(2 * np.pi * rng.uniform(min_freq, 1.0) * t + rng.uniform(0, 6))
+        )
         anim.rotations[:, b] = rot.matrix_to_quat(rot.axis_angle_to_matrix(axis, angle))
     anim.root_translation[:] += np.stack([0.3 * np.sin(t), bob * np.cos(3 * t), speed * t], axis=-1)
     return animation_joints(anim, rig)

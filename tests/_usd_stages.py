@@ -30,12 +30,21 @@ def mixamo_animation(frames: int = 12, fps: float = 30.0, seed: int = 0) -> Anim
     root = anim.root_translation.copy()
     root[:, 2] += np.linspace(0.0, 0.8, frames)
     root[:, 1] += 0.03 * np.sin(4.0 * np.pi * t[:, 0, 0])
-    return Animation(anim.joint_names, anim.parents, anim.rest_translations, anim.rest_rotations, q, root, fps,
-                     meta={"rig": "mixamo"})  # fmt: skip
+    return Animation(
+        anim.joint_names,
+        anim.parents,
+        anim.rest_translations,
+        anim.rest_rotations,
+        q,
+        root,
+        fps,
+        meta={"rig": "mixamo"},
+    )
 
 
-def build_asset(path: Path, *, units: str = "m", up_axis: str = "Y", prefix: str = "mixamorig_",
-                root_joint: str | None = None) -> Path:  # fmt: skip
+def build_asset(
+    path: Path, *, units: str = "m", up_axis: str = "Y", prefix: str = "mixamorig_", root_joint: str | None = None
+) -> Path:
     """Write a character asset: ``/Character`` SkelRoot › ``Skeleton`` (joint paths such as
     ``mixamorig_Hips/mixamorig_Spine``, no animation) and a skinned ``Body`` mesh (one small
     quad per joint, rigidly weighted).

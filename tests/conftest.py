@@ -19,6 +19,10 @@ settings.register_profile("ci", derandomize=True, deadline=None)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
+# Fixtures several test packages share, each module holding one area's (tests/ is on the pythonpath):
+# a small model file and rendered clips, rendered pose-test clips, synthetic animations, mocap folders.
+pytest_plugins = ["_fixtures_export", "_fixtures_pose", "_fixtures_formats", "_fixtures_train"]
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("MOCANET_SHARED_DATA", REPO.parent / "shared" / "data"))
 REQUIRE = os.environ.get("MOCANET_REQUIRE_SHARED") == "1"

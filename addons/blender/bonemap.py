@@ -80,7 +80,9 @@ def parse_user_map(text: str) -> dict[str, str]:
     return out
 
 
-def match_bones(target: Iterable[str], source: Iterable[str], user_map: dict[str, str] | None = None) -> tuple[dict[str, str], list[str]]:
+def match_bones(
+    target: Iterable[str], source: Iterable[str], user_map: dict[str, str] | None = None
+) -> tuple[dict[str, str], list[str]]:
     """Match target bones to source bones.
 
     Args:

@@ -180,7 +180,9 @@ def _finish(job: ImportJob, st: runner.JobState) -> None:
         except RuntimeError:
             pass
     result = st.result or {}
-    report("INFO", f"Imported {job.video.name}: {result.get('frames')} frames at {result.get('fps')} fps on '{obj.name}'")
+    report(
+        "INFO", f"Imported {job.video.name}: {result.get('frames')} frames at {result.get('fps')} fps on '{obj.name}'"
+    )
 
 
 def _new_ids(before: dict[str, set[int]]) -> dict[str, list[bpy.types.ID]]:
@@ -231,7 +233,10 @@ def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
 
             res = retarget.bake(arm, target, user_map=user_map(), action_name=stem)
             if res.unmapped:
-                report("WARNING", f"{len(res.unmapped)} bones of '{target.name}' not matched: {', '.join(res.unmapped[:12])}")
+                report(
+                    "WARNING",
+                    f"{len(res.unmapped)} bones of '{target.name}' not matched: {', '.join(res.unmapped[:12])}",
+                )
             _remove(_new_ids(before), keep=res.action)  # the helper import, all of it
             res.action.name = stem
             return target
@@ -263,14 +268,29 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
 
     filter_glob: StringProperty(default="*.mp4;*.mov;*.m4v;*.avi;*.mkv;*.webm;*.mpg;*.mpeg;*.wmv", options={"HIDDEN"})
     rig: EnumProperty(name="Rig", items=RIG_ITEMS, default=0, description="Skeleton to animate")
-    target_video: StringProperty(name="Target Video", subtype="FILE_PATH", description="Take body proportions from the person in this video (optional)")
+    target_video: StringProperty(
+        name="Target Video",
+        subtype="FILE_PATH",
+        description="Take body proportions from the person in this video (optional)",
+    )
     root_motion: EnumProperty(name="Root Motion", items=ROOT_ITEMS, default="full")
     foot_lock: BoolProperty(name="Foot Locking", default=True, description="Hold planted feet still")
     mesh: BoolProperty(name="Body Mesh", default=True, description="Import a body mesh skinned to the armature")
-    pose3d_weight: FloatProperty(name="MediaPipe 3D", default=0.5, min=0.0, max=1.0,
-                                 description="Weight of MediaPipe's own 3D landmarks in each bone's direction (0: the model alone)")  # fmt: skip
-    model_path: StringProperty(name="Model", subtype="FILE_PATH", description="A .safetensors model (empty: the preferences' model, else the packaged one)")
-    wait: BoolProperty(name="Wait", default=False, options={"HIDDEN", "SKIP_SAVE"}, description="Block until done (scripts)")
+    pose3d_weight: FloatProperty(
+        name="MediaPipe 3D",
+        default=0.5,
+        min=0.0,
+        max=1.0,
+        description="Weight of MediaPipe's own 3D landmarks in each bone's direction (0: the model alone)",
+    )
+    model_path: StringProperty(
+        name="Model",
+        subtype="FILE_PATH",
+        description="A .safetensors model (empty: the preferences' model, else the packaged one)",
+    )
+    wait: BoolProperty(
+        name="Wait", default=False, options={"HIDDEN", "SKIP_SAVE"}, description="Block until done (scripts)"
+    )
 
     def invoke(self, context, event):
         p = prefs()
@@ -307,11 +327,24 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         folder = jobs / f"{video.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
         folder.mkdir(parents=True, exist_ok=True)
         out = folder / f"{video.stem}.glb"
-        model = bpy.path.abspath(self.model_path) if self.model_path else (bpy.path.abspath(p.model_path) if p is not None and p.model_path else "")
+        model = (
+            bpy.path.abspath(self.model_path)
+            if self.model_path
+            else (bpy.path.abspath(p.model_path) if p is not None and p.model_path else "")
+        )
         target = bpy.path.abspath(self.target_video) if self.target_video else ""
-        args = runner.export_command(exe, video, out, rig, model=model, target_video=target, root_motion=self.root_motion,
-                                     foot_lock=self.foot_lock, mesh=self.mesh and not apply_to,
-                                     pose3d_weight=self.pose3d_weight)  # fmt: skip
+        args = runner.export_command(
+            exe,
+            video,
+            out,
+            rig,
+            model=model,
+            target_video=target,
+            root_motion=self.root_motion,
+            foot_lock=self.foot_lock,
+            mesh=self.mesh and not apply_to,
+            pose3d_weight=self.pose3d_weight,
+        )
         cli = runner.CliJob(args, folder / "mocanet-anim.log")
         try:
             cli.start()
@@ -322,7 +355,13 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         _JOB = ImportJob(cli, video, out, apply_to)
         s = state()
-        s.running, s.progress, s.status, s.last_error, s.log_path = True, 0.0, "Starting mocanet-anim", "", str(cli.log_path)
+        s.running, s.progress, s.status, s.last_error, s.log_path = (
+            True,
+            0.0,
+            "Starting mocanet-anim",
+            "",
+            str(cli.log_path),
+        )
         try:
             context.window_manager.progress_begin(0, 100)
         except (RuntimeError, AttributeError):
@@ -340,7 +379,9 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             # a pass-through modal handler only to catch Esc; the timer does the polling
             self._job = _JOB
             context.window_manager.modal_handler_add(self)
-            self.report({"INFO"}, f"mocanet-anim started on {video.name} (Esc or Cancel in the sidebar's Mocap tab stops it)")
+            self.report(
+                {"INFO"}, f"mocanet-anim started on {video.name} (Esc or Cancel in the sidebar's Mocap tab stops it)"
+            )
             return {"RUNNING_MODAL"}
         self.report({"INFO"}, f"mocanet-anim started on {video.name} (Cancel in the sidebar's Mocap tab)")
         return {"FINISHED"}
@@ -386,7 +427,10 @@ class MOCANET_OT_apply_to_armature(bpy.types.Operator):
     bl_label = "Apply to Selected Armature"
     bl_options = {"REGISTER", "UNDO"}
 
-    source: StringProperty(name="Source", description="Armature carrying the motion (empty: the other selected armature, else the last import)")
+    source: StringProperty(
+        name="Source",
+        description="Armature carrying the motion (empty: the other selected armature, else the last import)",
+    )
 
     def execute(self, context):
         target = context.active_object
@@ -409,9 +453,14 @@ class MOCANET_OT_apply_to_armature(bpy.types.Operator):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         if res.unmapped:
-            self.report({"WARNING"}, f"{len(res.mapping)} bones baked; {len(res.unmapped)} not matched: {', '.join(res.unmapped[:12])}")
+            self.report(
+                {"WARNING"},
+                f"{len(res.mapping)} bones baked; {len(res.unmapped)} not matched: {', '.join(res.unmapped[:12])}",
+            )
         else:
-            self.report({"INFO"}, f"{len(res.mapping)} bones baked onto '{target.name}', frames {res.frames[0]}-{res.frames[1]}")
+            self.report(
+                {"INFO"}, f"{len(res.mapping)} bones baked onto '{target.name}', frames {res.frames[0]}-{res.frames[1]}"
+            )
         return {"FINISHED"}
 
 

@@ -19,7 +19,9 @@ class MocanetPreferences(bpy.types.AddonPreferences):
         description="Path of the mocanet-anim command (empty: search PATH)",
     )
     default_rig: EnumProperty(name="Default Rig", items=RIG_ITEMS, default=0)
-    model_path: StringProperty(name="Default Model", subtype="FILE_PATH", description="A .safetensors model (empty: the packaged one)")
+    model_path: StringProperty(
+        name="Default Model", subtype="FILE_PATH", description="A .safetensors model (empty: the packaged one)"
+    )
     bone_map: StringProperty(
         name="Bone Map",
         description="Extra pairs for 'Apply to Selected Armature': 'your bone = imported bone', separated by commas",

@@ -68,7 +68,9 @@ def bake(
         ValueError: no bone of the target matches a bone of the source.
     """
     scene = bpy.context.scene
-    mapping, unmapped = bonemap.match_bones([b.name for b in target.data.bones], [b.name for b in source.data.bones], user_map)
+    mapping, unmapped = bonemap.match_bones(
+        [b.name for b in target.data.bones], [b.name for b in source.data.bones], user_map
+    )
     if not mapping:
         raise ValueError(
             f"no bone of '{target.name}' matches a bone of '{source.name}': add pairs to the bone map in the add-on preferences"
@@ -78,7 +80,7 @@ def bake(
     top = min((target.data.bones[t] for t in mapping), key=_depth).name
     # rest (armature space) and fixed world rotations
     src_w, tgt_w = source.matrix_world.copy(), target.matrix_world.copy()
-    src_wr, tgt_wr = _rot(src_w), _rot(tgt_w)
+    tgt_wr = _rot(tgt_w)
     tgt_wr_inv = tgt_wr.inverted()
     rest = {b.name: b.matrix_local.copy() for b in tbones}
     src_rest_world = {s: src_w @ source.data.bones[s].matrix_local for s in mapping.values()}
@@ -124,7 +126,11 @@ def bake(
                     p = rot_arm.to_4x4()
                     p.translation = head
                     pose[name] = p
-                    basis = (offset.inverted() @ pose[parent.name].inverted() @ p) if parent is not None else rest[name].inverted() @ p
+                    basis = (
+                        (offset.inverted() @ pose[parent.name].inverted() @ p)
+                        if parent is not None
+                        else rest[name].inverted() @ p
+                    )
                 pb = pbs[name]
                 loc, q, _scale = basis.decompose()
                 q.normalize()

@@ -90,8 +90,20 @@ def export_command(
         raise ValueError(f"root motion must be one of {', '.join(ROOT_MOTIONS)}, got {root_motion!r}")
     if not 0.0 <= pose3d_weight <= 1.0:
         raise ValueError(f"the MediaPipe 3D weight must be between 0 and 1, got {pose3d_weight}")
-    args = [executable, "export", str(video), "--rig", rig, "-o", str(output), "--root-motion", root_motion,
-            "--pose3d-weight", f"{pose3d_weight:g}", "--json"]  # fmt: skip
+    args = [
+        executable,
+        "export",
+        str(video),
+        "--rig",
+        rig,
+        "-o",
+        str(output),
+        "--root-motion",
+        root_motion,
+        "--pose3d-weight",
+        f"{pose3d_weight:g}",
+        "--json",
+    ]
     if model:
         args += ["--model", str(model)]
     if target_video:
@@ -108,7 +120,9 @@ def version_of(executable: str, timeout: float = 30.0) -> str:
     proc = subprocess.run([executable, "--version"], capture_output=True, text=True, timeout=timeout, **_popen_flags())
     text = (proc.stdout or proc.stderr).strip().splitlines()
     if proc.returncode != 0 or not text:
-        raise RuntimeError(f"'{executable} --version' failed with exit status {proc.returncode}: {' '.join(text)[:200]}")
+        raise RuntimeError(
+            f"'{executable} --version' failed with exit status {proc.returncode}: {' '.join(text)[:200]}"
+        )
     return text[0]
 
 
@@ -327,7 +341,9 @@ class CliJob:
                     summary = ev
             if summary is not None:
                 return JobState("done", 1.0, "Done", result=summary, log_path=log)
-            return JobState("failed", self._progress, "mocanet-anim finished without a JSON summary on stdout", log_path=log)
+            return JobState(
+                "failed", self._progress, "mocanet-anim finished without a JSON summary on stdout", log_path=log
+            )
         return JobState("failed", self._progress, error_message(self.stderr_lines, rc), log_path=log)
 
 

@@ -22,8 +22,15 @@ def read_track(path: Path, start: float | None, end: float | None) -> PoseTrack2
     return track
 
 
-def write_joints(out: Path, camera_joints: np.ndarray, source: Path, track: PoseTrack2D, preview: Path | None,
-                 start: float | None, what: str) -> None:  # fmt: skip
+def write_joints(
+    out: Path,
+    camera_joints: np.ndarray,
+    source: Path,
+    track: PoseTrack2D,
+    preview: Path | None,
+    start: float | None,
+    what: str,
+) -> None:
     """Write the 3D joints (and the preview) and say so."""
     joints = write_world_joints(out, camera_joints, source, track, preview, start, what)
     wrote(out, f"{what}, {joints.num_frames} frames at {track.fps:g} fps" + (f"; preview {preview}" if preview else ""))

@@ -18,7 +18,9 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 PRESETS = ("blender", "unity", "unreal", "godot")
 MODEL_HELP = "A .safetensors model from 'mocanet-anim train' [default: the packaged model]."
-PREVIEW_HELP = "Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side."
+PREVIEW_HELP = (
+    "Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side."
+)
 
 
 class Seconds(click.ParamType):
@@ -71,22 +73,41 @@ def _stack(*decorators: Callable[[F], F]) -> Callable[[F], F]:
 def rig_options(required: bool) -> Callable[[F], F]:
     """``--rig``, ``--map`` and ``--embed``: the target rig or character file."""
     return _stack(
-        click.option("--rig", "rig_name", required=required, default=None,
-                     help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh)."),  # fmt: skip
-        click.option("--map", "map_file", default=None, type=PATH,
-                     help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect')."),  # fmt: skip
-        click.option("--embed", is_flag=True,
-                     help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it."),  # fmt: skip
+        click.option(
+            "--rig",
+            "rig_name",
+            required=required,
+            default=None,
+            help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).",
+        ),
+        click.option(
+            "--map",
+            "map_file",
+            default=None,
+            type=PATH,
+            help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').",
+        ),
+        click.option(
+            "--embed",
+            is_flag=True,
+            help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it.",
+        ),
     )
 
 
 def file_options(preset_help: str = "") -> Callable[[F], F]:
     """``--no-mesh`` and ``--preset``: what the written file holds and whose conventions it follows."""
     return _stack(
-        click.option("--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh."),
-        click.option("--preset", type=click.Choice(PRESETS), default=None,
-                     help="Engine conventions: units and up axis where the format has them, and a ground-level 'root' bone "
-                          "carrying the root motion for unity, unreal and godot" + preset_help + "."),  # fmt: skip
+        click.option(
+            "--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh."
+        ),
+        click.option(
+            "--preset",
+            type=click.Choice(PRESETS),
+            default=None,
+            help="Engine conventions: units and up axis where the format has them, and a ground-level 'root' bone "
+            "carrying the root motion for unity, unreal and godot" + preset_help + ".",
+        ),
     )
 
 

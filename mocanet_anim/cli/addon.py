@@ -24,8 +24,15 @@ def addon_group() -> None:
 
 
 @addon_group.command("build")
-@click.option("-o", "--output", "out", type=PATH, default=Path("mocanet_anim_blender.zip"),
-              show_default=True, help="The extension zip to write.")  # fmt: skip
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    type=PATH,
+    default=Path("mocanet_anim_blender.zip"),
+    show_default=True,
+    help="The extension zip to write.",
+)
 def build_command(out: Path) -> None:
     """Build the installable Blender extension zip (Blender 4.2+: Install from Disk)."""
     if out.suffix.lower() != ".zip":

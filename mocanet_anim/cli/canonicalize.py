@@ -19,15 +19,26 @@ LABELS = {"view": "canonical view", "structure": "canonical body", "dual": "cano
 
 @click.command("canonicalize")
 @click.argument("source", type=PATH)
-@click.option("--view", "mode", flag_value="view", help="Canonical view: the person's own body, seen from the canonical camera.")
-@click.option("--structure", "mode", flag_value="structure", help="Canonical body (the mean body), in the input's own view.")
+@click.option(
+    "--view", "mode", flag_value="view", help="Canonical view: the person's own body, seen from the canonical camera."
+)
+@click.option(
+    "--structure", "mode", flag_value="structure", help="Canonical body (the mean body), in the input's own view."
+)
 @click.option("--both", "mode", flag_value="dual", help="Canonical body and canonical view.")
 @click.option("-o", "--output", "out", required=True, type=PATH, help="The 3D-joints .npz to write.")
 @model_option()
 @click.option("--preview", type=PATH, default=None, help=PREVIEW_HELP)
 @span_options("SOURCE")
-def canonicalize_command(source: Path, mode: str | None, out: Path, model_path: Path | None, preview: Path | None,
-                         start: float | None, end: float | None) -> None:  # fmt: skip
+def canonicalize_command(
+    source: Path,
+    mode: str | None,
+    out: Path,
+    model_path: Path | None,
+    preview: Path | None,
+    start: float | None,
+    end: float | None,
+) -> None:
     """The canonical forms of SOURCE (a video or a pose track): --view, --structure or --both."""
     from mocanet_anim import api  # noqa: PLC0415
 

@@ -17,14 +17,22 @@ from mocanet_anim.conversion import ConvertOptions, OptionMisuse, convert_file
 @click.option("-o", "--output", "out", required=True, type=PATH, help="Output file (.npz or a file format).")
 @click.option("--fps", type=FPS, default=None, help="Resample to this frame rate.")
 @span_options("the source")
-@click.option("--root-motion", type=click.Choice(["full", "in-place"]), default="full", show_default=True,
-              help="Keep the root's path, or remove its horizontal part.")  # fmt: skip
-@click.option("--units", type=click.Choice(["m", "cm"]), default=None, help="Units of BVH/USD output (default: the rig's).")
+@click.option(
+    "--root-motion",
+    type=click.Choice(["full", "in-place"]),
+    default="full",
+    show_default=True,
+    help="Keep the root's path, or remove its horizontal part.",
+)
+@click.option(
+    "--units", type=click.Choice(["m", "cm"]), default=None, help="Units of BVH/USD output (default: the rig's)."
+)
 @click.option("--up-axis", type=click.Choice(["Y", "Z"]), default=None, help="Up axis of USD output (default Y).")
 @file_options(" (--units/--up-axis still win)")
 @json_option("Print a JSON summary on stdout.")
-def convert_command(src: Path, out: Path, as_json: bool, rig_name: str | None, map_file: Path | None, no_mesh: bool,
-                    **options) -> None:  # fmt: skip
+def convert_command(
+    src: Path, out: Path, as_json: bool, rig_name: str | None, map_file: Path | None, no_mesh: bool, **options
+) -> None:
     """Convert mocap (.bvh) or 3D joints (.npz) to an animation on a named rig.
 
     With --rig canonical and an .npz output, writes 3D joints; otherwise runs IK and writes an

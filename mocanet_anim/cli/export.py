@@ -12,11 +12,17 @@ Output streams:
   ``Error: <input>: ...``, the others are written, a summary line says how many failed and the
   exit status is 1.
 
+With ``-o`` a folder the run is a batch (:mod:`mocanet_anim.batch`): ``OUT/manifest.jsonl``
+records every input; a rerun skips what is done (``Skipped <input>: ...`` lines on stdout,
+``{"event": "skipped", ...}`` with ``--json``), ``--retry-failed`` reruns only the failures,
+``--force`` redoes all; ``--jobs N`` runs a local process pool and ``--cluster`` a Ray cluster.
+
 The job itself is :mod:`mocanet_anim.export_job`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -24,9 +30,22 @@ from typing import Any
 
 import click
 
-from mocanet_anim.cli._options import COUNT, FPS, PATH, check_span, file_options, json_option, model_option, rig_options, span_options
+from mocanet_anim import batch
+from mocanet_anim.batch import JobSpec
+from mocanet_anim.cli._options import (
+    COUNT,
+    FPS,
+    PATH,
+    check_span,
+    file_options,
+    json_option,
+    model_option,
+    rig_options,
+    span_options,
+)
 from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
-from mocanet_anim.export_job import ExportJob, Planned, expand_inputs, export_many, export_one, load_track, plan_exports
+from mocanet_anim.errors import InputError
+from mocanet_anim.export_job import ExportJob, Planned, expand_inputs, export_one, load_track, plan_exports
 
 
 class _Display:
@@ -44,7 +63,10 @@ class _Display:
         if name == "pose" and item.source in self.bars:
             self.bars.pop(item.source).finish()
         if self.as_json:
-            sys.stderr.write(json.dumps({"event": "stage", "stage": name, "input": str(item.source), "seconds": round(seconds, 4)}) + "\n")
+            sys.stderr.write(
+                json.dumps({"event": "stage", "stage": name, "input": str(item.source), "seconds": round(seconds, 4)})
+                + "\n"
+            )
             sys.stderr.flush()
 
 
@@ -55,7 +77,9 @@ def _print_done(summary: dict[str, Any], as_json: bool) -> None:
         echo_json(summary)
         return
     q = summary["quality"]
-    rate = f" (the input is {summary['source_fps']:g} fps)" if abs(summary["fps"] - summary["source_fps"]) > 1e-6 else ""
+    rate = (
+        f" (the input is {summary['source_fps']:g} fps)" if abs(summary["fps"] - summary["source_fps"]) > 1e-6 else ""
+    )
     click.echo(
         f"Wrote {summary['output']}: {summary['frames']} frames at {summary['fps']:g} fps{rate} on rig '{summary['rig']}' "
         f"(person detected in {q['detection_coverage'] * 100:.0f}% of frames, foot skate {q['foot_skate_cm']:.1f} cm, "
@@ -74,19 +98,48 @@ def _print_failed(res: dict[str, Any], as_json: bool) -> None:
         echo_json(res)
 
 
+def _print_skipped(res: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        echo_json(res)
+        return
+    click.echo(
+        f"Skipped {res['input']}: {res['reason']}" + (f" ({res['output']})" if res["status"] != "failed" else "")
+    )
+
+
 def _print_summary(results: list[dict[str, Any]], as_json: bool) -> None:
     failed = [r["input"] for r in results if r["event"] == "failed"]
-    ok = len(results) - len(failed)
+    skipped = [r["input"] for r in results if r["event"] == "skipped"]
+    # an input skipped because it failed before is still missing its output
+    still_failed = [r["input"] for r in results if r["event"] == "skipped" and r.get("status") == "failed"]
+    ok = len(results) - len(failed) - len(skipped)
     if as_json:
-        echo_json({"event": "summary", "exported": ok, "failed": failed, "total": len(results)})
-    tail = f"; {len(failed)} failed: {', '.join(Path(f).name for f in failed)}" if failed else ""
+        doc = {"event": "summary", "exported": ok, "failed": failed, "total": len(results)}
+        if skipped:
+            doc["skipped"] = skipped
+        echo_json(doc)
+    tail = f", {len(skipped)} skipped (see the manifest)" if skipped else ""
+    tail += f"; {len(failed)} failed: {', '.join(Path(f).name for f in failed)}" if failed else ""
+    tail += (
+        f"; {len(still_failed)} failed before: {', '.join(Path(f).name for f in still_failed)}" if still_failed else ""
+    )
     click.echo(f"{ok} of {len(results)} inputs exported{tail}", err=True)
-    if failed:
+    if failed or still_failed:
         raise click.exceptions.Exit(1)
 
 
-def _job(rig_name: str, map_file: Path | None, model_path: Path | None, target_video: Path | None, as_json: bool,
-         plan: list[Planned], embed: bool, **settings) -> ExportJob:  # fmt: skip
+def _job(
+    rig_name: str,
+    map_file: Path | None,
+    model_path: Path | None,
+    target_video: Path | None,
+    as_json: bool,
+    plan: list[Planned],
+    embed: bool,
+    options,
+    **settings,
+) -> tuple[JobSpec, ExportJob]:
+    """The job as plain values (what a worker process receives), and built here (checks the rig and model)."""
     from mocanet_anim import api  # noqa: PLC0415
     from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
 
@@ -100,37 +153,110 @@ def _job(rig_name: str, map_file: Path | None, model_path: Path | None, target_v
         bar = Progress("pose", as_json)
         target, _, _ = load_track(target_video, progress=bar)
         bar.finish()
-    return ExportJob(model=model, rig=rig, target=target, embed=embed, **settings)
+    spec = JobSpec(
+        rig=str(rig_name),
+        model_path=None if model_path is None else str(model_path),
+        map_file=None if map_file is None else str(map_file),
+        options=dataclasses.asdict(options),
+        target=target,
+        embed=embed,
+        **settings,
+    )
+    return spec, ExportJob(model=model, rig=rig, target=target, embed=embed, options=options, **settings)
 
 
 @click.command("export")
 @click.argument("inputs", nargs=-1, required=True, type=PATH)
 @rig_options(required=True)
-@click.option("-o", "--output", "out", required=True, type=PATH,
-              help="Output file (.glb .gltf .bvh .usda .usdc .usdz .npz), or a folder for several inputs.")  # fmt: skip
+@click.option(
+    "-o",
+    "--output",
+    "out",
+    required=True,
+    type=PATH,
+    help="Output file (.glb .gltf .bvh .usda .usdc .usdz .npz), or a folder for several inputs.",
+)
 @model_option()
-@click.option("--target-video", type=PATH, default=None,
-              help="Take the body proportions from the person in this video (or pose track) instead of the rig.")  # fmt: skip
-@click.option("--root-motion", type=click.Choice(["full", "in-place", "ground"]), default="full", show_default=True,
-              help="full: the whole root path; in-place: no horizontal travel; ground: travel kept, feet on the ground every frame.")  # fmt: skip
+@click.option(
+    "--target-video",
+    type=PATH,
+    default=None,
+    help="Take the body proportions from the person in this video (or pose track) instead of the rig.",
+)
+@click.option(
+    "--root-motion",
+    type=click.Choice(["full", "in-place", "ground"]),
+    default="full",
+    show_default=True,
+    help="full: the whole root path; in-place: no horizontal travel; ground: travel kept, feet on the ground every frame.",
+)
 @click.option("--no-foot-lock", is_flag=True, help="Do not hold planted feet still.")
-@click.option("--smooth", type=float, default=0.2, show_default=True,
-              help="3D smoothing window in seconds (Savitzky-Golay, order 2; 0 turns it off).")  # fmt: skip
-@click.option("--pose3d-weight", type=float, default=0.5, show_default=True,
-              help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the model alone).")  # fmt: skip
-@click.option("--preview", type=PATH, default=None,
-              help="Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side.")  # fmt: skip
+@click.option(
+    "--smooth",
+    type=float,
+    default=0.2,
+    show_default=True,
+    help="3D smoothing window in seconds (Savitzky-Golay, order 2; 0 turns it off).",
+)
+@click.option(
+    "--pose3d-weight",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the model alone).",
+)
+@click.option(
+    "--preview",
+    type=PATH,
+    default=None,
+    help="Also write an mp4: the input with its 2D skeleton beside the 3D result from the camera and from the side.",
+)
 @click.option("--report", "report_path", type=PATH, default=None, help="Also write a JSON quality report.")
 @span_options()
-@click.option("--fps", type=FPS, default=None,
-              help="Frame rate of the animation (default: the input's; inputs under 24 fps are animated at the model's 30 fps).")  # fmt: skip
+@click.option(
+    "--fps",
+    type=FPS,
+    default=None,
+    help="Frame rate of the animation (default: the input's; inputs under 24 fps are animated at the model's 30 fps).",
+)
 @click.option("--format", "fmt", default=None, help="Output format when -o is a folder (default glb).")
 @file_options()
-@click.option("--jobs", type=COUNT, default=1, show_default=True, help="Inputs processed at the same time.")
+@click.option(
+    "--jobs",
+    type=COUNT,
+    default=1,
+    show_default=True,
+    help="Inputs exported at the same time, by a local pool of worker processes (each loads the model once).",
+)
+@click.option(
+    "--cluster",
+    default=None,
+    metavar="ADDRESS",
+    help="Export on a Ray cluster, one task per input: 'auto' (the cluster this machine is a node of), HOST:PORT "
+    "(the head's 'ray start --head --port'), or ray://HOST:PORT (Ray Client). Inputs and -o must be on storage "
+    "every node sees. Needs the [cluster] extra.",
+)
+@click.option("--retry-failed", is_flag=True, help="Rerun only the inputs whose last try failed (OUT/manifest.jsonl).")
+@click.option("--force", is_flag=True, help="Export every input again, even those the manifest records as done.")
 @json_option()
-def export_command(inputs: tuple[Path, ...], out: Path, fmt: str | None, preview: Path | None, report_path: Path | None,
-                   root_motion: str, no_foot_lock: bool, smooth: float, pose3d_weight: float, no_mesh: bool,
-                   jobs: int, as_json: bool, **job_options) -> None:  # fmt: skip
+def export_command(
+    inputs: tuple[Path, ...],
+    out: Path,
+    fmt: str | None,
+    preview: Path | None,
+    report_path: Path | None,
+    root_motion: str,
+    no_foot_lock: bool,
+    smooth: float,
+    pose3d_weight: float,
+    no_mesh: bool,
+    jobs: int,
+    cluster: str | None,
+    retry_failed: bool,
+    force: bool,
+    as_json: bool,
+    **job_options,
+) -> None:
     """Animate the person in each INPUT (video or pose track .npz) on a named rig.
 
     With --rig canonical and an .npz output, writes the 3D joints; otherwise an animation .npz or a
@@ -139,19 +265,54 @@ def export_command(inputs: tuple[Path, ...], out: Path, fmt: str | None, preview
     from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415
 
     check_span(job_options["start"], job_options["end"])
-    opts = PipelineOptions(root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth, pose3d_weight=pose3d_weight)
+    if cluster is not None and jobs > 1:
+        raise click.BadParameter(
+            "--jobs is the local pool's size; with --cluster Ray places the inputs", param_hint="'--jobs'"
+        )
+    if retry_failed and force:
+        raise click.BadParameter(
+            "--retry-failed and --force exclude each other (--force redoes every input)", param_hint="'--force'"
+        )
+    if cluster is not None:
+        batch.parse_cluster(cluster)  # a malformed address, or Ray missing: before any work
+        batch.import_ray()
+    opts = PipelineOptions(
+        root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth, pose3d_weight=pose3d_weight
+    )
     plan = plan_exports(expand_inputs(inputs), out, fmt, preview, report_path)
-    job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
+    if not out.is_dir() and (cluster is not None or retry_failed or force):
+        what = "--cluster" if cluster is not None else ("--retry-failed" if retry_failed else "--force")
+        raise InputError(f"{what} needs -o to be a folder (the batch's manifest.jsonl is kept there)")
+    spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
     shown = _Display(as_json)
-    if len(plan) == 1:
+    if not out.is_dir():
         item = plan[0]
-        _print_done(export_one(item, job, stage=lambda n, t: shown.stage(item, n, t), progress=shown.progress(item)), as_json)
+        _print_done(
+            export_one(item, job, stage=lambda n, t: shown.stage(item, n, t), progress=shown.progress(item)), as_json
+        )
         return
     results = []
-    for res in export_many(plan, job, jobs, stage=shown.stage, progress=shown.progress):
+    run = batch.run_batch(
+        plan,
+        spec,
+        out,
+        job=job,
+        jobs=jobs,
+        cluster=cluster,
+        retry_failed=retry_failed,
+        force=force,
+        stage=shown.stage,
+        progress=shown.progress,
+    )
+    for res in run:
         results.append(res)
         if res["event"] == "failed":
             _print_failed(res, as_json)
+        elif res["event"] == "skipped":
+            _print_skipped(res, as_json)
         else:
             _print_done(res, as_json)
-    _print_summary(results, as_json)
+    if len(plan) > 1:
+        _print_summary(results, as_json)
+    elif results and results[0]["event"] == "failed":
+        raise click.exceptions.Exit(1)

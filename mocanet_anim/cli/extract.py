@@ -40,12 +40,39 @@ def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
 @click.option("-o", "--output", type=PATH, required=True, help="Pose-track .npz to write.")
 @click.option("--preview", type=PATH, default=None, help="Also write an mp4 with the skeleton drawn over the video.")
 @span_options("the video")
-@click.option("--smooth", type=SECONDS, default=0.15, show_default=True, help="Smoothing window in seconds (Savitzky-Golay, order 2); 0 turns it off.")
-@click.option("--max-gap", type=SECONDS, default=0.5, show_default=True, help="Gaps (nobody detected) longer than this many seconds are reported.")
-@click.option("--max-side", type=click.IntRange(min=64), default=1920, show_default=True, help="Downscale larger frames to this longer side for detection.")
+@click.option(
+    "--smooth",
+    type=SECONDS,
+    default=0.15,
+    show_default=True,
+    help="Smoothing window in seconds (Savitzky-Golay, order 2); 0 turns it off.",
+)
+@click.option(
+    "--max-gap",
+    type=SECONDS,
+    default=0.5,
+    show_default=True,
+    help="Gaps (nobody detected) longer than this many seconds are reported.",
+)
+@click.option(
+    "--max-side",
+    type=click.IntRange(min=64),
+    default=1920,
+    show_default=True,
+    help="Downscale larger frames to this longer side for detection.",
+)
 @json_option("Print a JSON summary on stdout and JSON progress lines on stderr.")
-def extract_command(video: Path, output: Path, preview: Path | None, start: float | None, end: float | None, smooth: float,
-                    max_gap: float, max_side: int, as_json: bool) -> None:  # fmt: skip
+def extract_command(
+    video: Path,
+    output: Path,
+    preview: Path | None,
+    start: float | None,
+    end: float | None,
+    smooth: float,
+    max_gap: float,
+    max_side: int,
+    as_json: bool,
+) -> None:
     """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
     from mocanet_anim.pose.extract import ExtractOptions, extract_track, write_preview  # noqa: PLC0415
 
@@ -68,8 +95,11 @@ def extract_command(video: Path, output: Path, preview: Path | None, start: floa
     else:
         w, h = report.image_size
         fps_proc = report.frames_decoded / report.seconds if report.seconds > 0 else 0.0
-        wrote(output, f"{report.frames} frames at {report.fps:g} fps, {w}x{h} px; person detected in "
-                      f"{report.frames_detected}/{report.frames} frames ({fps_proc:.1f} frames/s).")  # fmt: skip
+        wrote(
+            output,
+            f"{report.frames} frames at {report.fps:g} fps, {w}x{h} px; person detected in "
+            f"{report.frames_detected}/{report.frames} frames ({fps_proc:.1f} frames/s).",
+        )
         if preview is not None:
             wrote(preview, "preview with the skeleton and confidences.")
     sys.stderr.flush()

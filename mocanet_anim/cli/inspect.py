@@ -13,9 +13,16 @@ from mocanet_anim.formats.registry import READABLE_EXTENSIONS, inspect
 
 def format_summary(info: dict) -> str:
     """The human-readable text ``inspect`` prints for the dict of :func:`mocanet_anim.formats.inspect`."""
-    rows = [("file", info["file"]), ("format", info["format"]), ("joints", info["joint_count"]),
-            ("joint names", ", ".join(info["joint_names"])), ("frames", info["frames"]), ("fps", f"{info['fps']:g}"),
-            ("duration", f"{info['duration_s']:.3f} s"), ("root path length", f"{info['root_path_length_m']:.3f} m")]  # fmt: skip
+    rows = [
+        ("file", info["file"]),
+        ("format", info["format"]),
+        ("joints", info["joint_count"]),
+        ("joint names", ", ".join(info["joint_names"])),
+        ("frames", info["frames"]),
+        ("fps", f"{info['fps']:g}"),
+        ("duration", f"{info['duration_s']:.3f} s"),
+        ("root path length", f"{info['root_path_length_m']:.3f} m"),
+    ]
     return "\n".join(f"{name + ':':<18}{value}" for name, value in rows)
 
 

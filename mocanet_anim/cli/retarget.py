@@ -18,13 +18,22 @@ from mocanet_anim.export_job import check_joints_output
 
 @click.command("retarget")
 @click.argument("source", type=PATH)
-@click.option("--target", "target", required=True, type=PATH, help="The person whose body to use: a video or a pose track.")
+@click.option(
+    "--target", "target", required=True, type=PATH, help="The person whose body to use: a video or a pose track."
+)
 @click.option("-o", "--output", "out", required=True, type=PATH, help="The 3D-joints .npz to write.")
 @model_option()
 @click.option("--preview", type=PATH, default=None, help=PREVIEW_HELP)
 @span_options("SOURCE")
-def retarget_command(source: Path, target: Path, out: Path, model_path: Path | None, preview: Path | None,
-                     start: float | None, end: float | None) -> None:  # fmt: skip
+def retarget_command(
+    source: Path,
+    target: Path,
+    out: Path,
+    model_path: Path | None,
+    preview: Path | None,
+    start: float | None,
+    end: float | None,
+) -> None:
     """SOURCE's motion on the body of the person in --target, in 3D (both videos or pose tracks).
 
     The motion and per-frame view come from SOURCE, the body structure from TARGET (any length).

@@ -15,7 +15,6 @@ import click
 
 from mocanet_anim._fsutil import check_output_path, write_text_atomic
 from mocanet_anim.cli._options import PATH, json_option
-from mocanet_anim.cli._output import wrote
 
 __all__ = ["rig_group"]
 
@@ -33,7 +32,10 @@ def _text(s: dict) -> str:
     if s["missing"]:
         lines.append(f"  MISSING: {', '.join(s['missing'])} (write them in a --map file; -o writes one to edit)")
     un = s["unmapped"]
-    lines.append(f"  unmapped ({len(un)}, they follow their parents): " + (", ".join(un[:20]) + (" ..." if len(un) > 20 else "") if un else "none"))
+    lines.append(
+        f"  unmapped ({len(un)}, they follow their parents): "
+        + (", ".join(un[:20]) + (" ..." if len(un) > 20 else "") if un else "none")
+    )
     return "\n".join(lines)
 
 
@@ -44,9 +46,13 @@ def rig_group() -> None:
 
 @rig_group.command("inspect")
 @click.argument("file", type=PATH)
-@click.option("--map", "map_file", default=None, type=PATH, help="A mapping TOML to apply before the automatic mapping.")
+@click.option(
+    "--map", "map_file", default=None, type=PATH, help="A mapping TOML to apply before the automatic mapping."
+)
 @json_option("Print the summary as JSON.")
-@click.option("-o", "--output", "out", default=None, type=PATH, help="Write the mapping as an editable TOML (for --map).")
+@click.option(
+    "-o", "--output", "out", default=None, type=PATH, help="Write the mapping as an editable TOML (for --map)."
+)
 def inspect_command(file: Path, map_file: Path | None, as_json: bool, out: Path | None) -> None:
     """Show the bone mapping, unmapped bones, rest pose kind, height and units of a character FILE."""
     from mocanet_anim.character_report import inspect_character  # noqa: PLC0415

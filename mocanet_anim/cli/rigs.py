@@ -17,7 +17,14 @@ def rigs_command(as_json: bool) -> None:
     rows = []
     for name in list_rigs():
         rig = load_rig(name)
-        rows.append({"name": rig.name, "joints": len(rig.bone_names), "units": rig.units, "description": getattr(rig, "description", "")})
+        rows.append(
+            {
+                "name": rig.name,
+                "joints": len(rig.bone_names),
+                "units": rig.units,
+                "description": getattr(rig, "description", ""),
+            }
+        )
     if as_json:
         click.echo(json.dumps(rows, indent=2))
         return

@@ -18,7 +18,9 @@ def _run(config_path: Path | None, sets: list[str], resume_dir: Path | None, out
             raise click.UsageError("give a training config with --config configs/NAME.toml (or --resume RUN_DIR)")
         run_dir = output if output is not None else Path("runs") / config_path.stem
         if run_dir.exists() and any(run_dir.iterdir()):
-            raise InputError(f"run folder '{run_dir}' already exists and is not empty; continue it with --resume {run_dir} or choose another -o")
+            raise InputError(
+                f"run folder '{run_dir}' already exists and is not empty; continue it with --resume {run_dir} or choose another -o"
+            )
         return load_config(config_path, sets), run_dir
     if output is not None and output.resolve() != resume_dir.resolve():
         raise click.UsageError("give either --resume DIR or -o DIR, not two different folders")
@@ -29,25 +31,53 @@ def _run(config_path: Path | None, sets: list[str], resume_dir: Path | None, out
     if config_path is not None:
         given = load_config(config_path, sets)
         if given.model != cfg.model:
-            raise ConfigError(f"{config_path}: its [model] differs from the run's; a run resumes with its own architecture")
+            raise ConfigError(
+                f"{config_path}: its [model] differs from the run's; a run resumes with its own architecture"
+            )
         cfg = given
     return cfg, resume_dir
 
 
 @click.command("train")
-@click.option("-c", "--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Training config (TOML), e.g. configs/default.toml.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-              help="Override a config key (TOML value syntax); repeatable, e.g. --set max_steps=1000.")
-@click.option("--resume", "resume_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Continue the run in this folder from its last checkpoint (uses its saved config).")
-@click.option("-o", "--output", "output", type=click.Path(file_okay=False, path_type=Path),
-              help="Run folder for a new run [default: runs/<config name>].")
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Training config (TOML), e.g. configs/default.toml.",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a config key (TOML value syntax); repeatable, e.g. --set max_steps=1000.",
+)
+@click.option(
+    "--resume",
+    "resume_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Continue the run in this folder from its last checkpoint (uses its saved config).",
+)
+@click.option(
+    "-o",
+    "--output",
+    "output",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Run folder for a new run [default: runs/<config name>].",
+)
 @click.option("--no-adv", is_flag=True, help="Ablation: no adversarial loss (use_adv = false).")
 @click.option("--no-vc", is_flag=True, help="Ablation: no view canonicalization (use_vc = false).")
 @click.option("--no-sc", is_flag=True, help="Ablation: no structure canonicalization (use_sc = false).")
-def train_command(config_path: Path | None, overrides: tuple[str, ...], resume_dir: Path | None,
-                  output: Path | None, no_adv: bool, no_vc: bool, no_sc: bool) -> None:  # fmt: skip
+def train_command(
+    config_path: Path | None,
+    overrides: tuple[str, ...],
+    resume_dir: Path | None,
+    output: Path | None,
+    no_adv: bool,
+    no_vc: bool,
+    no_sc: bool,
+) -> None:
     """Train MoCaNet on mocap BVH folders and/or pose tracks, or resume a run.
 
     Writes config.toml, split.json, log.csv, loss_curve.png, model.safetensors and checkpoints/

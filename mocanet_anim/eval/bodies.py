@@ -56,9 +56,19 @@ if TYPE_CHECKING:
 
 #: Key bones that are canonical joints (besides ``pelvis`` and ``chest``).
 LIMB_KEYS: tuple[str, ...] = (
-    "r_shoulder", "r_elbow", "r_wrist", "l_shoulder", "l_elbow", "l_wrist",
-    "r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle",
-)  # fmt: skip
+    "r_shoulder",
+    "r_elbow",
+    "r_wrist",
+    "l_shoulder",
+    "l_elbow",
+    "l_wrist",
+    "r_hip",
+    "r_knee",
+    "r_ankle",
+    "l_hip",
+    "l_knee",
+    "l_ankle",
+)
 #: Chains between key bones: name -> (top key, bottom key, whether the bottom key is part of it).
 CHAINS: dict[str, tuple[str, str, bool]] = {
     "spine": ("pelvis", "chest", True),
@@ -79,11 +89,34 @@ CHAINS: dict[str, tuple[str, str, bool]] = {
 #: The scale group (:data:`mocanet_anim.skeleton.SCALE_GROUP_NAMES`) of the offset leading to a
 #: key bone or chain bone.
 _GROUP_OF = {
-    "spine": 4, "neck": 0, "head": 0, "r_collar": 1, "l_collar": 1, "r_shoulder": 1, "l_shoulder": 1,
-    "r_buttock": 5, "l_buttock": 5, "r_hip": 5, "l_hip": 5, "r_elbow": 2, "l_elbow": 2, "r_upper_arm": 2,
-    "l_upper_arm": 2, "r_wrist": 3, "l_wrist": 3, "r_forearm": 3, "l_forearm": 3, "r_knee": 6, "l_knee": 6,
-    "r_thigh": 6, "l_thigh": 6, "r_ankle": 7, "l_ankle": 7, "r_shin": 7, "l_shin": 7,
-}  # fmt: skip
+    "spine": 4,
+    "neck": 0,
+    "head": 0,
+    "r_collar": 1,
+    "l_collar": 1,
+    "r_shoulder": 1,
+    "l_shoulder": 1,
+    "r_buttock": 5,
+    "l_buttock": 5,
+    "r_hip": 5,
+    "l_hip": 5,
+    "r_elbow": 2,
+    "l_elbow": 2,
+    "r_upper_arm": 2,
+    "l_upper_arm": 2,
+    "r_wrist": 3,
+    "l_wrist": 3,
+    "r_forearm": 3,
+    "l_forearm": 3,
+    "r_knee": 6,
+    "l_knee": 6,
+    "r_thigh": 6,
+    "l_thigh": 6,
+    "r_ankle": 7,
+    "l_ankle": 7,
+    "r_shin": 7,
+    "l_shin": 7,
+}
 _UP, _LEFT, _FWD = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
 
 
@@ -135,7 +168,9 @@ class Body:
         """Rest thigh + shin length, the ratio of which scales the root motion between bodies."""
         pos, _ = self.rest_pose()
         k = self.keys
-        return float(np.linalg.norm(pos[k["l_knee"]] - pos[k["l_hip"]]) + np.linalg.norm(pos[k["l_ankle"]] - pos[k["l_knee"]]))
+        return float(
+            np.linalg.norm(pos[k["l_knee"]] - pos[k["l_hip"]]) + np.linalg.norm(pos[k["l_ankle"]] - pos[k["l_knee"]])
+        )
 
     def nose_local(self) -> np.ndarray:
         """``(3,)`` the nose in the head bone's frame, sized from the rest body (as :mod:`mocanet_anim.mocap`)."""
@@ -164,7 +199,7 @@ class Body:
         pos, rot = self.rest_pose()
         return self.canonical(pos[None], rot[None])[0]
 
-    def scaled(self, group_factors: np.ndarray, name: str) -> "Body":
+    def scaled(self, group_factors: np.ndarray, name: str) -> Body:
         """A variant: each offset scaled by the factor of its scale group (``(8,)``, one per group).
 
         The offset leading to a key bone or chain bone takes the group of that key or chain
@@ -254,8 +289,12 @@ def _is_tpose(body: Body) -> bool:
     j = body.rest_joints()
     unit = lambda v: v / max(np.linalg.norm(v), 1e-12)  # noqa: E731
     ok = unit(j[skeleton.NECK] - j[skeleton.MID_HIP]) @ _UP > 0.9
-    for a, b, d in ((skeleton.L_SHOULDER, skeleton.L_WRIST, _LEFT), (skeleton.R_SHOULDER, skeleton.R_WRIST, -_LEFT),
-                    (skeleton.L_HIP, skeleton.L_ANKLE, -_UP), (skeleton.R_HIP, skeleton.R_ANKLE, -_UP)):  # fmt: skip
+    for a, b, d in (
+        (skeleton.L_SHOULDER, skeleton.L_WRIST, _LEFT),
+        (skeleton.R_SHOULDER, skeleton.R_WRIST, -_LEFT),
+        (skeleton.L_HIP, skeleton.L_ANKLE, -_UP),
+        (skeleton.R_HIP, skeleton.R_ANKLE, -_UP),
+    ):
         ok = ok and unit(j[b] - j[a]) @ d > 0.9
     return bool(ok and (j[skeleton.L_HIP] - j[skeleton.R_HIP]) @ _LEFT > 0)
 
@@ -267,7 +306,7 @@ def _build_tpose(body: Body) -> np.ndarray:
     for b in range(1, body.num_bones):
         kids[body.parents[b]].append(b)
     on_path = set()
-    for cname, (top, bottom, _) in CHAINS.items():
+    for top, bottom, _ in CHAINS.values():
         on_path.update(_path(body.parents, body.keys[top], body.keys[bottom]))
     k = body.keys
 
@@ -299,7 +338,7 @@ def _build_tpose(body: Body) -> np.ndarray:
     return rest
 
 
-def body_from_bvh(bvh: "BvhData", name: str, profile: MocapProfile | None = None) -> Body:
+def body_from_bvh(bvh: BvhData, name: str, profile: MocapProfile | None = None) -> Body:
     """The :class:`Body` of a parsed BVH file (offsets in metres, rest T-pose found or built).
 
     Raises:
@@ -323,8 +362,18 @@ def body_from_bvh(bvh: "BvhData", name: str, profile: MocapProfile | None = None
     for cname, (top, bottom, with_bottom) in CHAINS.items():
         p = _path(sub_parents, keys[top], keys[bottom])
         chains[cname] = p[1:] if with_bottom else p[1:-1]
-    body = Body(name, tuple(bvh.joint_names[i] for i in keep), sub_parents, offsets, np.array(keep), prof,
-                keys, chains, np.tile(np.eye(3), (len(keep), 1, 1)), "zero pose")  # fmt: skip
+    body = Body(
+        name,
+        tuple(bvh.joint_names[i] for i in keep),
+        sub_parents,
+        offsets,
+        np.array(keep),
+        prof,
+        keys,
+        chains,
+        np.tile(np.eye(3), (len(keep), 1, 1)),
+        "zero pose",
+    )
     if not _is_tpose(body):
         body = dataclasses.replace(body, rest=_build_tpose(body), rest_kind="built T-pose")
     return body
@@ -342,7 +391,7 @@ def _ancestors(parents: np.ndarray, b: int) -> set[int]:
 # ------------------------------------------------------------------------------------ driving
 
 
-def source_pose(bvh: "BvhData", body: Body, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def source_pose(bvh: BvhData, body: Body, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World pelvis positions ``(F, 3)`` (metres) and bone rotations ``(F, B, 3, 3)`` of the file's frames."""
     pos, rot = bvh.forward_kinematics(frames=np.asarray(frames))
     return pos[:, body.source_index[0]] * bvh.scale_to_m, rot[:, body.source_index]
@@ -405,8 +454,16 @@ def rig_for(body: Body):
     offsets = body.offsets.copy()
     offsets[0] = (0.0, -body.rest_joints()[:, 1].min(), 0.0)  # pelvis over the ground at its rest height
     m = rmap.auto_map(body.names, body.parents, offsets, quats, where=body.name)
-    rig = rmap.build_rig(body.name, body.names, body.parents, offsets, quats, m, where=body.name,
-                         description=f"rest T-pose of {body.name} ({body.rest_kind})")  # fmt: skip
+    rig = rmap.build_rig(
+        body.name,
+        body.names,
+        body.parents,
+        offsets,
+        quats,
+        m,
+        where=body.name,
+        description=f"rest T-pose of {body.name} ({body.rest_kind})",
+    )
     sites = list(rig.sites)
     sites[skeleton.NOSE] = Site((body.keys["head"],), body.nose_local()[None])
     return dataclasses.replace(rig, sites=tuple(sites), _cache={})

@@ -37,8 +37,13 @@ def homogeneity_completeness_v(labels: np.ndarray, clusters: np.ndarray) -> tupl
 def scores(labels: np.ndarray, clusters: np.ndarray) -> dict[str, float]:
     """All five scores of Table 1: ``ari``, ``ami``, ``homogeneity``, ``completeness``, ``v_measure``."""
     hom, com, v = homogeneity_completeness_v(labels, clusters)
-    return {"ari": adjusted_rand_index(labels, clusters), "ami": adjusted_mutual_info(labels, clusters),
-            "homogeneity": hom, "completeness": com, "v_measure": v}  # fmt: skip
+    return {
+        "ari": adjusted_rand_index(labels, clusters),
+        "ami": adjusted_mutual_info(labels, clusters),
+        "homogeneity": hom,
+        "completeness": com,
+        "v_measure": v,
+    }
 
 
 def kmeans(x: np.ndarray, k: int, iterations: int = 300, seed: int = 0) -> np.ndarray:
@@ -69,8 +74,7 @@ def content_label(rel: str) -> str | None:
     return None
 
 
-def make_instances(motions, characters, views: int = 3, seed: int = 0,
-                   with_groups: bool = False):  # fmt: skip
+def make_instances(motions, characters, views: int = 3, seed: int = 0, with_groups: bool = False):
     """Every motion on every character from ``views`` random yaws: 2D ``(N, T, 15, 2)`` and labels.
 
     With ``with_groups`` a third item lists each instance's clip name.
@@ -117,9 +121,12 @@ def embed(model, x2d: np.ndarray, batch: int = 256) -> dict[str, np.ndarray]:
     return {k: np.concatenate(v).astype(np.float64) for k, v in out.items()}
 
 
-def run_clustering(model, motions, characters, views: int = 3, seed: int = 0,
-                   iterations: int = 300) -> dict[str, dict[str, float]]:  # fmt: skip
+def run_clustering(
+    model, motions, characters, views: int = 3, seed: int = 0, iterations: int = 300
+) -> dict[str, dict[str, float]]:
     """Scores of K-Means (K = min(64, number of labels)) on each representation."""
     x2d, labels = make_instances(motions, characters, views, seed)
     k = min(64, len(set(labels)))
-    return {name: scores(np.array(labels), kmeans(feat, k, iterations, seed)) for name, feat in embed(model, x2d).items()}
+    return {
+        name: scores(np.array(labels), kmeans(feat, k, iterations, seed)) for name, feat in embed(model, x2d).items()
+    }

@@ -71,7 +71,9 @@ def _pyplot():
     return plt
 
 
-def clustering_figure(path: str | os.PathLike[str], feats: dict[str, np.ndarray], labels: list[str], seed: int = 0) -> str:
+def clustering_figure(
+    path: str | os.PathLike[str], feats: dict[str, np.ndarray], labels: list[str], seed: int = 0
+) -> str:
     """One panel per representation, instances coloured by content label; returns the embedding's name."""
     plt = _pyplot()
     names = sorted(set(labels))
@@ -105,8 +107,16 @@ def _stick(ax, pose2d: np.ndarray, colour: str, alpha: float = 1.0) -> None:
     ax.set_yticks([])
 
 
-def retrieval_figure(path: str | os.PathLike[str], x2d: np.ndarray, feat: np.ndarray, labels: list[str],
-                     groups: list[str], n_queries: int = 4, k: int = 3, seed: int = 0) -> None:  # fmt: skip
+def retrieval_figure(
+    path: str | os.PathLike[str],
+    x2d: np.ndarray,
+    feat: np.ndarray,
+    labels: list[str],
+    groups: list[str],
+    n_queries: int = 4,
+    k: int = 3,
+    seed: int = 0,
+) -> None:
     """Example queries (rows): the query's 2D input, then its ``k`` nearest neighbours from other clips.
 
     Each panel draws three frames of the window (start, middle, end; faint to strong); a neighbour's
@@ -132,8 +142,11 @@ def retrieval_figure(path: str | os.PathLike[str], x2d: np.ndarray, feat: np.nda
             ax.set_title(("query: " if col == 0 else f"#{col}: ") + str(labels_a[i]), fontsize=8)
         for ax in row[len(order) + 1 :]:
             ax.axis("off")
-    fig.suptitle("Retrieval in dual-canonical space: query (black), neighbours from other clips\n"
-                 "(green: same content label, red: another)", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        "Retrieval in dual-canonical space: query (black), neighbours from other clips\n"
+        "(green: same content label, red: another)",
+        fontsize=9,
+    )
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)

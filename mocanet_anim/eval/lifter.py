@@ -63,13 +63,28 @@ class TemporalLifter(nn.Module):
         c, k = cfg.channels, cfg.kernel
 
         def conv(cin: int, cout: int, dilation: int = 1, kernel: int = k) -> nn.Conv1d:
-            return nn.Conv1d(cin, cout, kernel, dilation=dilation, padding=dilation * (kernel - 1) // 2,
-                             padding_mode="replicate", bias=False)  # fmt: skip
+            return nn.Conv1d(
+                cin,
+                cout,
+                kernel,
+                dilation=dilation,
+                padding=dilation * (kernel - 1) // 2,
+                padding_mode="replicate",
+                bias=False,
+            )
 
         self.expand = nn.Sequential(conv(2 * J, c), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout))
         self.blocks = nn.ModuleList(
-            nn.Sequential(conv(c, c, k ** (i + 1)), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout),
-                          conv(c, c, 1, 1), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(cfg.dropout))  # fmt: skip
+            nn.Sequential(
+                conv(c, c, k ** (i + 1)),
+                nn.BatchNorm1d(c),
+                nn.ReLU(),
+                nn.Dropout(cfg.dropout),
+                conv(c, c, 1, 1),
+                nn.BatchNorm1d(c),
+                nn.ReLU(),
+                nn.Dropout(cfg.dropout),
+            )
             for i in range(cfg.blocks)
         )
         self.shrink = nn.Conv1d(c, 3 * J, 1)
@@ -113,8 +128,16 @@ class TrainRecord:
     seconds: float
 
 
-def train_lifter(clips, train_cfg, steps: int = 1500, batch_size: int = 64, lr: float = 1e-3, seed: int = 123,
-                 cfg: LifterConfig = LifterConfig(), log=None) -> tuple[TemporalLifter, TrainRecord, list[float]]:  # fmt: skip
+def train_lifter(
+    clips,
+    train_cfg,
+    steps: int = 1500,
+    batch_size: int = 64,
+    lr: float = 1e-3,
+    seed: int = 123,
+    cfg: LifterConfig = LifterConfig(),
+    log=None,
+) -> tuple[TemporalLifter, TrainRecord, list[float]]:
     """Train a lifter on mocap clips (deterministic for a seed on one thread).
 
     Args:
@@ -149,8 +172,15 @@ def train_lifter(clips, train_cfg, steps: int = 1500, batch_size: int = 64, lr: 
         if log is not None and (step + 1) % 50 == 0:
             log(step + 1, float(np.mean(losses[-50:])))
     net.eval()
-    rec = TrainRecord(steps, batch_size, lr, seed, len(clips), float(np.mean(losses[-50:])) if losses else float("nan"),
-                      time.perf_counter() - t0)  # fmt: skip
+    rec = TrainRecord(
+        steps,
+        batch_size,
+        lr,
+        seed,
+        len(clips),
+        float(np.mean(losses[-50:])) if losses else float("nan"),
+        time.perf_counter() - t0,
+    )
     return net, rec, losses
 
 
@@ -198,8 +228,10 @@ def lift_fn(net: TemporalLifter, batch: int = 256):
     @torch.no_grad()
     def lift(x2d: np.ndarray) -> np.ndarray:
         net.eval()
-        out = [net(torch.from_numpy(np.ascontiguousarray(x2d[i : i + batch], dtype=np.float32))).numpy()
-               for i in range(0, len(x2d), batch)]  # fmt: skip
+        out = [
+            net(torch.from_numpy(np.ascontiguousarray(x2d[i : i + batch], dtype=np.float32))).numpy()
+            for i in range(0, len(x2d), batch)
+        ]
         return np.concatenate(out).astype(np.float64)
 
     return lift

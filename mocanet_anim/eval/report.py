@@ -52,12 +52,17 @@ def _table(res: RetargetResult, metric: str) -> list[str]:
     head = "| Method | " + " | ".join(f"{a} <-> {b}" for a, b in pairs) + " | **OVERALL** |"
     rows = [head, "|---|" + "---|" * (len(pairs) + 1)]
     for m in res.pairs:
-        rows.append(f"| {m} | " + " | ".join(_cell(res.pairs[m][k], metric) for k in pairs) + f" | **{_cell(res.overall[m], metric)}** |")
+        rows.append(
+            f"| {m} | "
+            + " | ".join(_cell(res.pairs[m][k], metric) for k in pairs)
+            + f" | **{_cell(res.overall[m], metric)}** |"
+        )
     return rows
 
 
-def retarget_section(res: RetargetResult, provenance: list[str], characters: list[str] | None = None,
-                     notes: dict[str, str] | None = None) -> str:  # fmt: skip
+def retarget_section(
+    res: RetargetResult, provenance: list[str], characters: list[str] | None = None, notes: dict[str, str] | None = None
+) -> str:
     """The retargeting section: per pair and overall for every row, then the paper's figures.
 
     Args:
@@ -65,8 +70,10 @@ def retarget_section(res: RetargetResult, provenance: list[str], characters: lis
         notes: row name -> what the row is, for rows beyond :data:`ROW_NOTES` (ablations).
     """
     notes = {**ROW_NOTES, **(notes or {})}
-    paper = ["| Method (paper) | paper MSE | paper MPJPE | this run: MSE | this run: MPJPE | this run's row |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    paper = [
+        "| Method (paper) | paper MSE | paper MPJPE | this run: MSE | this run: MPJPE | this run's row |",
+        "|---|---|---|---|---|---|",
+    ]
     for m, (mse, mpjpe) in PAPER_RETARGET_OVERALL.items():
         mine = PAPER_ROW_OF.get(m)
         ours = _fmt(res.overall[mine]) if mine in res.overall else "not run | not run"
@@ -121,7 +128,8 @@ def ablation_section(res: RetargetResult, rows: dict[str, str], budget: str, pro
         f"Each model trained with the same budget: {budget}. Overall retargeting errors on the pairs above; "
         "the shipped model is reported separately (the Ours row) when it was trained longer.",
         "",
-        head, rule,
+        head,
+        rule,
         "| this run: MSE x 10^-2 | " + " | ".join(_cell(res.overall[rows[c]], "mse") for c in cols) + " |",
         "| this run: MPJPE x 10^-1 | " + " | ".join(_cell(res.overall[rows[c]], "mpjpe") for c in cols) + " |",
         "| paper: MSE x 10^-2 | " + " | ".join(f"{PAPER_ABLATION[c][0]:.3f}" for c in cols) + " |",
@@ -129,7 +137,7 @@ def ablation_section(res: RetargetResult, rows: dict[str, str], budget: str, pro
         "",
         *provenance,
         "",
-    ]  # fmt: skip
+    ]
     return "\n".join(lines)
 
 
@@ -157,46 +165,60 @@ PAPER_CLUSTERING: dict[str, tuple[float, ...]] = {
 _SCORES = ("ari", "ami", "homogeneity", "completeness", "v_measure")
 
 
-def clustering_section(res: dict[str, dict[str, float]], n_instances: int, n_labels: int, views: int,
-                       provenance: list[str], figure: str | None = None, embedding: str = "") -> str:  # fmt: skip
+def clustering_section(
+    res: dict[str, dict[str, float]],
+    n_instances: int,
+    n_labels: int,
+    views: int,
+    provenance: list[str],
+    figure: str | None = None,
+    embedding: str = "",
+) -> str:
     """The clustering section: this run's scores and the paper's Table 1."""
     head = ["| Representation | ARI | AMI | Homogeneity | Completeness | V-Measure |", "|---|---|---|---|---|---|"]
     ours = [f"| {name} | " + " | ".join(f"{s[k]:.3f}" for k in _SCORES) + " |" for name, s in res.items()]
     paper = [f"| {name} | " + " | ".join(f"{v:.3f}" for v in vals) + " |" for name, vals in PAPER_CLUSTERING.items()]
-    return "\n".join([
-        "## Motion clustering (paper Table 1 protocol)",
-        "",
-        f"K-Means (K = min(64, {n_labels} labels), 300 iterations, best of 10 k-means++ seedings, scikit-learn) on {n_instances} "
-        f"instances: each Bandai Namco test window on every character from {views} random yaws, scored "
-        "against the content labels. Dual-canonical = G(E_m(x), s_cano) flattened; motion code = E_m(x) flattened.",
-        "",
-        *head, *ours,
-        "",
-        "The paper's Table 1 (Mixamo test set; not the same data):",
-        "",
-        *head, *paper,
-        "",
-        *([f"![Clustering embedding]({figure})", "", f"Embedding: {embedding}.", ""] if figure else []),
-        *provenance,
-        "",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "## Motion clustering (paper Table 1 protocol)",
+            "",
+            f"K-Means (K = min(64, {n_labels} labels), 300 iterations, best of 10 k-means++ seedings, scikit-learn) on {n_instances} "
+            f"instances: each Bandai Namco test window on every character from {views} random yaws, scored "
+            "against the content labels. Dual-canonical = G(E_m(x), s_cano) flattened; motion code = E_m(x) flattened.",
+            "",
+            *head,
+            *ours,
+            "",
+            "The paper's Table 1 (Mixamo test set; not the same data):",
+            "",
+            *head,
+            *paper,
+            "",
+            *([f"![Clustering embedding]({figure})", "", f"Embedding: {embedding}.", ""] if figure else []),
+            *provenance,
+            "",
+        ]
+    )
 
 
-def retrieval_section(res: dict[str, dict[int, float]], n_instances: int, provenance: list[str],
-                      figure: str | None = None) -> str:  # fmt: skip
+def retrieval_section(
+    res: dict[str, dict[int, float]], n_instances: int, provenance: list[str], figure: str | None = None
+) -> str:
     """The retrieval section: precision@1 and @5 of the content label per representation."""
     rows = [f"| {name} | {p[1]:.3f} | {p[5]:.3f} |" for name, p in res.items()]
-    return "\n".join([
-        "## Motion retrieval",
-        "",
-        f"Library of {n_instances} 64-frame instances (the clustering instances). Euclidean nearest "
-        "neighbours, the query's own clip excluded in every view and body; precision of the content label.",
-        "",
-        "| Representation | precision@1 | precision@5 |",
-        "|---|---|---|",
-        *rows,
-        "",
-        *([f"![Example queries]({figure})", ""] if figure else []),
-        *provenance,
-        "",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "## Motion retrieval",
+            "",
+            f"Library of {n_instances} 64-frame instances (the clustering instances). Euclidean nearest "
+            "neighbours, the query's own clip excluded in every view and body; precision of the content label.",
+            "",
+            "| Representation | precision@1 | precision@5 |",
+            "|---|---|---|",
+            *rows,
+            "",
+            *([f"![Example queries]({figure})", ""] if figure else []),
+            *provenance,
+            "",
+        ]
+    )

@@ -49,9 +49,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -79,7 +80,7 @@ OURS = "Ours"
 class MocapClip(tdata.Clip):
     """A test clip with the BVH file it was loaded from, the loader's record (``Joints3D.meta``) and its skeleton."""
 
-    bvh: "BvhData | None" = None
+    bvh: BvhData | None = None
     meta: dict = field(default_factory=dict)
     body: bodies.Body | None = None  # set by clip_body
 
@@ -138,8 +139,13 @@ def performer(rel: str) -> str:
     return group
 
 
-def load_test_clips(data: str | Path, split: str | Path | None = None, max_clips: int | None = None,
-                    fps: float = FPS, seq_len: int = SEQ_LEN) -> list[MocapClip]:  # fmt: skip
+def load_test_clips(
+    data: str | Path,
+    split: str | Path | None = None,
+    max_clips: int | None = None,
+    fps: float = FPS,
+    seq_len: int = SEQ_LEN,
+) -> list[MocapClip]:
     """The test-split clips of a mocap folder, as canonical joints at ``fps`` (with their BVH data).
 
     Args:
@@ -174,12 +180,14 @@ def load_test_clips(data: str | Path, split: str | Path | None = None, max_clips
     return clips
 
 
-def mocap_clip(bvh: "BvhData", rel: str, fps: float = FPS) -> MocapClip:
+def mocap_clip(bvh: BvhData, rel: str, fps: float = FPS) -> MocapClip:
     """A :class:`MocapClip` of parsed BVH data (canonical joints at ``fps``, as the training data loads)."""
     from mocanet_anim.mocap import load_mocap_bvh
 
     j = load_mocap_bvh(bvh, fps=fps)
-    return MocapClip(rel, skeleton.recompute_neck_and_hip(j.joints.astype(np.float64)), performer(rel), bvh=bvh, meta=dict(j.meta))
+    return MocapClip(
+        rel, skeleton.recompute_neck_and_hip(j.joints.astype(np.float64)), performer(rel), bvh=bvh, meta=dict(j.meta)
+    )
 
 
 def _symmetric(limbs: np.ndarray) -> np.ndarray:
@@ -316,7 +324,9 @@ class _Placed:
         return self.memo[key]
 
 
-def pair_data(motions: list[Motion], a: Character, b: Character, placed: _Placed | None = None) -> tevaluate.RetargetPairs:
+def pair_data(
+    motions: list[Motion], a: Character, b: Character, placed: _Placed | None = None
+) -> tevaluate.RetargetPairs:
     """The ``A -> B`` pairs over all motions (source, target structure, ground truth, heights)."""
     placed = placed or _Placed(motions)
     src3d, tgt3d, gt3d = [], [], []
@@ -328,7 +338,9 @@ def pair_data(motions: list[Motion], a: Character, b: Character, placed: _Placed
         tgt3d.append(placed(j, b) @ yaw_camera(motions[j].yaw).T)
     src3d, tgt3d, gt3d = np.stack(src3d), np.stack(tgt3d), np.stack(gt3d)
     height = np.array([skeleton.height(j) for j in gt3d])
-    return tevaluate.RetargetPairs(src3d[..., :2].astype(np.float32), tgt3d[..., :2].astype(np.float32), gt3d, src3d, height)
+    return tevaluate.RetargetPairs(
+        src3d[..., :2].astype(np.float32), tgt3d[..., :2].astype(np.float32), gt3d, src3d, height
+    )
 
 
 def ik_onto(joints3d: np.ndarray, target: Character, gt3d: np.ndarray) -> np.ndarray:
@@ -363,8 +375,13 @@ def _rig(c: Character):
 Lift = Callable[[np.ndarray], np.ndarray]
 
 
-def run_retarget(motions: list[Motion], characters: list[Character], model=None, lifter: Lift | None = None,
-                 models: dict[str, object] | None = None) -> RetargetResult:  # fmt: skip
+def run_retarget(
+    motions: list[Motion],
+    characters: list[Character],
+    model=None,
+    lifter: Lift | None = None,
+    models: dict[str, object] | None = None,
+) -> RetargetResult:
     """Errors of every row for every pair of characters.
 
     Args:
@@ -395,6 +412,8 @@ def run_retarget(motions: list[Motion], characters: list[Character], model=None,
             for k, e in errs.items():
                 sums[k].setdefault(key, []).append(e)
     for k in methods:
-        res.pairs[k] = {key: {m: float(np.mean([e[m] for e in v])) for m in ("mse", "mpjpe")} for key, v in sums[k].items()}
+        res.pairs[k] = {
+            key: {m: float(np.mean([e[m] for e in v])) for m in ("mse", "mpjpe")} for key, v in sums[k].items()
+        }
         res.overall[k] = {m: float(np.mean([e[m] for e in res.pairs[k].values()])) for m in ("mse", "mpjpe")}
     return res

@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def precision_at_k(feat: np.ndarray, labels: np.ndarray, groups: np.ndarray, ks: tuple[int, ...] = (1, 5)) -> dict[int, float]:
+def precision_at_k(
+    feat: np.ndarray, labels: np.ndarray, groups: np.ndarray, ks: tuple[int, ...] = (1, 5)
+) -> dict[int, float]:
     """Mean share of the ``k`` nearest neighbours that carry the query's label.
 
     Args:

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import json
 import shlex
-from pathlib import Path
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,8 +36,12 @@ DEFAULT_DATA = Path("..") / "shared" / "data" / "mocap"
 #: Seed of the lifter's training.
 LIFTER_SEED = 123
 #: Paper ablation column of each (use_adv, use_vc, use_sc).
-_ABLATION_COLUMN = {(True, True, True): "Ours (Full)", (False, True, True): "w/o adv",
-                    (True, False, True): "w/o VC", (True, True, False): "w/o SC"}  # fmt: skip
+_ABLATION_COLUMN = {
+    (True, True, True): "Ours (Full)",
+    (False, True, True): "w/o adv",
+    (True, False, True): "w/o VC",
+    (True, True, False): "w/o SC",
+}
 
 
 def _metadata(path: Path) -> dict[str, str]:
@@ -59,7 +63,9 @@ def _ablation_runs(spec: str) -> list[dict[str, Any]]:
         folder = Path(part)
         model_path, cfg_path = folder / "model.safetensors", folder / "config.toml"
         if not model_path.is_file() or not cfg_path.is_file():
-            raise InputError(f"ablation run '{folder}' has no model.safetensors and config.toml; train it first (benchmarks/train_ablations.sh)")
+            raise InputError(
+                f"ablation run '{folder}' has no model.safetensors and config.toml; train it first (benchmarks/train_ablations.sh)"
+            )
         cfg = load_config(cfg_path)
         flags = (bool(cfg.use_adv), bool(cfg.use_vc), bool(cfg.use_sc))
         column = _ABLATION_COLUMN.get(flags)
@@ -67,24 +73,35 @@ def _ablation_runs(spec: str) -> list[dict[str, Any]]:
             off = [n for n, f in zip(("adv", "VC", "SC"), flags) if not f]
             column = "w/o " + "+".join(off)
         meta = _metadata(model_path)
-        runs.append({"folder": folder, "model": load_model(model_path), "column": column,
-                     "budget": (cfg.max_steps, cfg.seed, tuple(cfg.data), cfg.split, cfg.batch_size),
-                     "step": meta.get("step", "?"), "sha256": file_sha256(model_path)})  # fmt: skip
+        runs.append(
+            {
+                "folder": folder,
+                "model": load_model(model_path),
+                "column": column,
+                "budget": (cfg.max_steps, cfg.seed, tuple(cfg.data), cfg.split, cfg.batch_size),
+                "step": meta.get("step", "?"),
+                "sha256": file_sha256(model_path),
+            }
+        )
     if not runs:
         raise ConfigError("--ablations needs at least one run folder")
     budgets = {r["budget"] for r in runs}
     if len(budgets) > 1:
-        raise ConfigError("the ablation runs were trained with different budgets (max_steps, seed, data, split, batch_size); train them with one script run")
+        raise ConfigError(
+            "the ablation runs were trained with different budgets (max_steps, seed, data, split, batch_size); train them with one script run"
+        )
     columns = [r["column"] for r in runs]
     if len(set(columns)) != len(columns):
         raise ConfigError(f"two ablation runs are the same variant ({', '.join(columns)}); give each once")
     return runs
 
 
-def _lifter(path: Path, steps: int, data: Path, split: Path | None, echo) -> tuple[Callable[[np.ndarray], np.ndarray], list[str]]:
+def _lifter(
+    path: Path, steps: int, data: Path, split: Path | None, echo
+) -> tuple[Callable[[np.ndarray], np.ndarray], list[str]]:
     """The lifter at ``path``, trained on the split's training clips and saved there when missing."""
-    from mocanet_anim.eval import lifter as lf
     from mocanet_anim._fsutil import file_sha256
+    from mocanet_anim.eval import lifter as lf
 
     if not path.is_file():
         import torch
@@ -104,16 +121,23 @@ def _lifter(path: Path, steps: int, data: Path, split: Path | None, echo) -> tup
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            net, rec, _ = lf.train_lifter(clips, cfg, steps=steps, seed=LIFTER_SEED,
-                                          log=lambda s, loss: echo(f"  lifter step {s}: MPJPE {loss:.4f} m") if s % 250 == 0 else None)  # fmt: skip
+            net, rec, _ = lf.train_lifter(
+                clips,
+                cfg,
+                steps=steps,
+                seed=LIFTER_SEED,
+                log=lambda s, loss: echo(f"  lifter step {s}: MPJPE {loss:.4f} m") if s % 250 == 0 else None,
+            )
         finally:
             torch.set_num_threads(threads)
         lf.save_lifter(path, net, rec)
     net, meta = lf.load_lifter(path)
     rec = json.loads(meta.get("train", "{}"))
-    prov = [f"- lifter: `{path.name}` sha256 `{file_sha256(path)}`; trained {rec.get('steps', '?')} steps, "
-            f"batch {rec.get('batch_size', '?')}, seed {rec.get('seed', '?')}, on {rec.get('train_clips', '?')} "
-            f"training clips (final MPJPE {rec.get('final_loss', float('nan')):.4f} m)"]  # fmt: skip
+    prov = [
+        f"- lifter: `{path.name}` sha256 `{file_sha256(path)}`; trained {rec.get('steps', '?')} steps, "
+        f"batch {rec.get('batch_size', '?')}, seed {rec.get('seed', '?')}, on {rec.get('train_clips', '?')} "
+        f"training clips (final MPJPE {rec.get('final_loss', float('nan')):.4f} m)"
+    ]
     return lf.lift_fn(net), prov
 
 
@@ -140,7 +164,9 @@ class EvalRequest:
         args += ["--data", str(self.data)] + (["--split", str(self.split)] if self.split else [])
         args += ["--variants", str(self.variants)] + (["--max-clips", str(self.max_clips)] if self.max_clips else [])
         args += ["--seed", str(self.seed)]
-        args += ["--lifter", str(self.lifter_path), "--lifter-steps", str(self.lifter_steps)] if self.lifter_path else []
+        args += (
+            ["--lifter", str(self.lifter_path), "--lifter-steps", str(self.lifter_steps)] if self.lifter_path else []
+        )
         args += (["--ablations", self.ablations] if self.ablations else []) + ([] if self.figures else ["--no-figures"])
         commands = [f"benchmarks/train_ablations.sh {runs[0]['budget'][0]}   # the ablation runs (CPU)"] if runs else []
         return commands + ["mocanet-anim evaluate " + " ".join(shlex.quote(a) for a in args + ["-o", str(self.output)])]
@@ -154,7 +180,7 @@ def check_request(req: EvalRequest) -> Path | None:
         raise ConfigError(f"suite '{req.suite}' is not available in this version yet: use --suite retarget or all")
     model_path = req.model_path
     if model_path is None:
-        from mocanet_anim.pipeline import DEFAULT_MODEL  # noqa: PLC0415
+        from mocanet_anim.model.infer import DEFAULT_MODEL  # noqa: PLC0415
 
         model_path = DEFAULT_MODEL if DEFAULT_MODEL.is_file() else None
     elif str(model_path).lower() == "none":
@@ -192,22 +218,32 @@ def _retarget_sections(req: EvalRequest, model, runs, motions, characters, prove
         provenance += lprov
     else:
         provenance.append("- lifter: none given (--lifter), so the 'VideoPose3D-style lifter + IK' row is not run")
-    label = {r["column"]: f"{'Full model' if r['column'] == 'Ours (Full)' else r['column']} ({runs[0]['budget'][0]} steps)"
-             for r in runs}  # fmt: skip
+    label = {
+        r["column"]: f"{'Full model' if r['column'] == 'Ours (Full)' else r['column']} ({runs[0]['budget'][0]} steps)"
+        for r in runs
+    }
     nets = {label[r["column"]]: r["model"] for r in runs}
     res = retarget.run_retarget(motions, characters, model, lifter=lift, models=nets)
     notes = {label[c]: f"ablation trained at the shared budget ({budget})" for c in label}
     described = []
     for c in characters:
-        what = f"performers {', '.join(c.performers)}" if c.performers else "a limb-scaled variant (rest offsets scaled per group)"
+        what = (
+            f"performers {', '.join(c.performers)}"
+            if c.performers
+            else "a limb-scaled variant (rest offsets scaled per group)"
+        )
         rest = f"; rest: {c.body.rest_kind}" if c.body is not None else ""
-        described.append(f"{c.name}: {what}{rest}; height {float(np.sum(c.limbs[[0, 7]]) + c.limbs[[9, 12]].mean() + c.limbs[[10, 13]].mean()):.3f} m")
+        described.append(
+            f"{c.name}: {what}{rest}; height {float(np.sum(c.limbs[[0, 7]]) + c.limbs[[9, 12]].mean() + c.limbs[[10, 13]].mean()):.3f} m"
+        )
     sections = [report.retarget_section(res, [], described, notes)]
     if runs:
         sections.append(report.ablation_section(res, {c: label[c] for c in label}, budget, []))
     else:
-        sections.append("## Ablations (paper Table 3 protocol)\n\nNot run: train the four models with one budget "
-                        "(`benchmarks/train_ablations.sh STEPS`) and pass their run folders with --ablations.\n")  # fmt: skip
+        sections.append(
+            "## Ablations (paper Table 3 protocol)\n\nNot run: train the four models with one budget "
+            "(`benchmarks/train_ablations.sh STEPS`) and pass their run folders with --ablations.\n"
+        )
     for m, e in res.overall.items():
         echo(f"retarget {m}: MSE {e['mse'] * 1e2:.3f}e-2  MPJPE {e['mpjpe'] * 1e1:.3f}e-1")
     return sections
@@ -222,7 +258,9 @@ def _embedding_sections(req: EvalRequest, model, motions, characters, echo) -> l
     output, seed = req.output, req.seed
     if req.suite in ("clustering", "all"):
         k = min(64, len(set(labels)))
-        scores = {name: clustering.scores(np.array(labels), clustering.kmeans(f, k, 300, seed)) for name, f in feats.items()}
+        scores = {
+            name: clustering.scores(np.array(labels), clustering.kmeans(f, k, 300, seed)) for name, f in feats.items()
+        }
         fig, method = None, ""
         if req.figures:
             from mocanet_anim.eval import figures as figs  # noqa: PLC0415
@@ -253,12 +291,16 @@ def run_evaluation(req: EvalRequest, echo: Callable[[str], None] = print) -> str
     from mocanet_anim.eval import report, retarget  # noqa: PLC0415
 
     model_path = check_request(req)
-    provenance = [f"- evaluation seed (yaws, variants, K-Means): {req.seed}; data: `{req.data}`; split: `{req.split or 'built-in'}`; "
-                  f"variants: {req.variants}; clips: {req.max_clips or 'all test clips'}"]  # fmt: skip
+    provenance = [
+        f"- evaluation seed (yaws, variants, K-Means): {req.seed}; data: `{req.data}`; split: `{req.split or 'built-in'}`; "
+        f"variants: {req.variants}; clips: {req.max_clips or 'all test clips'}"
+    ]
     model = _model(model_path, provenance)
     runs = _ablation_runs(req.ablations) if req.ablations else []
     for r in runs:
-        provenance.append(f"- ablation {r['column']}: `{r['folder']}/model.safetensors` (step {r['step']}) sha256 `{r['sha256']}`")
+        provenance.append(
+            f"- ablation {r['column']}: `{r['folder']}/model.safetensors` (step {r['step']}) sha256 `{r['sha256']}`"
+        )
     clips = retarget.load_test_clips(req.data, req.split, max_clips=req.max_clips)
     motions = retarget.make_motions(clips, seed=req.seed)
     characters = retarget.make_characters(clips, req.variants, req.seed)

@@ -14,7 +14,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
-    from mocanet_anim.model.net import Discriminator, ModelConfig, MoCaNet, check_length, load_model, save_model
+    from mocanet_anim.model.net import Discriminator, MoCaNet, ModelConfig, check_length, load_model, save_model
     from mocanet_anim.model.rotations import (
         matrix_to_quaternion,
         matrix_to_rotation_6d,

@@ -175,7 +175,7 @@ class _OneThread:
     """Run torch on one thread: the networks are small, and thread hand-offs cost more than they
     save (with another busy process on the machine, 2 threads made the model stage 50x slower)."""
 
-    def __enter__(self) -> "_OneThread":
+    def __enter__(self) -> _OneThread:
         import torch  # noqa: PLC0415
 
         self._n = torch.get_num_threads()
@@ -217,8 +217,9 @@ def from_model_rate(seq: np.ndarray, model_fps: float, fps: float, frames: int) 
     return sample_frames(seq, np.arange(frames) / fps * model_fps, clamp=True)  # positions on the model-rate grid
 
 
-def retarget_windows(model: MoCaNet, source2d: np.ndarray, s_target, window: int = 64, overlap: int = 32,
-                     batch: int = 16) -> np.ndarray:  # fmt: skip
+def retarget_windows(
+    model: MoCaNet, source2d: np.ndarray, s_target, window: int = 64, overlap: int = 32, batch: int = 16
+) -> np.ndarray:
     """``cross3d(src, tgt, src)`` over a clip of any length, in overlapping windows.
 
     Every window is decoded with the source's motion and per-frame view and the target structure
@@ -274,8 +275,13 @@ def retarget_windows(model: MoCaNet, source2d: np.ndarray, s_target, window: int
     return out
 
 
-def retarget(model: MoCaNet, source: np.ndarray, target: np.ndarray | None = None,
-             canonical_view: bool = False, canonical_structure: bool = False) -> np.ndarray:  # fmt: skip
+def retarget(
+    model: MoCaNet,
+    source: np.ndarray,
+    target: np.ndarray | None = None,
+    canonical_view: bool = False,
+    canonical_structure: bool = False,
+) -> np.ndarray:
     """Motion of ``source`` on the body of ``target``, seen from the source's camera.
 
     Args:

@@ -60,8 +60,9 @@ class ConvEncoder(nn.Module):
     root-velocity channels). ``last_activation=False`` leaves the last layer linear.
     """
 
-    def __init__(self, channels: list[int], kernel: int, padding: int, stride: int, pool: bool,
-                 last_activation: bool = True):  # fmt: skip
+    def __init__(
+        self, channels: list[int], kernel: int, padding: int, stride: int, pool: bool, last_activation: bool = True
+    ):
         super().__init__()
         self.in_channels = channels[0]
         layers: list[nn.Module] = []
@@ -95,8 +96,11 @@ class Decoder(nn.Module):
         layers: list[nn.Module] = [nn.Dropout(dropout), nn.LeakyReLU(0.2)]
         n = len(channels) - 1
         for i in range(1, n):
-            layers += [nn.Upsample(scale_factor=2, mode="nearest"), nn.ReflectionPad1d(kernel // 2),
-                       nn.Conv1d(channels[i], channels[i + 1], kernel)]  # fmt: skip
+            layers += [
+                nn.Upsample(scale_factor=2, mode="nearest"),
+                nn.ReflectionPad1d(kernel // 2),
+                nn.Conv1d(channels[i], channels[i + 1], kernel),
+            ]
             if i < n - 1:
                 layers += [nn.Dropout(dropout), nn.LeakyReLU(0.2)]
         self.net = nn.Sequential(*layers)
@@ -241,8 +245,13 @@ class MoCaNet(nn.Module):
         X_rec = self.rotate(self.decode(m, s), self.view_matrices(v))
         return X_rec, self.project(X_rec)
 
-    def cross(self, x_motion: torch.Tensor, x_structure: torch.Tensor, x_view: torch.Tensor | None = None,
-              project: bool = False) -> torch.Tensor:  # fmt: skip
+    def cross(
+        self,
+        x_motion: torch.Tensor,
+        x_structure: torch.Tensor,
+        x_view: torch.Tensor | None = None,
+        project: bool = False,
+    ) -> torch.Tensor:
         """Cross-decoding: motion of ``x_motion``, structure of ``x_structure``, per-frame view of ``x_view``.
 
         Retargeting is ``cross(src, tgt, src)`` (the official ``cross3d``). ``x_view=None`` keeps the
@@ -282,7 +291,9 @@ class MoCaNet(nn.Module):
 def check_length(T: int) -> None:
     """Raise :class:`ModelError` unless T is a positive multiple of 8 (three stride-2 layers)."""
     if T <= 0 or T % 8:
-        raise ModelError(f"sequence length {T} is not a positive multiple of 8; cut or pad it to {max(8, 8 * (T // 8))}")
+        raise ModelError(
+            f"sequence length {T} is not a positive multiple of 8; cut or pad it to {max(8, 8 * (T // 8))}"
+        )
 
 
 def count_parameters(module: nn.Module) -> int:
@@ -333,7 +344,9 @@ def load_model(path: str | Path) -> MoCaNet:
             meta = fh.metadata() or {}
             tensors = {k: fh.get_tensor(k) for k in fh.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
-        raise ModelError(f"model file '{path}' is corrupt or not a safetensors file ({exc}); retrain or re-download it") from None
+        raise ModelError(
+            f"model file '{path}' is corrupt or not a safetensors file ({exc}); retrain or re-download it"
+        ) from None
     if meta.get("format") != "mocanet-anim model":
         raise ModelError(f"'{path}' is not a mocanet-anim model file (no model metadata)")
     if int(meta.get("format_version", "0")) > MODEL_FORMAT_VERSION:
@@ -368,6 +381,15 @@ def yaw_pitch_roll(yaw: torch.Tensor, pitch: torch.Tensor, roll: torch.Tensor) -
 
 
 __all__ = [
-    "ModelConfig", "ConvEncoder", "Decoder", "Discriminator", "MoCaNet", "check_length",
-    "count_parameters", "save_model", "load_model", "model_metadata", "yaw_pitch_roll",
-]  # fmt: skip
+    "ModelConfig",
+    "ConvEncoder",
+    "Decoder",
+    "Discriminator",
+    "MoCaNet",
+    "check_length",
+    "count_parameters",
+    "save_model",
+    "load_model",
+    "model_metadata",
+    "yaw_pitch_roll",
+]

@@ -111,10 +111,16 @@ def quaternion_to_matrix(quaternion: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"Invalid quaternion shape {tuple(quaternion.shape)}.")
     w, x, y, z = torch.unbind(F.normalize(quaternion, dim=-1, eps=_EPS), dim=-1)
     rows = (
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    )  # fmt: skip
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - z * w),
+        2 * (x * z + y * w),
+        2 * (x * y + z * w),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - x * w),
+        2 * (x * z - y * w),
+        2 * (y * z + x * w),
+        1 - 2 * (x * x + y * y),
+    )
     return torch.stack(rows, dim=-1).reshape(quaternion.shape[:-1] + (3, 3))
 
 

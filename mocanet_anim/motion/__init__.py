@@ -16,12 +16,25 @@ Every stage is a plain function on ``(T, 15, 3)`` numpy arrays.
 """
 
 from mocanet_anim.motion.feet import detect_contacts, lock_feet, two_bone
-from mocanet_anim.motion.quality import foot_skate_cm, limb_turn_2d, max_rotation_step, quality_report, rotation_jumps
-from mocanet_anim.motion.quality import rotation_steps
+from mocanet_anim.motion.quality import (
+    foot_skate_cm,
+    limb_turn_2d,
+    max_rotation_step,
+    quality_report,
+    rotation_jumps,
+    rotation_steps,
+)
 from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors
 from mocanet_anim.motion.smoothing import smooth_joints
-from mocanet_anim.motion.world import ROOT_MOTION_MODES, apply_root_motion_joints, camera_to_world, estimate_up
-from mocanet_anim.motion.world import facing_yaw, rig_ankle_height, root_trajectory
+from mocanet_anim.motion.world import (
+    ROOT_MOTION_MODES,
+    apply_root_motion_joints,
+    camera_to_world,
+    estimate_up,
+    facing_yaw,
+    rig_ankle_height,
+    root_trajectory,
+)
 
 __all__ = [
     "ROOT_MOTION_MODES",

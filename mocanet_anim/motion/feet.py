@@ -13,8 +13,9 @@ from mocanet_anim import skeleton
 from mocanet_anim.motion._common import ANKLES, LEGS, moving_average, runs, unit
 
 
-def detect_contacts(joints: np.ndarray, fps: float, speed: float = 0.3, height: float = 0.08,
-                    min_frames: int = 3) -> np.ndarray:  # fmt: skip
+def detect_contacts(
+    joints: np.ndarray, fps: float, speed: float = 0.3, height: float = 0.08, min_frames: int = 3
+) -> np.ndarray:
     """Planted feet: ankle slower than ``speed`` and lower than ``height`` (both in body heights).
 
     Args:
@@ -107,7 +108,10 @@ def lock_feet(joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float
     # lower the body where a goal is out of reach: |goal - (hip - d*Y)| <= reach, smallest d >= 0
     drop = np.zeros(T)
     for (hip_j, knee_j, ankle_j), goal, m in zip(LEGS, goals, masks):
-        reach = (np.linalg.norm(out[:, knee_j] - out[:, hip_j], axis=-1) + np.linalg.norm(out[:, ankle_j] - out[:, knee_j], axis=-1)) * (1 - 1e-4)
+        reach = (
+            np.linalg.norm(out[:, knee_j] - out[:, hip_j], axis=-1)
+            + np.linalg.norm(out[:, ankle_j] - out[:, knee_j], axis=-1)
+        ) * (1 - 1e-4)
         g = goal - out[:, hip_j]  # hip -> goal
         # |g + d Y|^2 = reach^2  ->  d^2 + 2 g_y d + |g|^2 - reach^2 = 0
         c = (g**2).sum(-1) - reach**2

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocanet_anim.pose.clean import savgol
+from mocanet_anim.timeseries import savgol
 
 
 def smooth_joints(joints: np.ndarray, fps: float, window_s: float, keep: np.ndarray | None = None) -> np.ndarray:

@@ -18,14 +18,15 @@ import numpy as np
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.motion._common import ANKLES, moving_average, unit
-from mocanet_anim.pose.clean import body_size
 from mocanet_anim.rigs.rotations import shortest_arc_matrix
+from mocanet_anim.skeleton import body_size
 
 ROOT_MOTION_MODES = ("full", "in-place", "ground")
 
 
-def root_trajectory(keypoints: np.ndarray, image_size: tuple[int, int], joints_cam: np.ndarray, fps: float,
-                    fov: float = 55.0) -> np.ndarray:  # fmt: skip
+def root_trajectory(
+    keypoints: np.ndarray, image_size: tuple[int, int], joints_cam: np.ndarray, fps: float, fov: float = 55.0
+) -> np.ndarray:
     """The root path ``(T, 3)`` in the camera frame, model units, from the 2D hip track and body scale.
 
     The apparent body size ``s_t`` (pixels; max of torso length and shoulder width, averaged over
@@ -57,7 +58,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(shortest_arc_matrix(unit(a), unit(b)), dtype=np.float64)
 
 
-def _rot_y(angle: float) -> np.ndarray:
+def rot_y(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
@@ -105,7 +106,9 @@ def facing_yaw(joints: np.ndarray, frames: int) -> float:
     return float(-np.arctan2(fwd[0], fwd[2]))
 
 
-def camera_to_world(joints_cam: np.ndarray, fps: float, ankle_height: float = 0.05) -> tuple[np.ndarray, dict[str, Any]]:
+def camera_to_world(
+    joints_cam: np.ndarray, fps: float, ankle_height: float = 0.05
+) -> tuple[np.ndarray, dict[str, Any]]:
     """Camera-frame joints -> world frame: Y up, facing +Z at the start, ground at ``y = 0``.
 
     Args:
@@ -123,7 +126,7 @@ def camera_to_world(joints_cam: np.ndarray, fps: float, ankle_height: float = 0.
     R = _rotation_between(up, np.array([0.0, 1.0, 0.0]))
     jw = j @ R.T
     yaw = facing_yaw(jw, int(round(0.5 * fps)))
-    Ry = _rot_y(yaw)
+    Ry = rot_y(yaw)
     jw = jw @ Ry.T
     h = skeleton.height(jw)
     lowest = np.min(jw[:, list(ANKLES), 1], axis=1)  # (T,)

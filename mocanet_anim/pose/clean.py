@@ -24,6 +24,8 @@ import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim._viterbi import two_state_path
+from mocanet_anim.skeleton import body_size
+from mocanet_anim.timeseries import savgol
 
 
 @dataclass(frozen=True)
@@ -101,20 +103,6 @@ def resample_to_grid(
     return out_p, out_c, out_d
 
 
-def body_size(points: np.ndarray) -> np.ndarray:
-    """A per-frame body size robust to turning and bending: max(torso length, shoulder width).
-
-    Args:
-        points: ``(..., 15, 2)``.
-
-    Returns:
-        ``(...)`` sizes in the input's units.
-    """
-    torso = np.linalg.norm(points[..., skeleton.NECK, :] - points[..., skeleton.MID_HIP, :], axis=-1)
-    shoulders = np.linalg.norm(points[..., skeleton.R_SHOULDER, :] - points[..., skeleton.L_SHOULDER, :], axis=-1)
-    return np.maximum(torso, shoulders)
-
-
 def find_identity_jumps(
     points: np.ndarray,
     detected: np.ndarray,
@@ -162,13 +150,20 @@ def find_identity_jumps(
 
 #: left/right joint pairs the detector can swap, as two groups that swap independently
 SWAP_GROUPS: tuple[tuple[tuple[int, int], ...], ...] = (
-    ((skeleton.R_SHOULDER, skeleton.L_SHOULDER), (skeleton.R_ELBOW, skeleton.L_ELBOW), (skeleton.R_WRIST, skeleton.L_WRIST)),
+    (
+        (skeleton.R_SHOULDER, skeleton.L_SHOULDER),
+        (skeleton.R_ELBOW, skeleton.L_ELBOW),
+        (skeleton.R_WRIST, skeleton.L_WRIST),
+    ),
     ((skeleton.R_HIP, skeleton.L_HIP), (skeleton.R_KNEE, skeleton.L_KNEE), (skeleton.R_ANKLE, skeleton.L_ANKLE)),
 )
 
 
 def fix_left_right_swaps(
-    points: np.ndarray, conf: np.ndarray, detected: np.ndarray, swap_cost: float = 0.01,
+    points: np.ndarray,
+    conf: np.ndarray,
+    detected: np.ndarray,
+    swap_cost: float = 0.01,
     mirror_channel: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Undo frames where the detector swapped a person's left and right joints.
@@ -203,10 +198,12 @@ def fix_left_right_swaps(
     size = np.maximum(body_size(sub), 1e-6)
     ref = 0.5 * (size[1:] + size[:-1])
     for group in SWAP_GROUPS:
-        a = np.array([r for r, _ in group] + [l for _, l in group])
-        b = np.array([l for _, l in group] + [r for r, _ in group])
+        a = np.array([r for r, _ in group] + [left for _, left in group])
+        b = np.array([left for _, left in group] + [r for r, _ in group])
         states = np.stack((sub[:, a], sub[:, b]), axis=1)  # (N, 2, J, 2): 0 as detected, 1 swapped
-        step = np.linalg.norm(states[1:, None] - states[:-1, :, None], axis=-1).mean(-1) / ref[:, None, None]  # (N-1, from, to)
+        step = (
+            np.linalg.norm(states[1:, None] - states[:-1, :, None], axis=-1).mean(-1) / ref[:, None, None]
+        )  # (N-1, from, to)
         state = two_state_path(step, np.array([0.0, swap_cost]))
         frames = idx[state == 1]
         if frames.size:
@@ -258,39 +255,6 @@ def fill_gaps(points: np.ndarray, conf: np.ndarray, detected: np.ndarray) -> tup
         flat[:, c] = np.interp(t, idx.astype(np.float64), flat[idx, c])
     conf[~detected] = 0.0
     return flat.reshape(points.shape), conf, gaps
-
-
-def _savgol_matrix(window: int, order: int) -> np.ndarray:
-    """Rows: least-squares polynomial fit of ``window`` samples evaluated at each sample."""
-    x = np.arange(window, dtype=np.float64) - (window - 1) / 2.0
-    vander = np.vander(x, order + 1, increasing=True)  # (W, P)
-    return vander @ np.linalg.pinv(vander)  # (W, W): fitted values at each position
-
-
-def savgol(values: np.ndarray, window: int, order: int = 2) -> np.ndarray:
-    """Savitzky–Golay filter along axis 0 (edges fitted on the first/last full window).
-
-    Args:
-        values: ``(N, ...)``. window: odd number of samples. order: polynomial order (< window).
-
-    Returns:
-        Array of the same shape; unchanged when ``N < window``.
-    """
-    values = np.asarray(values, dtype=np.float64)
-    n = values.shape[0]
-    if window < order + 2 or n < window:
-        return values.copy()
-    half = window // 2
-    proj = _savgol_matrix(window, order)
-    flat = values.reshape(n, -1)
-    out = np.empty_like(flat)
-    centre = proj[half]  # (W,)
-    # windows over the interior: out[i] = sum_j centre[j] * flat[i - half + j]
-    stacked = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)  # (n-W+1, C, W)
-    out[half : n - half] = stacked @ centre
-    out[:half] = proj[:half] @ flat[:window]
-    out[n - half :] = proj[half + 1 :] @ flat[n - window :]
-    return out.reshape(values.shape)
 
 
 def savgol_smooth(points: np.ndarray, detected: np.ndarray, fps: float, window_s: float, order: int = 2) -> np.ndarray:

@@ -124,7 +124,7 @@ class PoseDetector:
             self._quiet.restore()
             raise
 
-    def __enter__(self) -> "PoseDetector":
+    def __enter__(self) -> PoseDetector:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -158,7 +158,9 @@ def extract_track(
     _check_range(info, opts.start, opts.end)
     proc_w, proc_h = output_size(info, opts.max_side)
     sx, sy = info.size[0] / proc_w, info.size[1] / proc_h
-    span = (min(opts.end, info.duration) if (opts.end is not None and info.duration > 0) else (opts.end or info.duration)) - (opts.start or 0.0)
+    span = (
+        min(opts.end, info.duration) if (opts.end is not None and info.duration > 0) else (opts.end or info.duration)
+    ) - (opts.start or 0.0)
     expected = max(int(round(span * info.fps)), 0)
     stats = DecodeStats()
     times: list[float] = []
@@ -222,7 +224,12 @@ def extract_track(
         short_gaps=len(gaps) - len(long_gaps),
         left_right_swaps=int(swapped.sum()),
         jumps=[
-            {"frame": j.frame, "before": j.before, "displacement": round(j.displacement, 3), "size_ratio": round(j.size_ratio, 3)}
+            {
+                "frame": j.frame,
+                "before": j.before,
+                "displacement": round(j.displacement, 3),
+                "size_ratio": round(j.size_ratio, 3),
+            }
             for j in jumps
         ],
         truncated=stats.truncated,

@@ -28,7 +28,9 @@ def confidence_colour(c: float) -> tuple[int, int, int]:
     return (int(510 * (1.0 - c)), 255, 0)
 
 
-def draw_skeleton(image: np.ndarray, points: np.ndarray, conf: np.ndarray, detected: bool = True, label: str = "") -> np.ndarray:
+def draw_skeleton(
+    image: np.ndarray, points: np.ndarray, conf: np.ndarray, detected: bool = True, label: str = ""
+) -> np.ndarray:
     """Draw one frame's skeleton onto a copy of ``image``.
 
     Args:
@@ -47,7 +49,9 @@ def draw_skeleton(image: np.ndarray, points: np.ndarray, conf: np.ndarray, detec
     pts = np.rint(points).astype(np.int32)
     for a, b in skeleton.DRAW_BONES:
         colour = confidence_colour(min(conf[a], conf[b])) if detected else (160, 160, 160)
-        cv2.line(out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), (0, 0, 0), 3 * scale + 2, cv2.LINE_AA)
+        cv2.line(
+            out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), (0, 0, 0), 3 * scale + 2, cv2.LINE_AA
+        )
         cv2.line(out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), colour, 2 * scale, cv2.LINE_AA)
     for j in range(skeleton.NUM_JOINTS):
         colour = confidence_colour(conf[j]) if detected else (160, 160, 160)
@@ -57,7 +61,9 @@ def draw_skeleton(image: np.ndarray, points: np.ndarray, conf: np.ndarray, detec
     text = label if detected else (label + "  no detection").strip()
     if text:
         cv2.putText(out, text, (6, 14 * scale + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(out, text, (6, 14 * scale + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            out, text, (6, 14 * scale + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (255, 255, 255), 1, cv2.LINE_AA
+        )
     return out
 
 
@@ -74,7 +80,9 @@ def pad_even(image: np.ndarray) -> np.ndarray:
     return np.pad(image, ((0, h % 2), (0, w % 2), (0, 0)))
 
 
-def write_mp4(path: str | os.PathLike[str], frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, quality: int = 6) -> Path:
+def write_mp4(
+    path: str | os.PathLike[str], frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, quality: int = 6
+) -> Path:
     """Stream RGB frames into an H.264 mp4, atomically (nothing is left behind on failure).
 
     Args:

@@ -150,9 +150,13 @@ def probe(path: PathLike) -> VideoInfo:
             break
     if stream is None:
         if "Invalid data found" in text or "could not find codec" in text.lower():
-            raise InputError(f"{path}: not a video file ffmpeg can read (invalid data); give an mp4, mov, mkv, webm or avi")
+            raise InputError(
+                f"{path}: not a video file ffmpeg can read (invalid data); give an mp4, mov, mkv, webm or avi"
+            )
         if "moov atom not found" in text:
-            raise InputError(f"{path}: the video is incomplete (no index/moov atom: cut before it was finished); re-export or re-copy it")
+            raise InputError(
+                f"{path}: the video is incomplete (no index/moov atom: cut before it was finished); re-export or re-copy it"
+            )
         if "Error opening input" in text or "Input #" not in text:
             reason = _first_error(text.splitlines()) or "unreadable"
             raise InputError(f"{path}: cannot open the video ({reason})")
@@ -182,7 +186,15 @@ def probe(path: PathLike) -> VideoInfo:
             rotation = (-int(tm.group(1))) % 360
     rotation = int(round(rotation / 90.0) * 90) % 360
     size = (coded[1], coded[0]) if rotation in (90, 270) else coded
-    return VideoInfo(path=path, size=size, coded_size=coded, fps=fps, duration=duration, rotation=rotation, codec=stream.split(",")[0])
+    return VideoInfo(
+        path=path,
+        size=size,
+        coded_size=coded,
+        fps=fps,
+        duration=duration,
+        rotation=rotation,
+        codec=stream.split(",")[0],
+    )
 
 
 def output_size(info: VideoInfo, max_side: int | None) -> tuple[int, int]:
@@ -323,7 +335,9 @@ def _finish(info: VideoInfo, start: float | None, end: float | None, stats: Deco
         wanted = min(info.duration, end) if end is not None else info.duration
         if covered < wanted - max(3.0 / info.fps, 0.25):
             stats.truncated = True
-    if rc != 0 or (problem and any(k in problem.lower() for k in ("partial file", "invalid data", "truncat", "corrupt"))):
+    if rc != 0 or (
+        problem and any(k in problem.lower() for k in ("partial file", "invalid data", "truncat", "corrupt"))
+    ):
         stats.truncated = True
 
 

@@ -29,10 +29,14 @@ PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "model_card.md"
 
 LICENCES = {
-    "cmu": ("CMU Graphics Lab Motion Capture Database (mocap.cs.cmu.edu), cgspeed BVH conversion",
-            "free for use in research and commercial projects (CMU's terms); not to be resold as a dataset"),  # fmt: skip
-    "bandai_namco": ("Bandai Namco Research Motion Dataset (github.com/BandaiNamcoResearchInc)",
-                     "CC BY-NC 4.0: non-commercial use only"),  # fmt: skip
+    "cmu": (
+        "CMU Graphics Lab Motion Capture Database (mocap.cs.cmu.edu), cgspeed BVH conversion",
+        "free for use in research and commercial projects (CMU's terms); not to be resold as a dataset",
+    ),
+    "bandai_namco": (
+        "Bandai Namco Research Motion Dataset (github.com/BandaiNamcoResearchInc)",
+        "CC BY-NC 4.0: non-commercial use only",
+    ),
 }
 
 NOTICE = (
@@ -88,13 +92,19 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
     history = history_file.read_text().splitlines() if history_file.is_file() else []
     vals = [r for r in _val_rows(run) if r["step"] <= step]
     if not vals or vals[-1]["step"] != step:
-        raise InputError(f"the run has no validation at step {step}; ship the model of a validation step (every val_every steps)")
+        raise InputError(
+            f"the run has no validation at step {step}; ship the model of a validation step (every val_every steps)"
+        )
     counts = _split_counts(run)
     commands = [first_command or f"mocanet-anim train --config configs/default.toml -o runs/{run.name}"]
     for h in history:
         if ": resumed with " in h:
             sets = h.split(": resumed with ", 1)[1].split(" (was ", 1)[0].split()
-            commands.append(f"mocanet-anim train --resume runs/{run.name} --set " + " --set ".join(sets) + f"  # from {h.split(':')[0]}")
+            commands.append(
+                f"mocanet-anim train --resume runs/{run.name} --set "
+                + " --set ".join(sets)
+                + f"  # from {h.split(':')[0]}"
+            )
     commands.append(f"mocanet-anim train --resume runs/{run.name}  # to step {step}")
     return {
         "name": "mocanet-anim default model",
@@ -109,14 +119,19 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
         "config": {k: v for k, v in config.items() if k not in ("data", "pose_tracks")},
         "config_history": history,
         "commands": commands,
-        "data": {corpus: {"clips": c, "source": LICENCES.get(corpus, (corpus, "see the data's own licence"))[0],
-                          "licence": LICENCES.get(corpus, (corpus, "see the data's own licence"))[1]}
-                 for corpus, c in counts.items()},  # fmt: skip
+        "data": {
+            corpus: {
+                "clips": c,
+                "source": LICENCES.get(corpus, (corpus, "see the data's own licence"))[0],
+                "licence": LICENCES.get(corpus, (corpus, "see the data's own licence"))[1],
+            }
+            for corpus, c in counts.items()
+        },
         "split": "by CMU subject and by Bandai Namco content x style (whole takes held out); split.json of the run",
         "licence_notice": NOTICE,
         "validation": {
             "protocol": "retarget MPJPE / MSE of docs/method.md §6 (held-out clips, limb-scaled targets, "
-                        "hip-aligned, divided by the target's height), 128 fixed pairs",
+            "hip-aligned, divided by the target's height), 128 fixed pairs",
             "untrained": vals[0] if vals else None,
             "final": vals[-1] if vals else None,
             "best": min(vals, key=lambda r: r.get("mpjpe", float("inf"))) if vals else None,
@@ -158,9 +173,15 @@ def card_markdown(card: dict[str, Any]) -> str:
     if card["config_history"]:
         lines += ["Settings changed on resume (`config_history.txt`):", ""]
         lines += [f"* {h}" for h in card["config_history"]] + [""]
-    lines += ["## Validation", "", v["protocol"] + ". Depth: correlation of the predicted hip-relative depths with "
-              "the truth, and their mean error / height next to that of a flat (depth-less) prediction.", "",
-              "| | step | MPJPE | MSE | depth corr | depth error (flat) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "## Validation",
+        "",
+        v["protocol"] + ". Depth: correlation of the predicted hip-relative depths with "
+        "the truth, and their mean error / height next to that of a flat (depth-less) prediction.",
+        "",
+        "| | step | MPJPE | MSE | depth corr | depth error (flat) |",
+        "|---|---|---|---|---|---|",
+    ]
 
     def num(r: dict[str, Any], k: str, f: str = ".4f") -> str:
         return format(r[k], f) if k in r else "—"
@@ -168,20 +189,34 @@ def card_markdown(card: dict[str, Any]) -> str:
     for key, label in (("untrained", "untrained"), ("best", "best validation up to it"), ("final", "**this model**")):
         r = v.get(key)
         if r:
-            lines.append(f"| {label} | {r['step']} | {num(r, 'mpjpe')} | {num(r, 'mse')} | {num(r, 'depth_corr', '.3f')} | "
-                         f"{num(r, 'z_err')} ({num(r, 'z_flat')}) |")  # fmt: skip
+            lines.append(
+                f"| {label} | {r['step']} | {num(r, 'mpjpe')} | {num(r, 'mse')} | {num(r, 'depth_corr', '.3f')} | "
+                f"{num(r, 'z_err')} ({num(r, 'z_flat')}) |"
+            )
     f = v.get("final") or {}
     if f:
-        lines += ["", f"Baselines on the same pairs, from ground-truth 3D the model never sees: the source's own 3D "
-                      f"{f.get('copy_mpjpe', float('nan')):.4f}; through an ideal IK {f.get('copy_ik_mpjpe', float('nan')):.4f} "
-                      "(near zero by construction)."]  # fmt: skip
+        lines += [
+            "",
+            f"Baselines on the same pairs, from ground-truth 3D the model never sees: the source's own 3D "
+            f"{f.get('copy_mpjpe', float('nan')):.4f}; through an ideal IK {f.get('copy_ik_mpjpe', float('nan')):.4f} "
+            "(near zero by construction).",
+        ]
     lines += ["", "## Limitations", ""] + [f"* {x}" for x in card["limitations"]]
-    lines += ["", "Use your own model with `--model PATH` (`export`, `evaluate`) or `mocanet_anim.load_model(PATH)`.", ""]
+    lines += [
+        "",
+        "Use your own model with `--model PATH` (`export`, `evaluate`) or `mocanet_anim.load_model(PATH)`.",
+        "",
+    ]
     return "\n".join(lines)
 
 
-def package(run: Path, data_dir: Path = PACKAGE_DATA, docs: Path | None = DOCS,
-            first_command: str | None = None, weights: Path | None = None) -> dict[str, Any]:  # fmt: skip
+def package(
+    run: Path,
+    data_dir: Path = PACKAGE_DATA,
+    docs: Path | None = DOCS,
+    first_command: str | None = None,
+    weights: Path | None = None,
+) -> dict[str, Any]:
     """Copy the run's model into ``data_dir`` and write its card (JSON there, Markdown to ``docs``)."""
     weights = weights or run / "model.safetensors"
     card = build_card(run, first_command, weights)
@@ -201,7 +236,9 @@ def main() -> None:  # pragma: no cover - a maintainer's command
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="the training run folder")
     parser.add_argument("--first-command", default=None, help="the command that started the run")
-    parser.add_argument("--weights", type=Path, default=None, help="the model file to ship (default: RUN/model.safetensors)")
+    parser.add_argument(
+        "--weights", type=Path, default=None, help="the model file to ship (default: RUN/model.safetensors)"
+    )
     args = parser.parse_args()
     card = package(args.run, first_command=args.first_command, weights=args.weights)
     print(f"packaged step {card['steps']} of {args.run}: val MPJPE {card['validation']['final']['mpjpe']:.4f}")

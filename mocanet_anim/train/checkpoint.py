@@ -24,8 +24,9 @@ from mocanet_anim.errors import ModelError
 CKPT_DIR = "checkpoints"
 
 
-def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module, disc: torch.nn.Module | None,
-                    state: dict[str, Any], keep: int = 2) -> Path:  # fmt: skip
+def save_checkpoint(
+    run_dir: Path, step: int, model: torch.nn.Module, disc: torch.nn.Module | None, state: dict[str, Any], keep: int = 2
+) -> Path:
     """Write the checkpoint of ``step`` (weights, then state, then ``latest.json``) and prune old ones."""
     from safetensors.torch import save_file
 

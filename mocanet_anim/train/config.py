@@ -185,13 +185,23 @@ def apply_overrides(cfg: TrainConfig, overrides: list[str] | tuple[str, ...]) ->
 
 def validate(cfg: TrainConfig) -> None:
     """Range checks that types alone cannot express."""
+
     def bad(msg: str) -> None:
         raise ConfigError(f"config: {msg}")
 
     if cfg.seq_len <= 0 or cfg.seq_len % 8:
         bad(f"seq_len must be a positive multiple of 8, got {cfg.seq_len}")
-    for key in ("batch_size", "max_steps", "K", "log_every", "val_every", "ckpt_every", "keep_checkpoints",
-                "lr_step", "rot_knots"):  # fmt: skip
+    for key in (
+        "batch_size",
+        "max_steps",
+        "K",
+        "log_every",
+        "val_every",
+        "ckpt_every",
+        "keep_checkpoints",
+        "lr_step",
+        "rot_knots",
+    ):
         if getattr(cfg, key) < (2 if key == "rot_knots" else 1):
             bad(f"{key} must be at least {2 if key == 'rot_knots' else 1}, got {getattr(cfg, key)}")
     for key in ("aug_scale", "limb_scale", "betas"):

@@ -94,7 +94,7 @@ def make_split(frames: dict[str, int], val_fraction: float, test_fraction: float
         by_corpus.setdefault(_corpus(rel), {}).setdefault(split_group(rel), 0)
         by_corpus[_corpus(rel)][split_group(rel)] += n
     assign: dict[str, str] = {}
-    for corpus, groups in sorted(by_corpus.items()):
+    for _corpus_name, groups in sorted(by_corpus.items()):
         total = sum(groups.values())
         target = {"test": test_fraction * total, "val": val_fraction * total}
         taken = {"test": 0, "val": 0}
@@ -167,13 +167,19 @@ def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
             joints = skeleton.recompute_neck_and_hip(j.joints.astype(np.float32))
             clips.append(Clip(rel, joints, split_group(rel)))
     if short:
-        warnings.warn(f"skipped {len(short)} clip(s) shorter than {min_frames} frames at {fps:g} fps: "
-                      + ", ".join(short[:5]) + (", ..." if len(short) > 5 else ""), stacklevel=2)  # fmt: skip
+        warnings.warn(
+            f"skipped {len(short)} clip(s) shorter than {min_frames} frames at {fps:g} fps: "
+            + ", ".join(short[:5])
+            + (", ..." if len(short) > 5 else ""),
+            stacklevel=2,
+        )
     if not clips:
         where = ", ".join(folders) or "(none)"
         if n_files == 0:
             raise InputError(f"no .bvh files found in {where}: point 'data' at a folder of BVH files")
-        raise InputError(f"none of the {n_files} BVH files in {where} could be used ({len(skipped)} unmappable); see the warnings above")
+        raise InputError(
+            f"none of the {n_files} BVH files in {where} could be used ({len(skipped)} unmappable); see the warnings above"
+        )
     return clips
 
 
@@ -213,7 +219,9 @@ def load_track_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
                 warnings.warn(f"skipped {path}: {str(exc).splitlines()[0]}", stacklevel=2)
                 continue
             if xy.shape[0] < min_frames:
-                warnings.warn(f"skipped {path}: {xy.shape[0]} frames at {fps:g} fps, fewer than {min_frames}", stacklevel=2)
+                warnings.warn(
+                    f"skipped {path}: {xy.shape[0]} frames at {fps:g} fps, fewer than {min_frames}", stacklevel=2
+                )
                 continue
             clips.append(Clip(rel, xy, split_group(rel)))
     if not clips:
@@ -227,6 +235,7 @@ def load_track_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
 def yaw_pitch_roll_np(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
     """Camera rotations ``Rz(roll) @ Rx(pitch) @ Ry(yaw)``, ``(B,)`` -> ``(B, 3, 3)`` (numpy twin of
     :func:`mocanet_anim.model.net.yaw_pitch_roll`)."""
+
     def rot(axis: int, a: np.ndarray) -> np.ndarray:
         c, s = np.cos(a), np.sin(a)
         R = np.zeros(a.shape + (3, 3))
@@ -280,7 +289,9 @@ def random_cameras(rng: np.random.Generator, n: int, pitch_deg: float, roll_deg:
     return yaw_pitch_roll_np(yaw, pitch, roll)
 
 
-def augment_3d(rng: np.random.Generator, joints: np.ndarray, scale: tuple[float, float], mirror_prob: float) -> np.ndarray:
+def augment_3d(
+    rng: np.random.Generator, joints: np.ndarray, scale: tuple[float, float], mirror_prob: float
+) -> np.ndarray:
     """Random mirror and whole-body scale of world windows ``(n, T, 15, 3)``."""
     flip = rng.uniform(size=joints.shape[0]) < mirror_prob
     out = joints.copy()

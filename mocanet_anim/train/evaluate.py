@@ -40,8 +40,9 @@ class RetargetPairs:
     height: np.ndarray  # (N,) target heights
 
 
-def make_pairs(clips: list[tdata.Clip], cfg, n: int, seed: int = 0,
-               target_scale: tuple[float, float] = (0.75, 1.33)) -> RetargetPairs:  # fmt: skip
+def make_pairs(
+    clips: list[tdata.Clip], cfg, n: int, seed: int = 0, target_scale: tuple[float, float] = (0.75, 1.33)
+) -> RetargetPairs:
     """Build ``n`` fixed retarget pairs from held-out mocap clips (deterministic for a seed)."""
     rng = np.random.default_rng([seed, 7])
     sampler = tdata.WindowSampler([c for c in clips if c.joints.shape[-1] == 3], cfg.seq_len)
@@ -56,8 +57,7 @@ def make_pairs(clips: list[tdata.Clip], cfg, n: int, seed: int = 0,
     gt3d = skeleton.scale_limbs(src3d, limb[:, None, :])
     tgt3d = skeleton.scale_limbs(tdata.to_camera(tgt_w, R_tgt), limb[:, None, :])
     height = np.array([skeleton.height(j) for j in gt3d])
-    return RetargetPairs(src3d[..., :2].astype(np.float32), tgt3d[..., :2].astype(np.float32),
-                         gt3d, src3d, height)  # fmt: skip
+    return RetargetPairs(src3d[..., :2].astype(np.float32), tgt3d[..., :2].astype(np.float32), gt3d, src3d, height)
 
 
 def retarget_errors(pred: np.ndarray, gt: np.ndarray, height: np.ndarray) -> dict[str, float]:
@@ -97,11 +97,14 @@ def depth_errors(pred: np.ndarray, gt: np.ndarray, height: np.ndarray) -> dict[s
     error a model that learned no depth at all would have.
     """
     pz = (pred[..., 2] - pred[..., skeleton.ROOT : skeleton.ROOT + 1, 2]).ravel()
-    gz = (gt[..., 2] - gt[..., skeleton.ROOT : skeleton.ROOT + 1, 2])
+    gz = gt[..., 2] - gt[..., skeleton.ROOT : skeleton.ROOT + 1, 2]
     h = height[:, None, None]
     corr = float(np.corrcoef(pz, gz.ravel())[0, 1]) if pz.std() > 0 and gz.std() > 0 else 0.0
-    return {"depth_corr": corr, "z_err": float((np.abs(pz.reshape(gz.shape) - gz) / h).mean()),
-            "z_flat": float((np.abs(gz) / h).mean())}  # fmt: skip
+    return {
+        "depth_corr": corr,
+        "z_err": float((np.abs(pz.reshape(gz.shape) - gz) / h).mean()),
+        "z_flat": float((np.abs(gz) / h).mean()),
+    }
 
 
 def evaluate_retarget(model: MoCaNet, pairs: RetargetPairs) -> dict[str, float]:
@@ -114,4 +117,9 @@ def baseline_errors(pairs: RetargetPairs) -> dict[str, float]:
     """``copy_mpjpe`` / ``copy_ik_mpjpe`` (and MSE) of the two 3D-copy baselines."""
     copy = retarget_errors(pairs.src3d, pairs.gt3d, pairs.height)
     ik = retarget_errors(ik_copy(pairs.src3d, pairs.gt3d), pairs.gt3d, pairs.height)
-    return {"copy_mpjpe": copy["mpjpe"], "copy_mse": copy["mse"], "copy_ik_mpjpe": ik["mpjpe"], "copy_ik_mse": ik["mse"]}
+    return {
+        "copy_mpjpe": copy["mpjpe"],
+        "copy_mse": copy["mse"],
+        "copy_ik_mpjpe": ik["mpjpe"],
+        "copy_ik_mse": ik["mse"],
+    }

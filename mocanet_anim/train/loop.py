@@ -21,8 +21,9 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -30,17 +31,35 @@ import torch.distributed as dist
 
 from mocanet_anim._fsutil import atomic_path, write_text_atomic
 from mocanet_anim.errors import ConfigError, InputError, ModelError
-from mocanet_anim.model.net import Discriminator, MoCaNet, save_model
 from mocanet_anim.model import space
+from mocanet_anim.model.net import Discriminator, MoCaNet, save_model
 from mocanet_anim.train import checkpoint as ckpt
 from mocanet_anim.train import data as tdata
 from mocanet_anim.train import evaluate
 from mocanet_anim.train.config import TrainConfig, config_to_toml
 from mocanet_anim.train.losses import discriminator_loss, generator_losses
 
-TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee", "elbow")
-COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
-    "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
+TERMS = (
+    "rec",
+    "rec_aux",
+    "adv",
+    "trip",
+    "vc_X",
+    "vc_m",
+    "vc_s",
+    "sc_X",
+    "sc_m",
+    "sc_v",
+    "hand",
+    "limb",
+    "knee",
+    "elbow",
+)
+COLUMNS = (
+    ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d")
+    + TERMS
+    + ("mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")
+)
 
 
 def step_seed(seed: int, step: int, rank: int, stream: int = 0) -> int:
@@ -92,7 +111,10 @@ class CsvLog:
         self.rows = rows
 
     def write(self, row: dict[str, Any]) -> None:
-        row = {k: ("" if row.get(k) is None else (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k])) for k in COLUMNS}
+        row = {
+            k: ("" if row.get(k) is None else (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]))
+            for k in COLUMNS
+        }
         with open(self.path, "a", newline="") as fh:
             csv.DictWriter(fh, fieldnames=COLUMNS).writerow(row)
         self.rows.append({k: str(v) for k, v in row.items()})
@@ -110,7 +132,12 @@ def plot_curves(rows: list[dict[str, str]], path: Path) -> None:
         return [p[0] for p in pts], [p[1] for p in pts]
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    for kind, key, style in (("train", "loss_g", "-"), ("train", "rec", "-"), ("val", "loss_g", "o-"), ("val", "rec", "o-")):
+    for kind, key, style in (
+        ("train", "loss_g", "-"),
+        ("train", "rec", "-"),
+        ("val", "loss_g", "o-"),
+        ("val", "rec", "o-"),
+    ):
         xs, ys = series(kind, key)
         if xs:
             ax1.plot(xs, ys, style, label=f"{kind} {key}", markersize=3)
@@ -164,7 +191,9 @@ def _load_clips(cfg: TrainConfig) -> list[tdata.Clip]:
     return clips
 
 
-def _split_clips(cfg: TrainConfig, clips: list[tdata.Clip], run_dir: Path, resume: bool, rank: int) -> dict[str, list[tdata.Clip]]:
+def _split_clips(
+    cfg: TrainConfig, clips: list[tdata.Clip], run_dir: Path, resume: bool, rank: int
+) -> dict[str, list[tdata.Clip]]:
     split_path = run_dir / "split.json"
     if resume and split_path.is_file():
         split = tdata.read_split(split_path)
@@ -186,7 +215,9 @@ def _split_clips(cfg: TrainConfig, clips: list[tdata.Clip], run_dir: Path, resum
     return out
 
 
-def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, echo: Callable[[str], None] | None = None) -> dict[str, Any]:
+def train(
+    cfg: TrainConfig, run_dir: str | Path, resume: bool = False, echo: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Train (or resume) a MoCaNet model into ``run_dir``.
 
     Returns:
@@ -210,7 +241,9 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, echo: Cal
         torch.set_num_threads(threads_before)
 
 
-def _train(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, say: Callable[[str], None]) -> dict[str, Any]:
+def _train(
+    cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, say: Callable[[str], None]
+) -> dict[str, Any]:
     if cfg.batch_size % world:
         raise ConfigError(f"config: batch_size {cfg.batch_size} is not divisible by the {world} processes")
     local_batch = cfg.batch_size // world
@@ -220,15 +253,20 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int,
     model = MoCaNet(cfg.model)
     disc = Discriminator(cfg.model) if cfg.use_adv else None
     opt_g = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
-    opt_d = (torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
-             if disc is not None else None)  # fmt: skip
+    opt_d = (
+        torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
+        if disc is not None
+        else None
+    )
     start = 0
     if resume:
         state = ckpt.load_checkpoint(run_dir, model, disc)  # includes the learning-space statistics
         opt_g.load_state_dict(state["opt_g"])
         if opt_d is not None:
             if "opt_d" not in state:
-                raise ModelError("the checkpoint has no discriminator state (trained with use_adv = false); keep use_adv = false")
+                raise ModelError(
+                    "the checkpoint has no discriminator state (trained with use_adv = false); keep use_adv = false"
+                )
             opt_d.load_state_dict(state["opt_d"])
         start = int(state["step"])
 
@@ -266,20 +304,36 @@ def _take_lock(run_dir: Path) -> None:
         except PermissionError:
             pass
         if pid is not None:
-            raise InputError(f"run folder '{run_dir}' is in use by training process {pid}; wait for it or stop it first")
+            raise InputError(
+                f"run folder '{run_dir}' is in use by training process {pid}; wait for it or stop it first"
+            )
     write_text_atomic(lock, f"{os.getpid()}\n")
 
 
-def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, say: Callable[[str], None],
-         clips: list[tdata.Clip], model: MoCaNet, disc: Discriminator | None, opt_g: torch.optim.Optimizer,
-         opt_d: torch.optim.Optimizer | None, start: int, local_batch: int) -> dict[str, Any]:  # fmt: skip
+def _run(
+    cfg: TrainConfig,
+    run_dir: Path,
+    resume: bool,
+    rank: int,
+    world: int,
+    say: Callable[[str], None],
+    clips: list[tdata.Clip],
+    model: MoCaNet,
+    disc: Discriminator | None,
+    opt_g: torch.optim.Optimizer,
+    opt_d: torch.optim.Optimizer | None,
+    start: int,
+    local_batch: int,
+) -> dict[str, Any]:
     parts = _split_clips(cfg, clips, run_dir, resume, rank)
     source = tdata.BatchSource(parts["train"], cfg, cfg.seed)
     val_mocap = [c for c in parts["val"] if c.joints.shape[-1] == 3]
     val_source = tdata.BatchSource(parts["val"], cfg, cfg.seed + 1) if parts["val"] else None
-    say(f"data: {len(parts['train'])} train / {len(parts['val'])} val / {len(parts['test'])} test clips; "
+    say(
+        f"data: {len(parts['train'])} train / {len(parts['val'])} val / {len(parts['test'])} test clips; "
         f"{source.mocap.num_windows if source.mocap else 0} mocap + {source.tracks.num_windows if source.tracks else 0} "
-        f"track training windows of {cfg.seq_len} frames at {cfg.fps:g} fps")  # fmt: skip
+        f"track training windows of {cfg.seq_len} frames at {cfg.fps:g} fps"
+    )
     if resume:
         say(f"resumed from step {start} in {run_dir}")
         saved = run_dir / "config.toml"
@@ -291,7 +345,11 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
             changed = [f"{k}={new[k]}" for k in new if old.get(k) != new[k]]
             was = [f"{k}={old[k]}" for k in new if old.get(k) != new[k] and k in old]
             with open(run_dir / "config_history.txt", "a") as fh:
-                fh.write(f"step {start}: resumed with {' '.join(changed)}" + (f" (was {' '.join(was)})" if was else "") + "\n")
+                fh.write(
+                    f"step {start}: resumed with {' '.join(changed)}"
+                    + (f" (was {' '.join(was)})" if was else "")
+                    + "\n"
+                )
             write_text_atomic(saved, new_text)
             say(f"config changed from step {start} on: {' '.join(changed)} (see config_history.txt)")
     else:
@@ -353,17 +411,22 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
         if opt_d is not None:
             state["opt_d"] = opt_d.state_dict()
         ckpt.save_checkpoint(run_dir, step, model, disc, state, keep=cfg.keep_checkpoints)
-        save_model(run_dir / "model.safetensors", model, {"step": str(step), "seed": str(cfg.seed),
-                                                          "config": config_to_toml(cfg)})  # fmt: skip
+        save_model(
+            run_dir / "model.safetensors",
+            model,
+            {"step": str(step), "seed": str(cfg.seed), "config": config_to_toml(cfg)},
+        )
 
     def log_val(step: int, elapsed: float) -> dict[str, float]:
         val = validate(step)
         if log is not None and val:
             log.write(dict(val, step=step, kind="val", elapsed_s=elapsed))
             plot_curves(log.rows, run_dir / "loss_curve.png")
-            say(f"step {step}: val loss {val.get('loss_g', float('nan')):.4f}, retarget MPJPE {val.get('mpjpe', float('nan')):.4f}, "
+            say(
+                f"step {step}: val loss {val.get('loss_g', float('nan')):.4f}, retarget MPJPE {val.get('mpjpe', float('nan')):.4f}, "
                 f"depth corr {val.get('depth_corr', float('nan')):.3f} "
-                f"(copy source 3D {val.get('copy_mpjpe', float('nan')):.4f}, through IK {val.get('copy_ik_mpjpe', float('nan')):.4f})")
+                f"(copy source 3D {val.get('copy_mpjpe', float('nan')):.4f}, through IK {val.get('copy_ik_mpjpe', float('nan')):.4f})"
+            )
         return val
 
     # ---- loop
@@ -412,9 +475,16 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
 
             progress.update(step, loss_g.item())
             if log is not None and (step % cfg.log_every == 0 or step == cfg.max_steps):
-                last_row = dict({k: float(v) for k, v in terms.items()}, step=step, kind="train", lr=lr,
-                                elapsed_s=time.perf_counter() - t0, steps_per_s=progress.rate(step),
-                                loss_g=loss_g.item(), loss_d=loss_d.item())  # fmt: skip
+                last_row = dict(
+                    {k: float(v) for k, v in terms.items()},
+                    step=step,
+                    kind="train",
+                    lr=lr,
+                    elapsed_s=time.perf_counter() - t0,
+                    steps_per_s=progress.rate(step),
+                    loss_g=loss_g.item(),
+                    loss_d=loss_d.item(),
+                )
                 log.write(last_row)
             if step % cfg.val_every == 0 or step == cfg.max_steps:
                 if rank == 0:
@@ -437,11 +507,19 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
     finally:
         if world > 1 and dist.is_initialized():
             dist.destroy_process_group()
-    return {"step": step, "train": last_row, "val": last_val, "steps_per_s": progress.rate(step),
-            "run_dir": str(run_dir)}  # fmt: skip
+    return {
+        "step": step,
+        "train": last_row,
+        "val": last_val,
+        "steps_per_s": progress.rate(step),
+        "run_dir": str(run_dir),
+    }
 
 
 def _nan_message(step: int, which: str, last_ckpt: int | None, run_dir: Path) -> str:
-    kept = (f"the last good checkpoint (step {last_ckpt}) is kept in {run_dir}; lower lr and --resume"
-            if last_ckpt is not None else "no checkpoint had been written yet; lower lr and start again")
+    kept = (
+        f"the last good checkpoint (step {last_ckpt}) is kept in {run_dir}; lower lr and --resume"
+        if last_ckpt is not None
+        else "no checkpoint had been written yet; lower lr and start again"
+    )
     return f"the {which} loss became NaN or infinite at step {step}, training stopped; {kept}"

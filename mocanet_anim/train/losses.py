@@ -141,8 +141,14 @@ def elbow_prior(model: MoCaNet, X: torch.Tensor, margin: float) -> torch.Tensor:
 def _joints(model: MoCaNet, X: torch.Tensor) -> torch.Tensor:
     """Normalised 3D ``(B, 45, T)`` -> root-relative joints ``(B, T, 15, 3)`` in metres."""
     slots = space.denormalize(space.from_channels(X, 3), model.mean, model.std)
-    return torch.cat((slots[..., : skeleton.ROOT, :], torch.zeros_like(slots[..., :1, :]),
-                      slots[..., skeleton.ROOT : space.VELOCITY_SLOT, :]), dim=-2)  # fmt: skip
+    return torch.cat(
+        (
+            slots[..., : skeleton.ROOT, :],
+            torch.zeros_like(slots[..., :1, :]),
+            slots[..., skeleton.ROOT : space.VELOCITY_SLOT, :],
+        ),
+        dim=-2,
+    )
 
 
 def knee_prior(model: MoCaNet, X: torch.Tensor, margin: float) -> torch.Tensor:
@@ -208,13 +214,27 @@ class LossWeights:
 
 
 def weights_from_config(cfg) -> LossWeights:
-    return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
-                       cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v, cfg.w_hand,
-                       cfg.w_limb, cfg.w_knee, cfg.w_elbow)  # fmt: skip
+    return LossWeights(
+        cfg.w_rec,
+        cfg.w_rec_aux,
+        cfg.w_adv,
+        cfg.w_trip,
+        cfg.w_vc_X,
+        cfg.w_vc_m,
+        cfg.w_vc_s,
+        cfg.w_sc_X,
+        cfg.w_sc_m,
+        cfg.w_sc_v,
+        cfg.w_hand,
+        cfg.w_limb,
+        cfg.w_knee,
+        cfg.w_elbow,
+    )
 
 
-def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
-                     s_mean_fn=None) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:  # fmt: skip
+def generator_losses(
+    model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg, s_mean_fn=None
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:
     """All autoencoder loss terms for one batch.
 
     Args:

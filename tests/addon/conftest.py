@@ -16,8 +16,6 @@ from pathlib import Path
 
 import pytest
 
-from _helpers import make_test_model
-
 _USER_RES = Path(tempfile.mkdtemp(prefix="mocanet-blender-user-"))
 atexit.register(shutil.rmtree, _USER_RES, True)
 os.environ.setdefault("BLENDER_USER_RESOURCES", str(_USER_RES))
@@ -37,16 +35,6 @@ def cli_executable() -> Path:
     if not exe.is_file():
         pytest.skip(f"the mocanet-anim console script is not installed beside {sys.executable}")
     return exe
-
-
-@pytest.fixture(scope="session")
-def model_file(tmp_path_factory) -> Path:
-    """The model of :func:`_helpers.make_test_model` as a ``.safetensors`` file."""
-    from mocanet_anim.model import save_model  # noqa: PLC0415
-
-    path = tmp_path_factory.mktemp("addon-model") / "tiny.safetensors"
-    save_model(path, make_test_model(), extra={"note": "test fixture: random initialisation"})
-    return path
 
 
 @pytest.fixture(scope="session")
@@ -85,7 +73,9 @@ def addon_zip(tmp_path_factory) -> Path:
 def _installed(bpy_module, addon_zip):
     """Install the zip through Blender's extension mechanism (once); uninstalled at the end."""
     bpy = bpy_module
-    result = bpy.ops.extensions.package_install_files(filepath=str(addon_zip), repo="user_default", enable_on_install=True)
+    result = bpy.ops.extensions.package_install_files(
+        filepath=str(addon_zip), repo="user_default", enable_on_install=True
+    )
     assert result == {"FINISHED"}, result
     mod = sys.modules.get(PACKAGE)
     assert mod is not None, f"{PACKAGE} was not imported by the install"

@@ -44,7 +44,12 @@ def test_installs_from_zip_and_registers(bpy_module, addon, _installed, blender_
     assert Path(addon.__file__).parent == _installed
     assert Path(bpy.utils.user_resource("EXTENSIONS")) in _installed.parents
     assert blender_helpers.PACKAGE in bpy.context.preferences.addons
-    for idname in ("MOCANET_OT_import_video", "MOCANET_OT_cancel", "MOCANET_OT_apply_to_armature", "MOCANET_OT_check_cli"):
+    for idname in (
+        "MOCANET_OT_import_video",
+        "MOCANET_OT_cancel",
+        "MOCANET_OT_apply_to_armature",
+        "MOCANET_OT_check_cli",
+    ):
         assert hasattr(bpy.types, idname), idname
     panel = bpy.types.MOCANET_PT_motion_from_video
     assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == ("VIEW_3D", "UI", "Mocap")
@@ -173,8 +178,12 @@ def test_apply_to_selected_mixamo_armature(bpy_module, addon, blender_helpers, c
 
 def test_bone_map_names_and_conventions(addon):
     bm = addon.bonemap
-    mapping, unmapped = bm.match_bones(["mixamorig1:LeftArm", "upperarm_r", "Tail"], ["mixamorig:LeftArm", "mixamorig:RightArm"])
-    assert mapping == {"mixamorig1:LeftArm": "mixamorig:LeftArm", "upperarm_r": "mixamorig:RightArm"} and unmapped == ["Tail"]
+    mapping, unmapped = bm.match_bones(
+        ["mixamorig1:LeftArm", "upperarm_r", "Tail"], ["mixamorig:LeftArm", "mixamorig:RightArm"]
+    )
+    assert mapping == {"mixamorig1:LeftArm": "mixamorig:LeftArm", "upperarm_r": "mixamorig:RightArm"} and unmapped == [
+        "Tail"
+    ]
     assert bm.match_bones(["left_shoulder"], ["mixamorig:LeftArm"])[0] == {"left_shoulder": "mixamorig:LeftArm"}  # SMPL
     user = bm.parse_user_map("Tail = mixamorig:Hips; Other=mixamorig:Spine")
     assert bm.match_bones(["Tail"], ["mixamorig:Hips"], user)[0] == {"Tail": "mixamorig:Hips"}

@@ -20,7 +20,9 @@ def _constant(module: str, name: str):
     """The value of the top-level assignment ``name = <literal>`` in the add-on's ``module``."""
     tree = ast.parse((ADDON_DIR / module).read_text(encoding="utf-8"))
     for node in tree.body:
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        targets = (
+            node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        )
         if any(isinstance(t, ast.Name) and t.id == name for t in targets) and node.value is not None:
             return ast.literal_eval(node.value)
     raise AssertionError(f"{module} has no literal {name}")

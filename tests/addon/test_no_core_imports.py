@@ -7,7 +7,6 @@ import subprocess
 import sys
 import textwrap
 
-
 FORBIDDEN = ("mocanet_anim", "torch")
 
 
@@ -22,7 +21,10 @@ def test_source_imports_no_core_module(addon_dir):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
-            elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in ("import_module", "__import__"):
+            elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in (
+                "import_module",
+                "__import__",
+            ):
                 names = [a.value for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
             for n in names:
                 assert n.split(".")[0] not in FORBIDDEN, f"{path.name}:{node.lineno} imports {n}"
@@ -47,7 +49,9 @@ BLOCKER = textwrap.dedent(
 
 
 def _run(code: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", BLOCKER + textwrap.dedent(code)], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", BLOCKER + textwrap.dedent(code)], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_runner_imports_without_blender_or_core(addon_dir):

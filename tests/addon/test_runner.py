@@ -26,12 +26,27 @@ runner = _load_runner()
 
 
 def test_export_command_has_every_option():
-    args = runner.export_command("/x/mocanet-anim", "in.mp4", "out.glb", "mixamo", model="m.safetensors",
-                                 target_video="t.mp4", root_motion="ground", foot_lock=False, mesh=False,
-                                 pose3d_weight=0.25)  # fmt: skip
+    args = runner.export_command(
+        "/x/mocanet-anim",
+        "in.mp4",
+        "out.glb",
+        "mixamo",
+        model="m.safetensors",
+        target_video="t.mp4",
+        root_motion="ground",
+        foot_lock=False,
+        mesh=False,
+        pose3d_weight=0.25,
+    )
     assert args[:3] == ["/x/mocanet-anim", "export", "in.mp4"]
-    for pair in (["--rig", "mixamo"], ["-o", "out.glb"], ["--model", "m.safetensors"], ["--target-video", "t.mp4"], ["--root-motion", "ground"],
-                 ["--pose3d-weight", "0.25"]):  # fmt: skip
+    for pair in (
+        ["--rig", "mixamo"],
+        ["-o", "out.glb"],
+        ["--model", "m.safetensors"],
+        ["--target-video", "t.mp4"],
+        ["--root-motion", "ground"],
+        ["--pose3d-weight", "0.25"],
+    ):
         i = args.index(pair[0])
         assert args[i : i + 2] == pair
     assert "--json" in args and "--no-foot-lock" in args and "--no-mesh" in args
@@ -75,7 +90,9 @@ def test_find_executable(tmp_path, monkeypatch, cli_exe):
 
 def test_real_cli_on_a_bad_video(tmp_path, bad_video, model_file, cli_exe):
     exe = str(cli_exe)
-    job = runner.CliJob(runner.export_command(exe, bad_video, tmp_path / "o.glb", "mixamo", model=str(model_file)), tmp_path / "log.txt").start()
+    job = runner.CliJob(
+        runner.export_command(exe, bad_video, tmp_path / "o.glb", "mixamo", model=str(model_file)), tmp_path / "log.txt"
+    ).start()
     st = job.wait(timeout=120)
     assert st.status == "failed"
     assert st.message.startswith("Error: ") and "not a video file" in st.message

@@ -123,8 +123,11 @@ def test_load_model_and_the_canonical_forms(model_file, track):
     # a pose track (pixels) and its joints in model units give the same result
     from mocanet_anim.model.infer import track_to_model_space
 
-    np.testing.assert_allclose(ma.canonicalize(track_to_model_space(track.keypoints)[0], "dual", model=model),
-                               ma.canonicalize(track, "dual", model=model), atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        ma.canonicalize(track_to_model_space(track.keypoints)[0], "dual", model=model),
+        ma.canonicalize(track, "dual", model=model),
+        atol=1e-6,
+    )
 
 
 def test_retarget_shapes(model_file, track):

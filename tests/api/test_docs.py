@@ -41,6 +41,14 @@ def test_api_md_examples_run(tmp_path, monkeypatch, capsys):
             pytest.fail(f"docs/api.md block at line {line} failed: {type(exc).__name__}: {exc}")
     out = capsys.readouterr().out
     assert "/World/Hero/Skeleton" in out and "['squat', 'walk'] walk" in out
-    for name in ("walk.bvh", "character.usda", "shot.usda", "walk_anim.usda", "walk_ref.usda", "clip_anim.usda", "clip.glb"):
+    for name in (
+        "walk.bvh",
+        "character.usda",
+        "shot.usda",
+        "walk_anim.usda",
+        "walk_ref.usda",
+        "clip_anim.usda",
+        "clip.glb",
+    ):
         assert (tmp_path / name).is_file(), name
     assert sorted(os.listdir(tmp_path / "out")) == ["walk.usdc", "wave.usdc"]

@@ -17,7 +17,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-MODULES = ("mocanet_anim", "mocanet_anim.api", "mocanet_anim.formats.usd_author", "mocanet_anim.errors", "mocanet_anim.types")
+MODULES = (
+    "mocanet_anim",
+    "mocanet_anim.api",
+    "mocanet_anim.formats.usd_author",
+    "mocanet_anim.errors",
+    "mocanet_anim.types",
+)
 CONFIG = """\
 [mypy]
 strict = True
@@ -48,8 +54,16 @@ def test_public_api_is_mypy_strict_clean(tmp_path):
         pytest.skip("mypy is not installed (pip install mypy)")
     root = _package_tree(tmp_path / "src")
     (tmp_path / "mypy.ini").write_text(CONFIG)
-    args = [sys.executable, "-m", "mypy", "--config-file", str(tmp_path / "mypy.ini"),
-            "--cache-dir", str(tmp_path / "cache"), "--no-error-summary"]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "mypy",
+        "--config-file",
+        str(tmp_path / "mypy.ini"),
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--no-error-summary",
+    ]
     for m in MODULES:
         args += ["-m", m]
     env = dict(os.environ, MYPYPATH=str(root))

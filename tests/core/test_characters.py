@@ -13,9 +13,9 @@ import json
 
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
 from _characters import a_posed_rolled, bone_direction_errors, synthetic_joints
 
+from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim import formats
 from mocanet_anim.characters import resolve_rig
 from mocanet_anim.errors import FormatError, InputError, RigError
@@ -103,8 +103,10 @@ def test_map_file_overrides_and_round_trips(tmp_path, cli_runner):
     bad = tmp_path / "bad.toml"
     bad.write_text('[map]\nl_hand = "nope"\n')
     before = {p.name for p in tmp_path.iterdir()}
-    res = cli_runner.invoke(__import__("mocanet_anim.cli", fromlist=["cli"]).cli,
-                            ["convert", str(src), "--rig", str(path), "--map", str(bad), "-o", str(tmp_path / "x.npz")])  # fmt: skip
+    res = cli_runner.invoke(
+        __import__("mocanet_anim.cli", fromlist=["cli"]).cli,
+        ["convert", str(src), "--rig", str(path), "--map", str(bad), "-o", str(tmp_path / "x.npz")],
+    )
     assert_clean_error(res, "nope", "l_hand")
     no_new_files(tmp_path, before)
 
@@ -176,12 +178,16 @@ def test_duplicate_joint_names_and_cycles(tmp_path):
         resolve_rig(tmp_path / "cycle.glb")
     assert "\n" not in str(exc.value)
     toml = tmp_path / "dup.toml"
-    toml.write_text('name = "d"\nunits = "m"\n[[bones]]\nname = "a"\noffset = [0, 1, 0]\n[[bones]]\nname = "a"\nparent = "a"\noffset = [0, 1, 0]\n')
+    toml.write_text(
+        'name = "d"\nunits = "m"\n[[bones]]\nname = "a"\noffset = [0, 1, 0]\n[[bones]]\nname = "a"\nparent = "a"\noffset = [0, 1, 0]\n'
+    )
     with pytest.raises(RigError, match="duplicate"):
         resolve_rig(toml)
     cyc = tmp_path / "cycle.toml"
-    cyc.write_text('name = "c"\nunits = "m"\n[[bones]]\nname = "a"\noffset = [0, 1, 0]\n[[bones]]\nname = "b"\nparent = "c"\noffset = [0, 1, 0]\n'
-                   '[[bones]]\nname = "c"\nparent = "b"\noffset = [0, 1, 0]\n')  # fmt: skip
+    cyc.write_text(
+        'name = "c"\nunits = "m"\n[[bones]]\nname = "a"\noffset = [0, 1, 0]\n[[bones]]\nname = "b"\nparent = "c"\noffset = [0, 1, 0]\n'
+        '[[bones]]\nname = "c"\nparent = "b"\noffset = [0, 1, 0]\n'
+    )
     with pytest.raises(RigError, match="after its child"):
         resolve_rig(cyc)
 

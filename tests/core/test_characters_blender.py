@@ -18,9 +18,10 @@ import re
 
 import numpy as np
 import pytest
-from _helpers import invoke
 from _characters import bone_direction_errors, synthetic_joints
+from conftest import missing
 
+from _helpers import invoke
 from mocanet_anim import skeleton
 from mocanet_anim.characters import resolve_rig
 from mocanet_anim.rigs import mapping as rmap
@@ -59,27 +60,45 @@ def _layout(style: str, a_pose: bool) -> list[tuple[str, tuple, tuple, str | Non
         if style == "mixamo":
             p = f"{side}"
             out += [
-                (f"{p}Shoulder", sh, arm0, chest), (f"{p}Arm", arm0, elbow, f"{p}Shoulder"),
-                (f"{p}ForeArm", elbow, wrist, f"{p}Arm"), (f"{p}Hand", wrist, hand_end, f"{p}ForeArm"),
-                (f"{p}UpLeg", hip, knee, names[0]), (f"{p}Leg", knee, ankle, f"{p}UpLeg"),
-                (f"{p}Foot", ankle, toe, f"{p}Leg"), (f"{p}ToeBase", toe, toe_end, f"{p}Foot"),
-            ]  # fmt: skip
+                (f"{p}Shoulder", sh, arm0, chest),
+                (f"{p}Arm", arm0, elbow, f"{p}Shoulder"),
+                (f"{p}ForeArm", elbow, wrist, f"{p}Arm"),
+                (f"{p}Hand", wrist, hand_end, f"{p}ForeArm"),
+                (f"{p}UpLeg", hip, knee, names[0]),
+                (f"{p}Leg", knee, ankle, f"{p}UpLeg"),
+                (f"{p}Foot", ankle, toe, f"{p}Leg"),
+                (f"{p}ToeBase", toe, toe_end, f"{p}Foot"),
+            ]
         else:
             mid_u, mid_f = 0.5 * (arm0 + elbow), 0.5 * (elbow + wrist)
             mid_t, mid_s = 0.5 * (hip + knee), 0.5 * (knee + ankle)
             out += [
                 (f"DEF-shoulder.{s}", sh, arm0, chest),
-                (f"DEF-upper_arm.{s}", arm0, mid_u, f"DEF-shoulder.{s}"), (f"DEF-upper_arm.{s}.001", mid_u, elbow, f"DEF-upper_arm.{s}"),
-                (f"DEF-forearm.{s}", elbow, mid_f, f"DEF-upper_arm.{s}.001"), (f"DEF-forearm.{s}.001", mid_f, wrist, f"DEF-forearm.{s}"),
+                (f"DEF-upper_arm.{s}", arm0, mid_u, f"DEF-shoulder.{s}"),
+                (f"DEF-upper_arm.{s}.001", mid_u, elbow, f"DEF-upper_arm.{s}"),
+                (f"DEF-forearm.{s}", elbow, mid_f, f"DEF-upper_arm.{s}.001"),
+                (f"DEF-forearm.{s}.001", mid_f, wrist, f"DEF-forearm.{s}"),
                 (f"DEF-hand.{s}", wrist, hand_end, f"DEF-forearm.{s}.001"),
-                (f"DEF-thigh.{s}", hip, mid_t, names[0]), (f"DEF-thigh.{s}.001", mid_t, knee, f"DEF-thigh.{s}"),
-                (f"DEF-shin.{s}", knee, mid_s, f"DEF-thigh.{s}.001"), (f"DEF-shin.{s}.001", mid_s, ankle, f"DEF-shin.{s}"),
-                (f"DEF-foot.{s}", ankle, toe, f"DEF-shin.{s}.001"), (f"DEF-toe.{s}", toe, toe_end, f"DEF-foot.{s}"),
-            ]  # fmt: skip
+                (f"DEF-thigh.{s}", hip, mid_t, names[0]),
+                (f"DEF-thigh.{s}.001", mid_t, knee, f"DEF-thigh.{s}"),
+                (f"DEF-shin.{s}", knee, mid_s, f"DEF-thigh.{s}.001"),
+                (f"DEF-shin.{s}.001", mid_s, ankle, f"DEF-shin.{s}"),
+                (f"DEF-foot.{s}", ankle, toe, f"DEF-shin.{s}.001"),
+                (f"DEF-toe.{s}", toe, toe_end, f"DEF-foot.{s}"),
+            ]
     return out
 
 
-def _build(bpy, style: str, *, prefix: str = "", a_pose: bool = False, scale: float = 1.0, anonymous: bool = False, seed: int = 0):
+def _build(
+    bpy,
+    style: str,
+    *,
+    prefix: str = "",
+    a_pose: bool = False,
+    scale: float = 1.0,
+    anonymous: bool = False,
+    seed: int = 0,
+):
     """Build the armature and a skinned mesh; return {layout name: Blender bone name}."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     layout = _layout(style, a_pose)
@@ -102,7 +121,7 @@ def _build(bpy, style: str, *, prefix: str = "", a_pose: bool = False, scale: fl
     obj.scale = (scale, scale, scale)
     # a small mesh: one triangle per bone, weighted fully to that bone
     verts, faces = [], []
-    for name, head, tail, _ in layout:
+    for _name, head, tail, _ in layout:
         h, t = k * np.asarray(head, dtype=float), k * np.asarray(tail, dtype=float)
         i = len(verts)
         verts += [tuple(h), tuple(t), tuple(0.5 * (h + t) + np.array([0.0, 0.02 * k, 0.0]))]
@@ -162,11 +181,26 @@ def test_blender_character_maps_every_major_bone(tmp_path, bpy_module, case, ext
     _export(bpy_module, path)
     rig = resolve_rig(path)
     m = rmap.auto_map(rig.bone_names, rig.parents, rig.offsets, rig.rest_rotations)
-    expect_mixamo = {"pelvis": "Hips", "head": "Head", "l_upper_arm": "LeftArm", "r_forearm": "RightForeArm",
-                     "l_hand": "LeftHand", "r_thigh": "RightUpLeg", "l_shin": "LeftLeg", "r_foot": "RightFoot"}  # fmt: skip
-    expect_rigify = {"pelvis": "DEF-spine", "head": "DEF-spine.006", "l_upper_arm": "DEF-upper_arm.L",
-                     "r_forearm": "DEF-forearm.R", "l_hand": "DEF-hand.L", "r_thigh": "DEF-thigh.R",
-                     "l_shin": "DEF-shin.L", "r_foot": "DEF-foot.R"}  # fmt: skip
+    expect_mixamo = {
+        "pelvis": "Hips",
+        "head": "Head",
+        "l_upper_arm": "LeftArm",
+        "r_forearm": "RightForeArm",
+        "l_hand": "LeftHand",
+        "r_thigh": "RightUpLeg",
+        "l_shin": "LeftLeg",
+        "r_foot": "RightFoot",
+    }
+    expect_rigify = {
+        "pelvis": "DEF-spine",
+        "head": "DEF-spine.006",
+        "l_upper_arm": "DEF-upper_arm.L",
+        "r_forearm": "DEF-forearm.R",
+        "l_hand": "DEF-hand.L",
+        "r_thigh": "DEF-thigh.R",
+        "l_shin": "DEF-shin.L",
+        "r_foot": "DEF-foot.R",
+    }
     expect = expect_rigify if opts["style"] == "rigify" else expect_mixamo
     assert not m.missing()
     plain = [re.sub(r"[^0-9A-Za-z]", "_", n) for n in rig.bone_names]  # Blender's USD export: mixamorig_Hips, DEF_spine
@@ -176,7 +210,9 @@ def test_blender_character_maps_every_major_bone(tmp_path, bpy_module, case, ext
     assert m.profile == ("topology" if opts.get("anonymous") else ("rigify" if opts["style"] == "rigify" else "mixamo"))
     assert rmap.rest_pose_kind(rig.canonical_rest_joints()) == ("A-pose" if opts.get("a_pose") else "T-pose")
     pos, _ = rig.rest_world()
-    assert pos[:, 1].max() - pos[:, 1].min() == pytest.approx(1.58, abs=0.005)  # the head joint (1.6 m) to the toes (0.02 m)
+    assert pos[:, 1].max() - pos[:, 1].min() == pytest.approx(
+        1.58, abs=0.005
+    )  # the head joint (1.6 m) to the toes (0.02 m)
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -243,7 +279,7 @@ def test_embed_adds_the_animation_to_a_copy_of_the_character(tmp_path, bpy_modul
     try:
         report = validate_gltf(out, node=node_exe)
     except ValidatorUnavailable as exc:
-        pytest.skip(str(exc))
+        missing(str(exc))  # a skip, or a failure under MOCANET_REQUIRE_SHARED=1
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:5]
     # plays on the character in Blender: import, pick the new action, compare limb directions
     rig = resolve_rig(char)
@@ -305,15 +341,19 @@ def test_embed_with_a_usd_character_writes_a_layer_for_its_skeleton(tmp_path, bp
 def rendered_clip(tmp_path_factory, shared_data):
     """A held-out mocap motion (test split) rendered to video from a 3/4 view, its pose track, and its 3D truth
     facing +Z the way ``export`` turns its result."""
-    from mocanet_anim import pipeline, render
+    from mocanet_anim import render
     from mocanet_anim.api import extract
     from mocanet_anim.mocap import iter_mocap_files, load_mocap
+    from mocanet_anim.motion.world import facing_yaw, rot_y
     from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
 
     root = shared_data / "mocap"
     groups = read_split(BUILTIN_SPLIT)["groups"]
-    bvh = next(p for p in iter_mocap_files(root) if groups.get(split_group(str(p.relative_to(root)))) == "test"
-               and "walk" in p.name)  # fmt: skip
+    bvh = next(
+        p
+        for p in iter_mocap_files(root)
+        if groups.get(split_group(str(p.relative_to(root)))) == "test" and "walk" in p.name
+    )
     truth = load_mocap(bvh, fps=30.0, end=3.0)
     folder = tmp_path_factory.mktemp("rendered")
     cam = render.fit_camera(truth.joints, 384, 384, yaw=-40.0, pitch=10.0)
@@ -322,7 +362,7 @@ def rendered_clip(tmp_path_factory, shared_data):
     track = folder / "clip.npz"
     extract(video).save(track)
     j = truth.joints.astype(np.float64)
-    return track, j @ pipeline._rot_y(pipeline.facing_yaw(j, 15)).T
+    return track, j @ rot_y(facing_yaw(j, 15)).T
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -340,7 +380,9 @@ def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cl
     char = tmp_path / "char.glb"
     _export(bpy_module, char)
     out = tmp_path / "anim.glb"
-    res = invoke(cli_runner, ["export", track, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"])
+    res = invoke(
+        cli_runner, ["export", track, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"]
+    )
     frames = json.loads(res.stdout)["frames"]
     assert frames == len(truth)
     got = _imported_joints(bpy_module, out, resolve_rig(char), frames)

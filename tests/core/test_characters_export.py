@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, make_test_model, no_new_files
 from _characters import a_posed_rolled, bone_direction_errors
 
+from _helpers import assert_clean_error, invoke, make_test_model, no_new_files
 from mocanet_anim import formats, render
 from mocanet_anim.characters import resolve_rig
 from mocanet_anim.rigs import animation_joints, load_rig
 from mocanet_anim.types import Joints3D, PoseTrack2D
-
 
 FPS = 30.0
 
@@ -74,7 +73,9 @@ def test_embed_needs_a_gltf_character(tmp_path, cli_runner, model_file, track):
     formats.write(char.to_animation_rest(1), bvh, rig=char)
     work = tmp_path / "work"
     work.mkdir()
-    res = cli_runner.invoke(__import__("mocanet_anim.cli", fromlist=["cli"]).cli,
-                            ["export", str(track), "--rig", str(bvh), "--embed", "-o", str(work / "a.glb"), "--model", str(model_file)])  # fmt: skip
+    res = cli_runner.invoke(
+        __import__("mocanet_anim.cli", fromlist=["cli"]).cli,
+        ["export", str(track), "--rig", str(bvh), "--embed", "-o", str(work / "a.glb"), "--model", str(model_file)],
+    )
     assert_clean_error(res, "--embed", ".glb")
     no_new_files(work, set())

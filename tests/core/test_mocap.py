@@ -178,9 +178,15 @@ def test_trim_to_nothing_is_a_clear_error(shared_data: Path) -> None:
 def test_iter_mocap_files(shared_data: Path) -> None:
     files = list(iter_mocap_files(shared_data / "mocap/cmu/aclstm"))
     assert [p.parent.name + "/" + p.name for p in files] == [
-        "martial/04.bvh", "martial/07.bvh", "martial/09.bvh",
-        "salsa/01.bvh", "salsa/02.bvh", "salsa/03.bvh", "salsa/04.bvh", "salsa/05.bvh",
-    ]  # fmt: skip
+        "martial/04.bvh",
+        "martial/07.bvh",
+        "martial/09.bvh",
+        "salsa/01.bvh",
+        "salsa/02.bvh",
+        "salsa/03.bvh",
+        "salsa/04.bvh",
+        "salsa/05.bvh",
+    ]
     with pytest.raises(InputError, match="folder not found"):
         list(iter_mocap_files(shared_data / "no-such-folder"))
 
@@ -212,8 +218,15 @@ _MIXAMO = [
 ]
 
 
-def _synthetic_bvh(path: Path, names: dict[str, str] | None = None, yaw: float = 0.0, frames: int = 10,
-                   scale: float = 1.0, prefix: str = "", lead_in: bool = False) -> Path:
+def _synthetic_bvh(
+    path: Path,
+    names: dict[str, str] | None = None,
+    yaw: float = 0.0,
+    frames: int = 10,
+    scale: float = 1.0,
+    prefix: str = "",
+    lead_in: bool = False,
+) -> Path:
     """Write the skeleton above; the root turns by ``yaw`` degrees about Y and walks along its facing.
 
     With ``lead_in``, frame 0 is the T-pose and the arms swing down within 3 frames (as the
@@ -316,11 +329,28 @@ def test_explicit_profile_that_does_not_fit(tmp_path: Path) -> None:
 
 
 def test_t_zero_after_dropping_the_t_pose(tmp_path: Path) -> None:
-    cgspeed = {"Hips": "hip", "Spine": "abdomen", "Spine1": "chest", "Spine2": "chest2", "Neck": "neck",
-               "Head": "head", "LeftShoulder": "lCollar", "LeftArm": "lShldr", "LeftForeArm": "lForeArm",
-               "LeftHand": "lHand", "RightShoulder": "rCollar", "RightArm": "rShldr",
-               "RightForeArm": "rForeArm", "RightHand": "rHand", "LeftUpLeg": "lThigh", "LeftLeg": "lShin",
-               "LeftFoot": "lFoot", "RightUpLeg": "rThigh", "RightLeg": "rShin", "RightFoot": "rFoot"}
+    cgspeed = {
+        "Hips": "hip",
+        "Spine": "abdomen",
+        "Spine1": "chest",
+        "Spine2": "chest2",
+        "Neck": "neck",
+        "Head": "head",
+        "LeftShoulder": "lCollar",
+        "LeftArm": "lShldr",
+        "LeftForeArm": "lForeArm",
+        "LeftHand": "lHand",
+        "RightShoulder": "rCollar",
+        "RightArm": "rShldr",
+        "RightForeArm": "rForeArm",
+        "RightHand": "rHand",
+        "LeftUpLeg": "lThigh",
+        "LeftLeg": "lShin",
+        "LeftFoot": "lFoot",
+        "RightUpLeg": "rThigh",
+        "RightLeg": "rShin",
+        "RightFoot": "rFoot",
+    }
     # A slow synthetic motion has no blend after the T-pose: only frame 0 is dropped.
     ok = load_mocap(_synthetic_bvh(tmp_path / "ok.bvh", names=cgspeed, frames=12))
     assert ok.meta["profile"] == "cmu_cgspeed" and ok.num_frames == 11 and ok.meta["dropped_frames"] == 1
@@ -332,10 +362,25 @@ def test_t_zero_after_dropping_the_t_pose(tmp_path: Path) -> None:
 
 
 def test_frames_blending_out_of_the_t_pose_are_dropped(tmp_path: Path) -> None:
-    names = {"Hips": "hip", "Spine": "abdomen", "Spine1": "chest", "Neck": "neck", "Head": "head",
-             "LeftArm": "lShldr", "LeftForeArm": "lForeArm", "LeftHand": "lHand", "RightArm": "rShldr",
-             "RightForeArm": "rForeArm", "RightHand": "rHand", "LeftUpLeg": "lThigh", "LeftLeg": "lShin",
-             "LeftFoot": "lFoot", "RightUpLeg": "rThigh", "RightLeg": "rShin", "RightFoot": "rFoot"}  # fmt: skip
+    names = {
+        "Hips": "hip",
+        "Spine": "abdomen",
+        "Spine1": "chest",
+        "Neck": "neck",
+        "Head": "head",
+        "LeftArm": "lShldr",
+        "LeftForeArm": "lForeArm",
+        "LeftHand": "lHand",
+        "RightArm": "rShldr",
+        "RightForeArm": "rForeArm",
+        "RightHand": "rHand",
+        "LeftUpLeg": "lThigh",
+        "LeftLeg": "lShin",
+        "LeftFoot": "lFoot",
+        "RightUpLeg": "rThigh",
+        "RightLeg": "rShin",
+        "RightFoot": "rFoot",
+    }
     clip = load_mocap(_synthetic_bvh(tmp_path / "lead_in.bvh", names=names, frames=30, lead_in=True))
     # Frame 0 (T-pose) and frames 1-3 (the arms still swinging down at > 2 m/s) are dropped.
     assert clip.meta["dropped_frames"] == 4 and clip.num_frames == 26

@@ -31,7 +31,9 @@ def test_perspective_shrinks_with_distance():
     assert h_near / h_far == pytest.approx(2.0, rel=0.1)
 
 
-@pytest.mark.parametrize("yaw, pitch, kind", [(0, 5, "perspective"), (60, 20, "perspective"), (-120, 0, "orthographic")])
+@pytest.mark.parametrize(
+    "yaw, pitch, kind", [(0, 5, "perspective"), (60, 20, "perspective"), (-120, 0, "orthographic")]
+)
 def test_fit_camera_keeps_the_figure_in_view(yaw, pitch, kind):
     motion = render.synthetic_motion("walk", 30, turn=90.0)
     cam = render.fit_camera(motion.joints, 256, 192, yaw=yaw, pitch=pitch, kind=kind)

@@ -64,7 +64,10 @@ def test_interp_times_is_numpy_interp_per_channel():
         np.testing.assert_array_equal(out[:, c], np.interp(t_out, t_in, values[:, c]))
 
 
-@pytest.mark.parametrize(("n", "src", "fps", "expected"), [(31, 30.0, 24.0, 25), (31, 30.0, 60.0, 61), (2, 30.0, 10.0, 1), (1, 30.0, 24.0, 1)])
+@pytest.mark.parametrize(
+    ("n", "src", "fps", "expected"),
+    [(31, 30.0, 24.0, 25), (31, 30.0, 60.0, 61), (2, 30.0, 10.0, 1), (1, 30.0, 24.0, 1)],
+)
 def test_grid_frames(n, src, fps, expected):
     assert ts.grid_frames(n, src, fps) == expected
 

@@ -153,10 +153,19 @@ def test_pose_track_3d_landmarks_are_optional_and_round_trip(tmp_path):
     assert part.num_frames == 3 and np.array_equal(part.landmarks_3d, lm[[1, 3, 4]])
 
 
-@pytest.mark.parametrize("bad, fragment", [(np.zeros((5, 15, 3)), "landmarks_3d"), (np.full((6, 15, 3), np.nan), "landmarks_3d")])
+@pytest.mark.parametrize(
+    "bad, fragment", [(np.zeros((5, 15, 3)), "landmarks_3d"), (np.full((6, 15, 3), np.nan), "landmarks_3d")]
+)
 def test_pose_track_with_bad_3d_landmarks_is_rejected(tmp_path, bad, fragment):
     t = _track(6)
-    np.savez(tmp_path / "t.npz", keypoints=t.keypoints, confidence=t.confidence, fps=np.array(30.0),
-             image_size=np.array([320, 240]), joint_names=np.array(skeleton.JOINT_NAMES), landmarks_3d=bad)  # fmt: skip
+    np.savez(
+        tmp_path / "t.npz",
+        keypoints=t.keypoints,
+        confidence=t.confidence,
+        fps=np.array(30.0),
+        image_size=np.array([320, 240]),
+        joint_names=np.array(skeleton.JOINT_NAMES),
+        landmarks_3d=bad,
+    )
     with pytest.raises(InputError, match=fragment):
         PoseTrack2D.load(tmp_path / "t.npz")

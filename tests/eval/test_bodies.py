@@ -14,15 +14,26 @@ from mocanet_anim.train import evaluate as tevaluate
 
 #: A CMU-like T-pose skeleton (cm): name, parent, offset.
 BONES = [
-    ("hip", None, (0, 0, 0)), ("abdomen", "hip", (0, 20, 0)), ("chest", "abdomen", (0, 20, 0)),
-    ("neck", "chest", (0, 20, 0)), ("head", "neck", (0, 8, 0)),
-    ("rCollar", "chest", (-3, 18, 0)), ("rShldr", "rCollar", (-12, 0, 0)), ("rForeArm", "rShldr", (-28, 0, 0)),
+    ("hip", None, (0, 0, 0)),
+    ("abdomen", "hip", (0, 20, 0)),
+    ("chest", "abdomen", (0, 20, 0)),
+    ("neck", "chest", (0, 20, 0)),
+    ("head", "neck", (0, 8, 0)),
+    ("rCollar", "chest", (-3, 18, 0)),
+    ("rShldr", "rCollar", (-12, 0, 0)),
+    ("rForeArm", "rShldr", (-28, 0, 0)),
     ("rHand", "rForeArm", (-24, 0, 0)),
-    ("lCollar", "chest", (3, 18, 0)), ("lShldr", "lCollar", (12, 0, 0)), ("lForeArm", "lShldr", (28, 0, 0)),
+    ("lCollar", "chest", (3, 18, 0)),
+    ("lShldr", "lCollar", (12, 0, 0)),
+    ("lForeArm", "lShldr", (28, 0, 0)),
     ("lHand", "lForeArm", (24, 0, 0)),
-    ("rThigh", "hip", (-9, -3, 0)), ("rShin", "rThigh", (0, -42, 0)), ("rFoot", "rShin", (0, -42, 0)),
-    ("lThigh", "hip", (9, -3, 0)), ("lShin", "lThigh", (0, -42, 0)), ("lFoot", "lShin", (0, -42, 0)),
-]  # fmt: skip
+    ("rThigh", "hip", (-9, -3, 0)),
+    ("rShin", "rThigh", (0, -42, 0)),
+    ("rFoot", "rShin", (0, -42, 0)),
+    ("lThigh", "hip", (9, -3, 0)),
+    ("lShin", "lThigh", (0, -42, 0)),
+    ("lFoot", "lShin", (0, -42, 0)),
+]
 
 
 def write_bvh(path, bones=BONES, frames: int = 48, seed: int = 0, tilt: dict | None = None) -> str:
@@ -77,7 +88,11 @@ def two_skeletons(tmp_path):
     clips = []
     for i in range(2):
         clips.append(retarget.mocap_clip(read_bvh(write_bvh(tmp_path / "a" / f"a{i}.bvh", seed=i)), f"a/a{i}.bvh"))
-        clips.append(retarget.mocap_clip(read_bvh(write_bvh(tmp_path / "b" / f"b{i}.bvh", seed=10 + i, tilt=tilt)), f"b/b{i}.bvh"))
+        clips.append(
+            retarget.mocap_clip(
+                read_bvh(write_bvh(tmp_path / "b" / f"b{i}.bvh", seed=10 + i, tilt=tilt)), f"b/b{i}.bvh"
+            )
+        )
     return clips
 
 
@@ -93,7 +108,9 @@ def test_own_skeleton_gives_the_clip_back(two_skeletons):
         own = chars[0] if m.name.startswith("a/") else chars[1]
         d = retarget.place(m, own)
         # every joint but the nose (sized from the rest pose, not the first frame) exactly as loaded
-        np.testing.assert_allclose(np.delete(d, skeleton.NOSE, axis=1), np.delete(m.joints, skeleton.NOSE, axis=1), atol=1e-6)
+        np.testing.assert_allclose(
+            np.delete(d, skeleton.NOSE, axis=1), np.delete(m.joints, skeleton.NOSE, axis=1), atol=1e-6
+        )
         assert np.abs(d[:, skeleton.NOSE] - m.joints[:, skeleton.NOSE]).max() < 5e-3
 
 
@@ -134,7 +151,9 @@ def test_gt_ik_small_but_not_zero_and_deterministic(two_skeletons):
     # the b skeleton (other rest directions) is further from a than a's own variant
     pairs = res.pairs[retarget.GT_IK]
     assert pairs[("a", "b")]["mpjpe"] > pairs[("a", "variant-1 (a)")]["mpjpe"]
-    again = retarget.run_retarget(retarget.make_motions(two_skeletons, seq_len=32), retarget.make_characters(two_skeletons, 1))
+    again = retarget.run_retarget(
+        retarget.make_motions(two_skeletons, seq_len=32), retarget.make_characters(two_skeletons, 1)
+    )
     assert again.overall == res.overall and again.pairs == res.pairs
 
 
@@ -163,7 +182,9 @@ def test_real_performers(shared_data):
     motions = retarget.make_motions(clips)
     for m in motions:
         own = next(c for c in chars if m.clip.group in c.performers)
-        np.testing.assert_allclose(np.delete(retarget.place(m, own), 0, axis=1), np.delete(m.joints, 0, axis=1), atol=1e-5)
+        np.testing.assert_allclose(
+            np.delete(retarget.place(m, own), 0, axis=1), np.delete(m.joints, 0, axis=1), atol=1e-5
+        )
     # Bandai motion on the CMU skeleton: not the limb-scaled motion, and the IK fit is close but not exact
     m = next(m for m in motions if m.name.startswith("bandai"))
     b = next(c for c in chars if c.name == "cmu")

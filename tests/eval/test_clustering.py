@@ -30,7 +30,9 @@ def test_hand_computed_case():
     assert v == pytest.approx(2 * hom * com / (hom + com))
     # E[MI]: each of the 6 cells has n_ij = 2 with probability C(3,2)/C(6,2) = 0.2, contributing (2/6) ln 2
     emi = 6 * 0.2 * (2 / 6) * math.log(2)
-    assert cl.adjusted_mutual_info(LABELS, PRED) == pytest.approx((mi - emi) / (0.5 * (math.log(2) + math.log(3)) - emi))
+    assert cl.adjusted_mutual_info(LABELS, PRED) == pytest.approx(
+        (mi - emi) / (0.5 * (math.log(2) + math.log(3)) - emi)
+    )
 
 
 def test_one_cluster_for_everything_is_complete_not_homogeneous():

@@ -21,9 +21,22 @@ def walking_clips(n: int = 3, T: int = 96) -> list[tdata.Clip]:
     """Stick bodies swinging their limbs (3D, metres)."""
     base = np.zeros((15, 3))
     base[skeleton.MID_HIP] = (0, 1.0, 0)
-    offsets = {0: (0, 0.15, 0.05), 1: (0, 0.5, 0), 2: (-0.18, 0, 0), 3: (-0.25, 0, 0), 4: (-0.22, 0, 0),
-               5: (0.18, 0, 0), 6: (0.25, 0, 0), 7: (0.22, 0, 0), 9: (-0.1, 0, 0), 10: (0, -0.42, 0),
-               11: (0, -0.4, 0), 12: (0.1, 0, 0), 13: (0, -0.42, 0), 14: (0, -0.4, 0)}  # fmt: skip
+    offsets = {
+        0: (0, 0.15, 0.05),
+        1: (0, 0.5, 0),
+        2: (-0.18, 0, 0),
+        3: (-0.25, 0, 0),
+        4: (-0.22, 0, 0),
+        5: (0.18, 0, 0),
+        6: (0.25, 0, 0),
+        7: (0.22, 0, 0),
+        9: (-0.1, 0, 0),
+        10: (0, -0.42, 0),
+        11: (0, -0.4, 0),
+        12: (0.1, 0, 0),
+        13: (0, -0.42, 0),
+        14: (0, -0.4, 0),
+    }
     for k in skeleton.TOPO_ORDER[1:]:
         base[k] = base[skeleton.PARENTS[k]] + offsets[k]
     t = np.linspace(0, 4 * math.pi, T)
@@ -82,7 +95,6 @@ def test_bad_files(tmp_path):
     with pytest.raises(InputError, match="not a readable"):
         lf.load_lifter(tmp_path / "junk.safetensors")
     from _helpers import make_test_model
-
     from mocanet_anim.model import save_model
 
     save_model(tmp_path / "m.safetensors", make_test_model())  # a model file is not a lifter file

@@ -100,7 +100,9 @@ def test_writing_twice_gives_identical_bytes(animations, written, tmp_path, clip
         formats.write(anim, again, rig=rig)
         assert again.read_bytes() == written[clip, rig_name, ext].read_bytes(), ext
         if ext == ".gltf":
-            assert again.with_suffix(".bin").read_bytes() == written[clip, rig_name, ext].with_suffix(".bin").read_bytes()
+            assert (
+                again.with_suffix(".bin").read_bytes() == written[clip, rig_name, ext].with_suffix(".bin").read_bytes()
+            )
 
 
 @pytest.mark.slow

@@ -11,8 +11,8 @@ import zlib
 from pathlib import Path
 
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
 
+from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim import formats
 from mocanet_anim.cli import LAZY_COMMANDS
 from mocanet_anim.errors import FormatError, InputError

@@ -59,7 +59,10 @@ def test_our_readers_read_blenders_exports(tmp_path, bpy_module, blender_check, 
     assert back.num_bones == anim.num_bones and back.num_frames == anim.num_frames
     assert back.fps == pytest.approx(anim.fps)
     plain = [n.replace(":", "_") for n in back.joint_names]  # Blender's USD export writes rig_Hips
-    idx = [back.joint_names.index(n) if n in back.joint_names else plain.index(n.replace(":", "_")) for n in anim.joint_names]
+    idx = [
+        back.joint_names.index(n) if n in back.joint_names else plain.index(n.replace(":", "_"))
+        for n in anim.joint_names
+    ]
     got = world_matrices(back)[..., :3, 3][:, idx]
     want = world_matrices(anim)[..., :3, 3]
     assert np.abs(got - want).max() < 0.005 * character_height(anim)

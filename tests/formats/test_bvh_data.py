@@ -39,7 +39,11 @@ def test_forward_kinematics_is_the_rig_layers_world_pose():
     # by hand for the tip joint
     r0 = Rotation.from_euler("ZXY", data.motion[:, 3:6], degrees=True).as_matrix()
     r1 = Rotation.from_euler("ZXY", data.motion[:, 6:9], degrees=True).as_matrix()
-    tip = data.motion[:, :3] + np.einsum("fij,j->fi", r0, data.offsets[1]) + np.einsum("fij,j->fi", r0 @ r1, data.offsets[2])
+    tip = (
+        data.motion[:, :3]
+        + np.einsum("fij,j->fi", r0, data.offsets[1])
+        + np.einsum("fij,j->fi", r0 @ r1, data.offsets[2])
+    )
     np.testing.assert_allclose(pos[:, 2], tip, atol=1e-12)
 
 

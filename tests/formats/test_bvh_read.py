@@ -268,7 +268,7 @@ def test_empty_file(tmp_path: Path) -> None:
 
 
 def test_garbage_file(tmp_path: Path) -> None:
-    _one_line_error(_write(tmp_path, "\n{\"not\": \"a bvh\"}\n"), "line 2", "not a BVH file")
+    _one_line_error(_write(tmp_path, '\n{"not": "a bvh"}\n'), "line 2", "not a BVH file")
 
 
 def test_binary_file(tmp_path: Path) -> None:

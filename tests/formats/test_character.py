@@ -56,7 +56,14 @@ def test_embed_refuses_another_kind_or_other_joints(tmp_path, anim, make_anim):
     with pytest.raises(FormatError, match="animation layer"):
         character.embed_usd_layer(tmp_path / "char.usda", anim, tmp_path / "layer.usdz")
     other = make_anim()
-    renamed = type(other)(tuple("x" + n for n in other.joint_names), other.parents, other.rest_translations,
-                          other.rest_rotations, other.rotations, other.root_translation, other.fps)  # fmt: skip
+    renamed = type(other)(
+        tuple("x" + n for n in other.joint_names),
+        other.parents,
+        other.rest_translations,
+        other.rest_rotations,
+        other.rotations,
+        other.root_translation,
+        other.fps,
+    )
     with pytest.raises(RigError, match="not a joint of the character's skin"):
         character.embed_animation(src, renamed, tmp_path / "copy.glb")

@@ -30,7 +30,9 @@ def test_a_failed_write_leaves_nothing_and_keeps_old_files(tmp_path, monkeypatch
         real_fsync(fd)
 
     monkeypatch.setattr(_commit.os, "fsync", failing_fsync)
-    with pytest.raises(FormatError, match=r"a\.gltf: could not write the file \(No space left on device\); nothing was written"):
+    with pytest.raises(
+        FormatError, match=r"a\.gltf: could not write the file \(No space left on device\); nothing was written"
+    ):
         _commit.write_files({old: b"new", tmp_path / "a.bin": b"bin"}, old)
     assert old.read_bytes() == b"old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gltf"]

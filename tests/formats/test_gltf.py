@@ -58,9 +58,9 @@ def test_structure_follows_the_spec_and_the_rig(anim):
     assert body["mesh"] == 0 and body["skin"] == 0
     assert doc["scenes"][0]["nodes"] == [0, anim.num_bones]  # the skinned mesh sits at the scene root
     ch = doc["animations"][0]["channels"]
-    assert {(c["target"]["node"], c["target"]["path"]) for c in ch} == {(b, "rotation") for b in range(anim.num_bones)} | {
-        (0, "translation")
-    }
+    assert {(c["target"]["node"], c["target"]["path"]) for c in ch} == {
+        (b, "rotation") for b in range(anim.num_bones)
+    } | {(0, "translation")}
     assert all(s["interpolation"] == "LINEAR" for s in doc["animations"][0]["samplers"])
     for smp in doc["animations"][0]["samplers"]:
         for acc in (doc["accessors"][smp["input"]], doc["accessors"][smp["output"]]):

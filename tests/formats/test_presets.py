@@ -111,8 +111,15 @@ def test_a_bone_already_named_root_is_a_one_line_error(walk):
     from mocanet_anim.types import Animation
 
     names = ("root",) + walk.joint_names[1:]  # the hips renamed 'root': not a root on the ground
-    clash = Animation(names, walk.parents, walk.rest_translations, walk.rest_rotations, walk.rotations,
-                      walk.root_translation, walk.fps)  # fmt: skip
+    clash = Animation(
+        names,
+        walk.parents,
+        walk.rest_translations,
+        walk.rest_rotations,
+        walk.rotations,
+        walk.root_translation,
+        walk.fps,
+    )
     with pytest.raises(InputError, match="preset 'unity' adds a root bone named 'root'") as err:
         apply_preset(clash, "unity", ".glb")
     assert "\n" not in str(err.value)

@@ -69,8 +69,15 @@ def test_npz_takes_no_units_or_axis(tmp_path, anim):
 
 
 def test_invalid_data_is_refused_before_anything_is_written(tmp_path, anim):
-    bad = Animation(anim.joint_names, anim.parents, anim.rest_translations, anim.rest_rotations,
-                    anim.rotations * np.nan, anim.root_translation, anim.fps)  # fmt: skip
+    bad = Animation(
+        anim.joint_names,
+        anim.parents,
+        anim.rest_translations,
+        anim.rest_rotations,
+        anim.rotations * np.nan,
+        anim.root_translation,
+        anim.fps,
+    )
     with pytest.raises(Exception, match="a.npz"):
         formats.write(bad, tmp_path / "a.npz")
     assert not list(tmp_path.iterdir())

@@ -114,7 +114,14 @@ def test_reader_gives_back_the_animation(tmp_path, anim, same_animation, ext, un
 def test_joint_path_names_are_sanitised_and_unique():
     names = ("mixamorig:Hips", "a b", "9lives", "x:y:Spine", "L", "L")
     parents = np.array([-1, 0, 0, 0, 3, 3])
-    assert usd.joint_tokens(names, parents) == ["Hips", "Hips/a_b", "Hips/_9lives", "Hips/Spine", "Hips/Spine/L", "Hips/Spine/L_1"]
+    assert usd.joint_tokens(names, parents) == [
+        "Hips",
+        "Hips/a_b",
+        "Hips/_9lives",
+        "Hips/Spine",
+        "Hips/Spine/L",
+        "Hips/Spine/L_1",
+    ]
 
 
 @pytest.mark.parametrize("ext", ["usda", "usdc", "usdz"])
@@ -166,7 +173,27 @@ def test_a_scaled_skeleton_placement_is_baked_into_the_offsets(tmp_path):
     back = formats.read(path)
     want, _ = forward_kinematics(anim)
     got, _ = forward_kinematics(back)
-    rest_want, _ = forward_kinematics(anim.__class__(anim.joint_names, anim.parents, anim.rest_translations, anim.rest_rotations, anim.rest_rotations[None], anim.rest_translations[:1], anim.fps))
-    rest_got, _ = forward_kinematics(back.__class__(back.joint_names, back.parents, back.rest_translations, back.rest_rotations, back.rest_rotations[None], back.rest_translations[:1], back.fps))
+    rest_want, _ = forward_kinematics(
+        anim.__class__(
+            anim.joint_names,
+            anim.parents,
+            anim.rest_translations,
+            anim.rest_rotations,
+            anim.rest_rotations[None],
+            anim.rest_translations[:1],
+            anim.fps,
+        )
+    )
+    rest_got, _ = forward_kinematics(
+        back.__class__(
+            back.joint_names,
+            back.parents,
+            back.rest_translations,
+            back.rest_rotations,
+            back.rest_rotations[None],
+            back.rest_translations[:1],
+            back.fps,
+        )
+    )
     np.testing.assert_allclose(got, 0.01 * want, atol=1e-6)
     np.testing.assert_allclose(rest_got, 0.01 * rest_want, atol=1e-6)

@@ -117,6 +117,7 @@ def test_a_30fps_clip_on_a_24fps_shot_lands_on_the_right_time_codes(shot, clip):
     tol = 1e-4 * character_height(clip)
     assert np.abs(world_joints(stage, 101.0 + 8.0)[:, :3, 3] - pos[10]).max() < tol
 
+
 def test_time_scale_stretches_the_clip(make_shot, clip, tmp_path):
     stage2, _ = make_shot(tmp_path)
     usd.author(clip, stage2, time_scale=2.0)  # half speed
@@ -187,9 +188,12 @@ def test_sparse_animation_and_skeleton(shot, clip):
     sub = Animation(
         tuple(clip.joint_names[i] for i in keep),
         [-1 if clip.parents[i] < 0 else remap[int(clip.parents[i])] for i in keep],
-        clip.rest_translations[keep], clip.rest_rotations[keep], clip.rotations[:, keep],
-        clip.root_translation, clip.fps,
-    )  # fmt: skip
+        clip.rest_translations[keep],
+        clip.rest_rotations[keep],
+        clip.rotations[:, keep],
+        clip.root_translation,
+        clip.fps,
+    )
     info = usd.author(sub, stage)
     assert len(info.joints) == len(keep) < clip.num_bones
     pos, _ = fk(sub)
@@ -200,8 +204,15 @@ def test_sparse_animation_and_skeleton(shot, clip):
     # extra bones: rename one so the Skeleton lacks it
     names = list(clip.joint_names)
     names[-1] = "mixamorig:Tail"
-    extra = Animation(tuple(names), clip.parents, clip.rest_translations, clip.rest_rotations, clip.rotations,
-                      clip.root_translation, clip.fps)  # fmt: skip
+    extra = Animation(
+        tuple(names),
+        clip.parents,
+        clip.rest_translations,
+        clip.rest_rotations,
+        clip.rotations,
+        clip.root_translation,
+        clip.fps,
+    )
     with pytest.raises(RigError, match="Tail"):
         usd.author(extra, stage)
     info = usd.author(extra, stage, strict=False)
@@ -213,8 +224,15 @@ def test_keep_rest_offsets_uses_the_characters_proportions(shot, clip):
     stage, _ = shot
     from mocanet_anim.types import Animation
 
-    longer = Animation(clip.joint_names, clip.parents, clip.rest_translations * 1.2, clip.rest_rotations,
-                       clip.rotations, clip.root_translation, clip.fps)  # fmt: skip
+    longer = Animation(
+        clip.joint_names,
+        clip.parents,
+        clip.rest_translations * 1.2,
+        clip.rest_rotations,
+        clip.rotations,
+        clip.root_translation,
+        clip.fps,
+    )
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL))
     rest = np.array(skel.GetRestTransformsAttr().Get()).reshape(-1, 4, 4)[:, 3, :3]  # row-vector layout
     usd.author(longer, stage)
@@ -261,8 +279,15 @@ def test_joint_names_that_do_not_match_are_listed(shot, clip, tmp_path):
     names[5], names[9] = "mixamorig:Skull", "mixamorig:Wing"
     from mocanet_anim.types import Animation
 
-    bad = Animation(tuple(names), clip.parents, clip.rest_translations, clip.rest_rotations, clip.rotations,
-                    clip.root_translation, clip.fps)  # fmt: skip
+    bad = Animation(
+        tuple(names),
+        clip.parents,
+        clip.rest_translations,
+        clip.rest_rotations,
+        clip.rotations,
+        clip.root_translation,
+        clip.fps,
+    )
     with pytest.raises(RigError, match=r"mixamorig:Skull, mixamorig:Wing"):
         usd.author(bad, stage)
     for mode in ("sublayer", "reference"):

@@ -12,8 +12,9 @@ def test_animation_spec_and_binding():
     layer = Sdf.Layer.CreateAnonymous("a.usda")
     trans = np.zeros((3, 2, 3))
     rots = np.tile([1.0, 0.0, 0.0, 0.0], (3, 2, 1))
-    usd_specs.write_animation_spec(layer, Sdf.Path("/Char/Skel/Anim"), ["Hips", "Hips/Spine"], trans, rots,
-                                   np.array([0.0, 0.8, 1.6]))  # fmt: skip
+    usd_specs.write_animation_spec(
+        layer, Sdf.Path("/Char/Skel/Anim"), ["Hips", "Hips/Spine"], trans, rots, np.array([0.0, 0.8, 1.6])
+    )
     spec = layer.GetPrimAtPath("/Char/Skel/Anim")
     assert spec.typeName == "SkelAnimation" and spec.specifier == Sdf.SpecifierDef
     assert layer.GetPrimAtPath("/Char").specifier == Sdf.SpecifierOver

@@ -27,8 +27,6 @@ def test_windows_give_any_length(raw_model, T):
     assert np.allclose(out[0, skeleton.ROOT, :2], src[0, skeleton.ROOT], atol=1e-6)
 
 
-
-
 @pytest.mark.parametrize("T", [20, 45, 64])
 def test_one_window_matches_whole_clip_inference(raw_model, T):
     """Up to one window the result is the model's own cross3d(src, src, src) (root-relative)."""
@@ -39,8 +37,6 @@ def test_one_window_matches_whole_clip_inference(raw_model, T):
     assert np.abs(rel(ours) - rel(ref)).max() < 1e-4
 
 
-
-
 def test_long_clip_blends_without_seams(raw_model):
     """Windowed decoding of 400 frames stays close to one pass over the clip, seams included."""
     src = _source(400)
@@ -48,7 +44,9 @@ def test_long_clip_blends_without_seams(raw_model):
     ours = infer.retarget_windows(raw_model, src, s)
     x = raw_model.joints_to_input(torch.from_numpy(src[None]))
     with torch.no_grad():
-        X = raw_model.rotate(raw_model.decode(raw_model.encode_motion(x), s[None]), raw_model.view_matrices(raw_model.encode_view(x)))
+        X = raw_model.rotate(
+            raw_model.decode(raw_model.encode_motion(x), s[None]), raw_model.view_matrices(raw_model.encode_view(x))
+        )
         whole = space.denormalize(space.from_channels(X, 3), raw_model.mean, raw_model.std)[0, :, :14].numpy()
     ours_rel = (ours - ours[:, skeleton.ROOT : skeleton.ROOT + 1])[:, list(space.SLOT_JOINTS)]
     h = skeleton.height(ours)

@@ -10,8 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from mocanet_anim import skeleton
 from mocanet_anim.errors import ModelError
-from mocanet_anim.model import Discriminator, MoCaNet, check_length, load_model, save_model
-from mocanet_anim.model import space
+from mocanet_anim.model import Discriminator, MoCaNet, check_length, load_model, save_model, space
 from mocanet_anim.model.net import count_parameters
 
 
@@ -20,7 +19,9 @@ def model() -> MoCaNet:
     torch.manual_seed(0)
     m = MoCaNet()
     rng = np.random.default_rng(0)
-    m.set_stats(torch.from_numpy(rng.normal(0, 0.2, (15, 3))).float(), torch.from_numpy(rng.uniform(0.1, 0.5, (15, 3))).float())
+    m.set_stats(
+        torch.from_numpy(rng.normal(0, 0.2, (15, 3))).float(), torch.from_numpy(rng.uniform(0.1, 0.5, (15, 3))).float()
+    )
     return m.eval()
 
 

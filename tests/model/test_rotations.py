@@ -21,9 +21,20 @@ from mocanet_anim.model.rotations import (
 def test_any_6d_gives_an_orthonormal_right_handed_matrix():
     torch.manual_seed(0)
     d6 = torch.randn(4, 7, 6, dtype=torch.float64) * torch.tensor([1e-3, 1.0, 1e3]).repeat(2).double()
-    degenerate = torch.tensor([[[1.0, 0, 0, 2.0, 0, 0], [0, 0, 0, 1.0, 2.0, 3.0], [0.0] * 6, [0, 3.0, 0, 0, -1.0, 0],
-                                 [1.0, 1.0, 1.0, 0, 0, 0], [0, 0, 1.0, 0, 0, 1e-12], [1e-12, 0, 0, 0, 1e-12, 0]]],
-                              dtype=torch.float64)  # fmt: skip
+    degenerate = torch.tensor(
+        [
+            [
+                [1.0, 0, 0, 2.0, 0, 0],
+                [0, 0, 0, 1.0, 2.0, 3.0],
+                [0.0] * 6,
+                [0, 3.0, 0, 0, -1.0, 0],
+                [1.0, 1.0, 1.0, 0, 0, 0],
+                [0, 0, 1.0, 0, 0, 1e-12],
+                [1e-12, 0, 0, 0, 1e-12, 0],
+            ]
+        ],
+        dtype=torch.float64,
+    )
     d6 = torch.cat((d6, degenerate))  # parallel or zero vectors
     R = rotation_6d_to_matrix(d6)
     assert R.shape == (5, 7, 3, 3)

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from mocanet_anim import render, skeleton
-from mocanet_anim.motion.quality import foot_skate_cm, limb_turn_2d, max_rotation_step, quality_report, rotation_jumps
-from mocanet_anim.motion.quality import rotation_steps
+from mocanet_anim.motion.quality import (
+    foot_skate_cm,
+    limb_turn_2d,
+    max_rotation_step,
+    quality_report,
+    rotation_jumps,
+    rotation_steps,
+)
 from mocanet_anim.pipeline import PipelineResult
 from mocanet_anim.rigs import load_rig, solve_ik
 from mocanet_anim.types import Animation, Joints3D, PoseTrack2D
@@ -20,8 +26,15 @@ def _turning(T: int, jump_at: int | None = None, degrees: float = 90.0) -> Anima
     rot = np.zeros((T, 2, 4))
     rot[:, 0, 0] = 1.0
     rot[:, 1, 0], rot[:, 1, 2] = np.cos(ang / 2), np.sin(ang / 2)
-    return Animation(["root", "arm"], np.array([-1, 0]), np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)),
-                     rot, np.zeros((T, 3)), 30.0)  # fmt: skip
+    return Animation(
+        ["root", "arm"],
+        np.array([-1, 0]),
+        np.zeros((2, 3)),
+        np.tile([1.0, 0, 0, 0], (2, 1)),
+        rot,
+        np.zeros((T, 3)),
+        30.0,
+    )
 
 
 def test_rotation_steps_and_the_largest_one():
@@ -57,13 +70,21 @@ def test_the_report_of_a_clip_on_a_rig():
     track = PoseTrack2D(render.project(motion, cam), np.ones((30, 15)), 30.0, (256, 256))
     rig = load_rig("mixamo")
     anim = solve_ik(Joints3D(motion.joints, 30.0), rig)
-    res = PipelineResult(joints=motion.joints.astype(np.float64), camera_joints=motion.joints, animation=anim,
-                         contacts=np.zeros((30, 2), bool), world={"up_source": "body axis"}, fps=30.0,
-                         seconds={"model": 0.5})  # fmt: skip
+    res = PipelineResult(
+        joints=motion.joints.astype(np.float64),
+        camera_joints=motion.joints,
+        animation=anim,
+        contacts=np.zeros((30, 2), bool),
+        world={"up_source": "body axis"},
+        fps=30.0,
+        seconds={"model": 0.5},
+    )
     rep = quality_report(res, rig, track)
     assert rep["frames"] == 30 and rep["detection_coverage"] == 1.0 and rep["upright"] and rep["nan_free"]
     assert rep["contact_frames"] == [0, 0] and rep["foot_skate_cm"] == 0.0
     assert rep["bone_length_drift"]["max"] < 1e-3  # the synthetic body keeps its lengths
     assert rep["max_rotation_step_deg"]["degrees"] > 0 and rep["stage_seconds"] == {"model": 0.5}
-    joints_only = quality_report(PipelineResult(res.joints, res.camera_joints, None, res.contacts, {}, 30.0), rig, track)
+    joints_only = quality_report(
+        PipelineResult(res.joints, res.camera_joints, None, res.contacts, {}, 30.0), rig, track
+    )
     assert "max_rotation_step_deg" not in joints_only and joints_only["frames"] == 30

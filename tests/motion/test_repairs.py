@@ -6,12 +6,12 @@ import numpy as np
 
 from mocanet_anim import render, skeleton
 from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors
-from mocanet_anim.motion.world import _rot_y
+from mocanet_anim.motion.world import rot_y
 
 
 def test_depth_flips_of_a_few_frames_are_repaired_and_nothing_else_moves():
     motion = render.synthetic_motion("walk", 60, 30.0, turn=30.0)
-    R = _rot_y(np.radians(40.0))
+    R = rot_y(np.radians(40.0))
     cam = motion.joints.astype(np.float64) @ R.T  # camera frame, the body turned 40 degrees
     assert np.allclose(fix_depth_flips(cam), cam)  # a consistent clip is left alone
     broken = cam.copy()
@@ -27,7 +27,7 @@ def test_depth_flips_of_a_few_frames_are_repaired_and_nothing_else_moves():
 
 def _camera_frame_walk() -> np.ndarray:
     motion = render.synthetic_motion("walk", 40, 30.0, turn=30.0)
-    return motion.joints.astype(np.float64) @ _rot_y(np.radians(40.0)).T
+    return motion.joints.astype(np.float64) @ rot_y(np.radians(40.0)).T
 
 
 def _unit_bones(joints: np.ndarray) -> np.ndarray:
@@ -37,7 +37,7 @@ def _unit_bones(joints: np.ndarray) -> np.ndarray:
 
 def test_blend_pose3d_mixes_bone_directions_and_keeps_the_models_lengths():
     cam = _camera_frame_walk()  # the "model's" joints (x right, y up, z toward)
-    other = _rot_y(np.radians(50.0))  # the estimator sees the body turned 50 degrees further
+    other = rot_y(np.radians(50.0))  # the estimator sees the body turned 50 degrees further
     truth = (cam - cam[:, skeleton.ROOT : skeleton.ROOT + 1]) @ other.T * 0.8  # another scale
     landmarks = truth * np.array([1.0, -1.0, -1.0])  # in the estimator's axes (y down, z away)
     assert np.allclose(blend_pose3d(cam, landmarks, 0.0), cam)

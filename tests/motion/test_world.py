@@ -8,8 +8,15 @@ import pytest
 from mocanet_anim import render, skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.motion._common import ANKLES
-from mocanet_anim.motion.world import _rot_y, apply_root_motion_joints, camera_to_world, estimate_up, facing_yaw
-from mocanet_anim.motion.world import rig_ankle_height, root_trajectory
+from mocanet_anim.motion.world import (
+    apply_root_motion_joints,
+    camera_to_world,
+    estimate_up,
+    facing_yaw,
+    rig_ankle_height,
+    root_trajectory,
+    rot_y,
+)
 from mocanet_anim.rigs import list_rigs, load_rig
 
 
@@ -77,9 +84,9 @@ def test_an_unknown_root_motion_mode_is_refused(planted_clip):
 @pytest.mark.parametrize("turn", [-120.0, -30.0, 0.0, 45.0, 170.0])
 def test_facing_yaw_turns_the_body_to_face_plus_z(turn):
     stand = render.synthetic_motion("stand", 20, 30.0).joints.astype(np.float64)  # faces +Z
-    turned = stand @ _rot_y(np.radians(turn)).T
+    turned = stand @ rot_y(np.radians(turn)).T
     yaw = facing_yaw(turned, 15)
-    assert np.allclose(turned @ _rot_y(yaw).T, stand, atol=1e-6)
+    assert np.allclose(turned @ rot_y(yaw).T, stand, atol=1e-6)
 
 
 def test_up_from_the_body_axis_of_a_standing_figure():

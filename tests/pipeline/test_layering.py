@@ -20,9 +20,15 @@ def _loaded(module: str) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    "module", ["mocanet_anim.pipeline", "mocanet_anim.api", "mocanet_anim.model.infer", "mocanet_anim.motion",
-               *(f"mocanet_anim.motion.{m}" for m in MOTION)],
-)  # fmt: skip
+    "module",
+    [
+        "mocanet_anim.pipeline",
+        "mocanet_anim.api",
+        "mocanet_anim.model.infer",
+        "mocanet_anim.motion",
+        *(f"mocanet_anim.motion.{m}" for m in MOTION),
+    ],
+)
 def test_the_export_path_loads_no_training_code_and_no_torch(module):
     loaded = _loaded(module)
     assert not [m for m in loaded if m == "mocanet_anim.train" or m.startswith("mocanet_anim.train.")]
@@ -32,7 +38,13 @@ def test_the_export_path_loads_no_training_code_and_no_torch(module):
 @pytest.mark.parametrize("module", [f"mocanet_anim.motion.{m}" for m in MOTION])
 def test_motion_stages_stay_below_the_formats_and_the_model(module):
     loaded = _loaded(module)
-    above = ("mocanet_anim.formats", "mocanet_anim.model", "mocanet_anim.pipeline", "mocanet_anim.api", "mocanet_anim.cli")
+    above = (
+        "mocanet_anim.formats",
+        "mocanet_anim.model",
+        "mocanet_anim.pipeline",
+        "mocanet_anim.api",
+        "mocanet_anim.cli",
+    )
     assert not [m for m in loaded if m.startswith(above)]
 
 

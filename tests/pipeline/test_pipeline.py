@@ -39,13 +39,17 @@ def test_pipeline_uses_the_tracks_3d_landmarks_only_when_present(raw_model):
     plain = run_pipeline(PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256)), raw_model, rig, opts, ik=False)
     with_lm = PoseTrack2D(kp, np.ones((48, 15)), 30.0, (256, 256), landmarks_3d=landmarks)
     fused = run_pipeline(with_lm, raw_model, rig, opts, ik=False)
-    off = run_pipeline(with_lm, raw_model, rig, PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.0), ik=False)
+    off = run_pipeline(
+        with_lm, raw_model, rig, PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.0), ik=False
+    )
     assert plain.world["pose3d_weight"] == 0.0 and fused.world["pose3d_weight"] == 0.5
     assert np.allclose(off.joints, plain.joints)
 
     def err(res):  # camera-frame bone directions against the truth's (x right, y up, z toward)
         true_cam = landmarks * np.array([1.0, -1.0, -1.0])
-        return np.degrees(np.arccos(np.clip(np.sum(_unit_bones(res.camera_joints) * _unit_bones(true_cam), -1), -1, 1))).mean()
+        return np.degrees(
+            np.arccos(np.clip(np.sum(_unit_bones(res.camera_joints) * _unit_bones(true_cam), -1), -1, 1))
+        ).mean()
 
     assert err(fused) < err(plain)  # the untrained model is far off; the landmarks pull it toward the truth
 
@@ -68,10 +72,15 @@ def test_the_stages_are_reported_once_each_in_order(raw_model, ik):
 
 @pytest.mark.parametrize(
     "bad, fragment",
-    [({"pose3d_weight": 1.5}, "pose3d-weight"), ({"root_motion": "sideways"}, "root-motion"),
-     ({"window": 20}, "multiple of 8"), ({"window": 36}, "multiple of 8"), ({"overlap": 64}, "overlap"),
-     ({"smooth": -0.1}, "smooth")],
-)  # fmt: skip
+    [
+        ({"pose3d_weight": 1.5}, "pose3d-weight"),
+        ({"root_motion": "sideways"}, "root-motion"),
+        ({"window": 20}, "multiple of 8"),
+        ({"window": 36}, "multiple of 8"),
+        ({"overlap": 64}, "overlap"),
+        ({"smooth": -0.1}, "smooth"),
+    ],
+)
 def test_bad_options_are_refused(bad, fragment):
     with pytest.raises(InputError, match=fragment):
         PipelineOptions(**bad)

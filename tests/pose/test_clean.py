@@ -90,8 +90,8 @@ def test_smoothing_window_follows_fps(fps, changed):
 
 def _swap(pts: np.ndarray, frames, group: int) -> np.ndarray:
     out = np.array(pts, copy=True)
-    for r, l in clean.SWAP_GROUPS[group]:
-        out[frames, r], out[frames, l] = pts[frames, l], pts[frames, r]
+    for r, left in clean.SWAP_GROUPS[group]:
+        out[frames, r], out[frames, left] = pts[frames, left], pts[frames, r]
     return out
 
 

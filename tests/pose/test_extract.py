@@ -21,10 +21,31 @@ from mocanet_anim.pose.detect import landmarks_to_canonical
 # (file under mocap/, start s, view yaw, pitch, camera kind, group scales: neck shoulders arms forearms spine pelvis thighs shins)
 CASES = [
     ("bandai_namco/dataset-2/data/dataset-2_walk_normal_001.bvh", 0.5, 30.0, 5.0, "perspective", None),
-    ("bandai_namco/dataset-2/data/dataset-2_raise-up-left-hand_masculine_001.bvh", 0.5, 20.0, 10.0, "perspective", None),
+    (
+        "bandai_namco/dataset-2/data/dataset-2_raise-up-left-hand_masculine_001.bvh",
+        0.5,
+        20.0,
+        10.0,
+        "perspective",
+        None,
+    ),
     ("bandai_namco/dataset-1/data/dataset-1_punch_normal_001.bvh", 0.5, -20.0, 5.0, "orthographic", None),
-    ("cmu/przestr_motion-capture/09/09_01.bvh", 0.2, 0.0, 0.0, "orthographic", (1.2, 1.1, 0.85, 0.85, 1.15, 1.1, 0.9, 0.9)),
-    ("cmu/przestr_motion-capture/07/07_01.bvh", 1.0, 45.0, 10.0, "perspective", (0.9, 1.0, 1.0, 1.0, 0.9, 1.0, 1.15, 1.15)),
+    (
+        "cmu/przestr_motion-capture/09/09_01.bvh",
+        0.2,
+        0.0,
+        0.0,
+        "orthographic",
+        (1.2, 1.1, 0.85, 0.85, 1.15, 1.1, 0.9, 0.9),
+    ),
+    (
+        "cmu/przestr_motion-capture/07/07_01.bvh",
+        1.0,
+        45.0,
+        10.0,
+        "perspective",
+        (0.9, 1.0, 1.0, 1.0, 0.9, 1.0, 1.15, 1.15),
+    ),
     ("cmu/przestr_motion-capture/13/13_11.bvh", 0.5, 30.0, 5.0, "perspective", None),
 ]
 
@@ -88,8 +109,8 @@ def _wrong_labels(points: np.ndarray, truth: np.ndarray) -> int:
 
     n = 0
     for group in clean.SWAP_GROUPS:
-        a = [r for r, _ in group] + [l for _, l in group]
-        b = [l for _, l in group] + [r for r, _ in group]
+        a = [r for r, _ in group] + [left for _, left in group]
+        b = [left for _, left in group] + [r for r, _ in group]
         own = np.linalg.norm(points[:, a] - truth[:, a], axis=-1).mean(-1)
         other = np.linalg.norm(points[:, a] - truth[:, b], axis=-1).mean(-1)
         n += int((other < 0.5 * own).sum())
@@ -102,7 +123,9 @@ def test_left_right_swaps_undone_on_a_rendered_bow(shared_data, tmp_path):
     behind for a stretch of frames (arms and legs swapped); extraction relabels them."""
     from mocanet_anim.mocap import load_mocap
 
-    motion = load_mocap(shared_data / "mocap/bandai_namco/dataset-1/data/dataset-1_bow_childish_001.bvh", fps=30.0, end=4.0)
+    motion = load_mocap(
+        shared_data / "mocap/bandai_namco/dataset-1/data/dataset-1_bow_childish_001.bvh", fps=30.0, end=4.0
+    )
     cam = render.fit_camera(motion.joints, 384, 384, yaw=20.0, pitch=8.0)
     clip = tmp_path / "bow.mp4"
     render.render_video(motion, clip, cam, 30.0)

@@ -57,7 +57,17 @@ def test_rotation_metadata_is_honoured(tmp_path, kit, rotation):
 def test_variable_frame_rate_uses_timestamps(tmp_path, walk_clip, kit):
     """Every third frame dropped, timestamps kept: times show the holes."""
     vfr = tmp_path / "vfr.mp4"
-    kit.ffmpeg("-i", str(walk_clip.path), "-vf", "select='not(eq(mod(n\\,3)\\,2))'", "-fps_mode", "vfr", "-c:v", "libx264", str(vfr))
+    kit.ffmpeg(
+        "-i",
+        str(walk_clip.path),
+        "-vf",
+        "select='not(eq(mod(n\\,3)\\,2))'",
+        "-fps_mode",
+        "vfr",
+        "-c:v",
+        "libx264",
+        str(vfr),
+    )
     info = video.probe(vfr)
     times = np.array([f.time for f in video.iter_frames(info)])
     kept = np.array([n for n in range(kit.FRAMES) if n % 3 != 2])

@@ -76,7 +76,9 @@ def test_undriven_bones_keep_rest_local_rotation(motion):
     driven = set(rig.driven_bones)
     for b in range(rig.num_bones):
         if b not in driven:
-            np.testing.assert_allclose(anim.rotations[:, b], np.broadcast_to(rig.rest_rotations[b], (150, 4)), atol=1e-12)
+            np.testing.assert_allclose(
+                anim.rotations[:, b], np.broadcast_to(rig.rest_rotations[b], (150, 4)), atol=1e-12
+            )
     assert len(driven) == 14  # hips, 3 spine, neck + head, 2 x (arm, forearm, thigh, shin)
 
 
@@ -112,7 +114,9 @@ def test_random_rest_rotations_same_world_result(name, motion):
     # the local rotations differ (they are relative to other rest frames) but undriven bones keep theirs
     assert not np.allclose(np.abs(np.sum(a.rotations * b.rotations, axis=-1)), 1.0)
     undriven = [k for k in range(rig.num_bones) if k not in set(rig.driven_bones)]
-    np.testing.assert_allclose(b.rotations[:, undriven], np.broadcast_to(other.rest_rotations[undriven], (150, len(undriven), 4)), atol=1e-12)
+    np.testing.assert_allclose(
+        b.rotations[:, undriven], np.broadcast_to(other.rest_rotations[undriven], (150, len(undriven), 4)), atol=1e-12
+    )
 
 
 def test_rest_pose_gives_rest_rotations():

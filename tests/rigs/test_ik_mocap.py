@@ -77,7 +77,9 @@ def test_ik_on_real_mocap(clips, clip, rig_name):
     assert np.all(np.isfinite(y))
 
     # every driven bone's direction (its aim joints on the posed rig) against the input's
-    errors = np.stack([_angle_deg(y[:, d.aim[1]] - y[:, d.aim[0]], x[:, d.aim[1]] - x[:, d.aim[0]]) for d in rig.drives])
+    errors = np.stack(
+        [_angle_deg(y[:, d.aim[1]] - y[:, d.aim[0]], x[:, d.aim[1]] - x[:, d.aim[0]]) for d in rig.drives]
+    )
     assert errors.max() <= 2.0, f"{clip}/{rig_name}: worst aim error {errors.max():.3f}°"
     assert np.median(errors) <= 0.5
 

@@ -87,11 +87,13 @@ def test_constant_and_repeated_offsets_agree_bitwise():
 
 
 def test_products_are_the_callers_former_formulas_bit_for_bit():
-    """"matmul" is ``R_p @ t`` (rigs), "einsum" is ``einsum("fij,fj->fi", R_p, t)`` (BVH reader)."""
+    """ "matmul" is ``R_p @ t`` (rigs), "einsum" is ``einsum("fij,fj->fi", R_p, t)`` (BVH reader)."""
     trans, quats = _random_pose(5, t=40)
     local = rot.quat_to_matrix(quats)
-    for product, turn in (("matmul", lambda r, t: (r @ t[..., None])[..., 0]),
-                          ("einsum", lambda r, t: np.einsum("fij,fj->fi", r, t))):  # fmt: skip
+    for product, turn in (
+        ("matmul", lambda r, t: (r @ t[..., None])[..., 0]),
+        ("einsum", lambda r, t: np.einsum("fij,fj->fi", r, t)),
+    ):
         pos = np.zeros(trans.shape)
         world = np.zeros(local.shape)
         for b, p in enumerate(PARENTS.tolist()):

@@ -28,11 +28,31 @@ MIXAMO_NAMES = (
 )
 
 SMPL_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
-    "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
-    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-    "left_hand", "right_hand",
-)  # fmt: skip
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hand",
+    "right_hand",
+)
 SMPL_PARENTS = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21)
 
 
@@ -119,13 +139,16 @@ def test_canonical_rig_matches_skeleton():
 def test_load_by_path_and_units(tmp_path):
     text = (DATA_DIR / "smpl.toml").read_text()
     cm = tmp_path / "smpl_cm.toml"
+
     # the same rig in centimetres
     def to_cm(m: re.Match) -> str:
         vals = [float(v) * 100 for v in m.group(1).split(",")]
         return "offset = [" + ", ".join(repr(v) for v in vals) + "]"
 
     cm_text = re.sub(r"^offset = \[([^\]]*)\]", to_cm, text, flags=re.M)
-    cm_text = cm_text.replace('units = "m"', 'units = "cm"').replace("offset = [0.0, 0.06, 0.1]", "offset = [0.0, 6.0, 10.0]")
+    cm_text = cm_text.replace('units = "m"', 'units = "cm"').replace(
+        "offset = [0.0, 0.06, 0.1]", "offset = [0.0, 6.0, 10.0]"
+    )
     cm.write_text(cm_text)
     a, b = load_rig("smpl"), load_rig(cm)
     assert b.path == cm
@@ -192,7 +215,9 @@ CASES = {
         ["TOML syntax error"],
     ),
     "missing field": (
-        lambda t: _replace_once(t, 'name = "r_knee"\nparent = "r_hip"\noffset = [0.0, -0.43, 0.0]\n', 'name = "r_knee"\nparent = "r_hip"\n'),
+        lambda t: _replace_once(
+            t, 'name = "r_knee"\nparent = "r_hip"\noffset = [0.0, -0.43, 0.0]\n', 'name = "r_knee"\nparent = "r_hip"\n'
+        ),
         lambda t: _line_of(t, 'name = "r_knee"') - 1,  # the bone's [[bones]] header
         ["bone 'r_knee'", "missing field 'offset'"],
     ),
@@ -237,12 +262,20 @@ CASES = {
         ["drive of 'r_knee'", "field 'aim'", "'r_ankel' is not a canonical joint", "did you mean 'r_ankle'"],
     ),
     "plane without bend": (
-        lambda t: _replace_once(t, 'plane = ["r_hip", "r_knee", "r_ankle"]\nbend = [0.0, 0.0, -1.0]\n', 'plane = ["r_hip", "r_knee", "r_ankle"]\n'),
+        lambda t: _replace_once(
+            t,
+            'plane = ["r_hip", "r_knee", "r_ankle"]\nbend = [0.0, 0.0, -1.0]\n',
+            'plane = ["r_hip", "r_knee", "r_ankle"]\n',
+        ),
         lambda t: _line_of(t, 'plane = ["r_hip", "r_knee", "r_ankle"]'),
         ["drive of 'r_hip'", "'plane' needs 'bend'"],
     ),
     "twist parallel to aim": (
-        lambda t: _replace_once(t, 'aim = ["mid_hip", "neck"]\ntwist = ["r_shoulder", "l_shoulder"]', 'aim = ["mid_hip", "neck"]\ntwist = ["mid_hip", "nose"]'),
+        lambda t: _replace_once(
+            t,
+            'aim = ["mid_hip", "neck"]\ntwist = ["r_shoulder", "l_shoulder"]',
+            'aim = ["mid_hip", "neck"]\ntwist = ["mid_hip", "nose"]',
+        ),
         lambda t: _line_of(t, 'twist = ["mid_hip", "nose"]'),
         ["drive of 'spine'", "field 'twist'", "parallel to the aim"],
     ),

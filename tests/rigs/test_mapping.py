@@ -36,15 +36,37 @@ def test_topology_finds_the_same_bones_as_the_names(builtin):
 def test_profiles_cover_the_conventions():
     profiles = rmap.load_profiles()
     assert {"mixamo", "ue_mannequin", "rigify", "smpl", "bvh", "vrm"} <= set(profiles)
-    rigify = ["DEF-spine", "DEF-spine.001", "DEF-spine.003", "DEF-spine.004", "DEF-spine.006", "DEF-thigh.L", "DEF-shin.L",
-              "DEF-foot.L", "DEF-upper_arm.R", "DEF-forearm.R", "DEF-hand.R"]  # fmt: skip
+    rigify = [
+        "DEF-spine",
+        "DEF-spine.001",
+        "DEF-spine.003",
+        "DEF-spine.004",
+        "DEF-spine.006",
+        "DEF-thigh.L",
+        "DEF-shin.L",
+        "DEF-foot.L",
+        "DEF-upper_arm.R",
+        "DEF-forearm.R",
+        "DEF-hand.R",
+    ]
     m = rmap.map_by_profiles(rigify)
     assert m.profile == "rigify"
     assert rigify[m.bones["head"]] == "DEF-spine.006" and rigify[m.bones["l_shin"]] == "DEF-shin.L"
     vrm = ["hips", "spine", "chest", "neck", "head", "leftUpperArm", "leftLowerArm", "leftHand", "rightUpperLeg"]
     mv = rmap.map_by_profiles(vrm)
     assert vrm[mv.bones["l_forearm"]] == "leftLowerArm" and vrm[mv.bones["pelvis"]] == "hips"
-    unreal = ["pelvis", "spine_01", "neck_01", "head", "upperarm_l", "lowerarm_l", "hand_l", "thigh_r", "calf_r", "foot_r"]
+    unreal = [
+        "pelvis",
+        "spine_01",
+        "neck_01",
+        "head",
+        "upperarm_l",
+        "lowerarm_l",
+        "hand_l",
+        "thigh_r",
+        "calf_r",
+        "foot_r",
+    ]
     mu = rmap.map_by_profiles(unreal)
     assert mu.profile == "ue_mannequin" and unreal[mu.bones["r_shin"]] == "calf_r"
     smplx = ["pelvis", "left_hip", "left_knee", "left_ankle", "spine1", "neck", "head", "right_shoulder", "right_elbow"]

@@ -49,7 +49,8 @@ def turning_walk(rig_name: str = "mixamo", frames: int = 60, turn_deg: float = 1
         axis = rng.normal(size=3)
         angle = 0.3 * np.sin(2 * np.pi * 0.8 * t + rng.uniform(0, 6))
         anim.rotations[:, b] = rot.quat_multiply(
-            rot.matrix_to_quat(rot.axis_angle_to_matrix(np.broadcast_to(axis, (frames, 3)), angle)), anim.rest_rotations[b]
+            rot.matrix_to_quat(rot.axis_angle_to_matrix(np.broadcast_to(axis, (frames, 3)), angle)),
+            anim.rest_rotations[b],
         )
     heading = np.stack([np.sin(psi), np.zeros_like(psi), np.cos(psi)], -1)
     travel = np.cumsum(1.3 / 30.0 * heading, axis=0)
@@ -163,8 +164,15 @@ def test_a_hips_root_is_not_a_ground_root():
 def test_a_rest_pose_below_the_ground_is_stood_on_it():
     """BVH-style: the root's rest OFFSET is zero, so the rest pose's feet are a metre below Y = 0."""
     anim, _ = turning_walk(bob=0.0)
-    sunk = Animation(anim.joint_names, anim.parents, anim.rest_translations * [1, 1, 1], anim.rest_rotations,
-                     anim.rotations, anim.root_translation, anim.fps)  # fmt: skip
+    sunk = Animation(
+        anim.joint_names,
+        anim.parents,
+        anim.rest_translations * [1, 1, 1],
+        anim.rest_rotations,
+        anim.rotations,
+        anim.root_translation,
+        anim.fps,
+    )
     sunk.rest_translations[0] = 0.0
     out = extract_root_bone(sunk)
     assert_world_unchanged(sunk, out)

@@ -111,8 +111,12 @@ def test_euler_round_trip(order):
 
 def test_euler_degrees():
     deg = np.array([[30.0, -45.0, 120.0]])
-    np.testing.assert_allclose(rot.euler_to_matrix(deg, "ZXY", degrees=True), rot.euler_to_matrix(np.radians(deg), "ZXY"))
-    np.testing.assert_allclose(rot.matrix_to_euler(rot.euler_to_matrix(deg, "ZXY", degrees=True), "ZXY", degrees=True), deg)
+    np.testing.assert_allclose(
+        rot.euler_to_matrix(deg, "ZXY", degrees=True), rot.euler_to_matrix(np.radians(deg), "ZXY")
+    )
+    np.testing.assert_allclose(
+        rot.matrix_to_euler(rot.euler_to_matrix(deg, "ZXY", degrees=True), "ZXY", degrees=True), deg
+    )
 
 
 def test_euler_bad_order():
@@ -127,7 +131,9 @@ def test_quat_multiply_conjugate_apply():
     np.testing.assert_allclose(
         rot.quat_to_matrix(rot.quat_multiply(a, b)), rot.quat_to_matrix(a) @ rot.quat_to_matrix(b), atol=1e-12
     )
-    np.testing.assert_allclose(rot.quat_multiply(a, rot.quat_conjugate(a)), np.tile([1.0, 0, 0, 0], (100, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        rot.quat_multiply(a, rot.quat_conjugate(a)), np.tile([1.0, 0, 0, 0], (100, 1)), atol=1e-12
+    )
     np.testing.assert_allclose(rot.quat_apply(a, v), np.einsum("nij,nj->ni", rot.quat_to_matrix(a), v), atol=1e-12)
 
 

@@ -38,13 +38,17 @@ def without(names, parents, offsets, rest_rotations, drop):
 
 
 def facing(degrees: float) -> np.ndarray:
-    return rot.quat_apply(rot.matrix_to_quat(rot.axis_angle_to_matrix(Y, np.radians(degrees))), np.array([0.0, 0.0, 1.0]))
+    return rot.quat_apply(
+        rot.matrix_to_quat(rot.axis_angle_to_matrix(Y, np.radians(degrees))), np.array([0.0, 0.0, 1.0])
+    )
 
 
 def assert_same_roles(got: rmap.Mapping, names, want: rmap.Mapping) -> None:
     assert not got.missing(), got.missing()
     for role in rmap.REQUIRED_ROLES:
-        assert got.bones[role] == want.bones[role], f"{role}: {names[got.bones[role]]} instead of {names[want.bones[role]]}"
+        assert got.bones[role] == want.bones[role], (
+            f"{role}: {names[got.bones[role]]} instead of {names[want.bones[role]]}"
+        )
 
 
 @pytest.mark.parametrize("degrees", [180.0, 90.0, -90.0, 37.0])
@@ -65,8 +69,9 @@ def test_turned_rig_maps_left_and_right_from_the_toes(builtin, degrees):
 @pytest.mark.parametrize("degrees", [180.0, 90.0])
 def test_without_toes_the_head_tells_the_facing(degrees):
     rig = load_rig("mixamo")
-    names, parents, offsets, rest_q = without(list(rig.bone_names), rig.parents, rig.offsets, rig.rest_rotations,
-                                              lambda n: "Toe" in n)  # fmt: skip
+    names, parents, offsets, rest_q = without(
+        list(rig.bone_names), rig.parents, rig.offsets, rig.rest_rotations, lambda n: "Toe" in n
+    )
     parents, offsets, rest_q = turned(parents, offsets, rest_q, degrees)
     got = rmap.map_by_topology(parents, offsets, rest_q)
     assert_same_roles(got, names, rmap.map_by_profiles(names))
@@ -79,8 +84,9 @@ def test_without_toes_the_head_tells_the_facing(degrees):
 def test_without_toes_the_knee_bend_tells_the_facing(degrees):
     """Bent knees (ahead of the hip-ankle line) win over a head end that leans backwards."""
     rig = load_rig("mixamo")
-    names, parents, offsets, rest_q = without(list(rig.bone_names), rig.parents, rig.offsets, rig.rest_rotations,
-                                              lambda n: "Toe" in n)  # fmt: skip
+    names, parents, offsets, rest_q = without(
+        list(rig.bone_names), rig.parents, rig.offsets, rig.rest_rotations, lambda n: "Toe" in n
+    )
     offsets = offsets.copy()
     for side in ("Left", "Right"):
         offsets[names.index(f"mixamorig:{side}Leg")] += [0.0, 0.0, 0.06]  # knee forward (rest rotations are identity)

@@ -6,8 +6,8 @@ import hashlib
 import json
 
 import pytest
-from _helpers import invoke
 
+from _helpers import invoke
 from mocanet_anim.errors import InputError
 from mocanet_anim.model import load_model
 from mocanet_anim.train.card import package

@@ -10,7 +10,15 @@ from mocanet_anim.train.config import TrainConfig, config_to_toml, load_config
 
 def test_defaults_follow_the_paper():
     cfg = TrainConfig()
-    assert (cfg.batch_size, cfg.lr, cfg.betas, cfg.seed, cfg.K, cfg.seq_len, cfg.fps) == (64, 1e-4, [0.5, 0.999], 123, 3, 64, 30.0)
+    assert (cfg.batch_size, cfg.lr, cfg.betas, cfg.seed, cfg.K, cfg.seq_len, cfg.fps) == (
+        64,
+        1e-4,
+        [0.5, 0.999],
+        123,
+        3,
+        64,
+        30.0,
+    )
     assert (cfg.w_rec, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_sc_X, cfg.w_vc_m) == (15.0, 2.0, 10.0, 5.0, 5.0, 2.0)
     assert cfg.limb_scale == [0.5, 2.0]
 

@@ -17,9 +17,25 @@ from mocanet_anim.types import PoseTrack2D
 
 def _clip(seed: int, T: int = 80) -> tdata.Clip:
     rng = np.random.default_rng(seed)
-    base = np.array([[0, 1.6, 0.1], [0, 1.45, 0], [-0.2, 1.45, 0], [-0.25, 1.2, 0], [-0.3, 0.95, 0],
-                     [0.2, 1.45, 0], [0.25, 1.2, 0], [0.3, 0.95, 0], [0, 0.95, 0], [-0.1, 0.95, 0],
-                     [-0.1, 0.5, 0], [-0.1, 0.08, 0], [0.1, 0.95, 0], [0.1, 0.5, 0], [0.1, 0.08, 0]])  # fmt: skip
+    base = np.array(
+        [
+            [0, 1.6, 0.1],
+            [0, 1.45, 0],
+            [-0.2, 1.45, 0],
+            [-0.25, 1.2, 0],
+            [-0.3, 0.95, 0],
+            [0.2, 1.45, 0],
+            [0.25, 1.2, 0],
+            [0.3, 0.95, 0],
+            [0, 0.95, 0],
+            [-0.1, 0.95, 0],
+            [-0.1, 0.5, 0],
+            [-0.1, 0.08, 0],
+            [0.1, 0.95, 0],
+            [0.1, 0.5, 0],
+            [0.1, 0.08, 0],
+        ]
+    )
     wobble = 0.05 * np.sin(np.arange(T)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
     joints = skeleton.recompute_neck_and_hip(base[None] + wobble)
     return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")
@@ -69,7 +85,9 @@ def test_mirror_swaps_sides_and_flips_x():
 
 def test_split_keeps_whole_groups_and_round_trips(tmp_path):
     frames = {f"cmu/przestr_motion-capture/{s:02d}/{s:02d}_{c:02d}.bvh": 300 for s in range(1, 11) for c in range(3)}
-    frames.update({f"bandai_namco/dataset-1/data/dataset-1_walk_{st}_00{t}.bvh": 100 for st in "abcdefghij" for t in (1, 2)})
+    frames.update(
+        {f"bandai_namco/dataset-1/data/dataset-1_walk_{st}_00{t}.bvh": 100 for st in "abcdefghij" for t in (1, 2)}
+    )
     split = tdata.make_split(frames, 0.1, 0.1)
     assert split == tdata.make_split(dict(reversed(list(frames.items()))), 0.1, 0.1)  # order-independent
     where = {rel: name for name, files in split["files"].items() for rel in files}
@@ -93,8 +111,9 @@ def test_split_keeps_whole_groups_and_round_trips(tmp_path):
 def test_pose_tracks_become_metre_sized_y_up_sequences(tmp_path):
     j = _clip(3, T=90).joints
     px = np.stack((400 + 200 * j[..., 0], 900 - 200 * j[..., 1]), axis=-1).astype(np.float32)  # pixels, y down
-    track = PoseTrack2D(keypoints=px, confidence=np.ones(px.shape[:2], np.float32), fps=60.0,
-                        image_size=np.array([800, 1000]))  # fmt: skip
+    track = PoseTrack2D(
+        keypoints=px, confidence=np.ones(px.shape[:2], np.float32), fps=60.0, image_size=np.array([800, 1000])
+    )
     track.save(tmp_path / "t.npz")
     (tmp_path / "broken.npz").write_bytes(b"not a zip")
     with warnings.catch_warnings(record=True) as caught:

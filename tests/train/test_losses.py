@@ -105,10 +105,23 @@ def _standing_pose() -> torch.Tensor:
     """A body facing the camera (+z), y up, metres: the nose is in front of the face."""
     from mocanet_anim import skeleton
 
-    at = {"nose": (0, 1.6, 0.1), "neck": (0, 1.5, 0), "r_shoulder": (-0.2, 1.45, 0), "r_elbow": (-0.25, 1.2, 0),
-          "r_wrist": (-0.27, 0.95, 0), "l_shoulder": (0.2, 1.45, 0), "l_elbow": (0.25, 1.2, 0),
-          "l_wrist": (0.27, 0.95, 0), "mid_hip": (0, 1.0, 0), "r_hip": (-0.1, 1.0, 0), "r_knee": (-0.1, 0.55, 0.03),
-          "r_ankle": (-0.1, 0.1, 0), "l_hip": (0.1, 1.0, 0), "l_knee": (0.1, 0.55, 0.03), "l_ankle": (0.1, 0.1, 0)}
+    at = {
+        "nose": (0, 1.6, 0.1),
+        "neck": (0, 1.5, 0),
+        "r_shoulder": (-0.2, 1.45, 0),
+        "r_elbow": (-0.25, 1.2, 0),
+        "r_wrist": (-0.27, 0.95, 0),
+        "l_shoulder": (0.2, 1.45, 0),
+        "l_elbow": (0.25, 1.2, 0),
+        "l_wrist": (0.27, 0.95, 0),
+        "mid_hip": (0, 1.0, 0),
+        "r_hip": (-0.1, 1.0, 0),
+        "r_knee": (-0.1, 0.55, 0.03),
+        "r_ankle": (-0.1, 0.1, 0),
+        "l_hip": (0.1, 1.0, 0),
+        "l_knee": (0.1, 0.55, 0.03),
+        "l_ankle": (0.1, 0.1, 0),
+    }
     return torch.tensor([at[n] for n in skeleton.JOINT_NAMES], dtype=torch.float32)
 
 

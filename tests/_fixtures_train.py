@@ -32,8 +32,7 @@ BONES: tuple[tuple[str, int, tuple[float, float, float]], ...] = (
 )
 
 
-def write_bvh(path: Path, n_frames: int, seed: int, names: tuple[str, ...] | None = None,
-              limb: float = 1.0) -> Path:  # fmt: skip
+def write_bvh(path: Path, n_frames: int, seed: int, names: tuple[str, ...] | None = None, limb: float = 1.0) -> Path:
     """A walking-like BVH clip at 30 fps: smooth random joint angles, root moving forward."""
     rng = np.random.default_rng(seed)
     names = names or tuple(b[0] for b in BONES)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from _helpers import invoke
 
+from _helpers import invoke
 from mocanet_anim import formats
 from mocanet_anim.rigs import forward_kinematics
 
@@ -19,8 +19,23 @@ def _usd_stage_facts(path):
 def test_export_with_the_unreal_preset(tmp_path, cli_runner, model_file, walk_track):
     plain, unreal = tmp_path / "plain.usda", tmp_path / "unreal.usda"
     invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", plain, "--model", model_file])
-    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", unreal, "--model", model_file, "--preset", "unreal",
-                        "--report", tmp_path / "r.json"])  # fmt: skip
+    invoke(
+        cli_runner,
+        [
+            "export",
+            walk_track,
+            "--rig",
+            "mixamo",
+            "-o",
+            unreal,
+            "--model",
+            model_file,
+            "--preset",
+            "unreal",
+            "--report",
+            tmp_path / "r.json",
+        ],
+    )
     assert _usd_stage_facts(unreal) == ("Z", 0.01)
     a, b = formats.read(plain), formats.read(unreal)
     assert b.joint_names[0] == "root" and b.joint_names[1:] == a.joint_names

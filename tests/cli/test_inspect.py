@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from _helpers import invoke
 
+from _helpers import invoke
 from mocanet_anim import formats
 from mocanet_anim.cli import LAZY_COMMANDS
 from mocanet_anim.formats._math import root_path_length
@@ -22,6 +22,7 @@ def _inspect_wired(monkeypatch):
         assert LAZY_COMMANDS["inspect"] == INSPECT
     else:
         monkeypatch.setitem(LAZY_COMMANDS, "inspect", INSPECT)
+
 
 WRITABLE = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
 
@@ -45,7 +46,9 @@ def test_inspect_json_summarises_the_file(tmp_path, cli_runner, anim, ext):
     assert info["duration_s"] == pytest.approx(anim.num_frames / 30.0)
     step = np.linalg.norm(np.diff(anim.root_translation, axis=0), axis=-1).sum()
     assert info["root_path_length_m"] == pytest.approx(step, abs=1e-5)
-    assert info["format"].split()[0] == {".bvh": "BVH", ".gltf": "glTF", ".glb": "GLB", ".npz": "animation"}.get(ext, "USD")
+    assert info["format"].split()[0] == {".bvh": "BVH", ".gltf": "glTF", ".glb": "GLB", ".npz": "animation"}.get(
+        ext, "USD"
+    )
 
 
 def test_inspect_text_output(tmp_path, cli_runner, anim):
@@ -84,7 +87,9 @@ def test_convert_real_mocap_with_options(tmp_path, cli_runner, shared_data):
     assert full["frames"] == 31 and full["fps"] == 30.0
     assert still["root_path_length_m"] < full["root_path_length_m"]
 
-    invoke(cli_runner, ["convert", src, *common, "--units", "m", "--up-axis", "Z", "--no-mesh", "-o", tmp_path / "z.usda"])
+    invoke(
+        cli_runner, ["convert", src, *common, "--units", "m", "--up-axis", "Z", "--no-mesh", "-o", tmp_path / "z.usda"]
+    )
     stage = Usd.Stage.Open(str(tmp_path / "z.usda"))
     assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
     assert not stage.GetPrimAtPath("/Character/Body")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import imageio.v2 as iio
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
 
+from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim import api, skeleton
 from mocanet_anim.types import Joints3D, PoseTrack2D
 
@@ -17,8 +17,10 @@ def _upright(j: np.ndarray) -> bool:
 
 def test_retarget_writes_the_source_motion_on_the_target_body(tmp_path, cli_runner, model_file, walk_track, walk_video):
     out, preview = tmp_path / "moved.npz", tmp_path / "moved.mp4"
-    res = invoke(cli_runner, ["retarget", walk_track, "--target", walk_video[0], "-o", out, "--model", model_file,
-                              "--preview", preview])  # fmt: skip
+    res = invoke(
+        cli_runner,
+        ["retarget", walk_track, "--target", walk_video[0], "-o", out, "--model", model_file, "--preview", preview],
+    )
     assert "Wrote" in res.stdout
     j = Joints3D.load(out)
     src = PoseTrack2D.load(walk_track)
@@ -42,15 +44,57 @@ def test_canonicalize_each_form(tmp_path, cli_runner, model_file, walk_track, fl
 
 def test_bad_input(tmp_path, cli_runner, model_file, walk_track):
     before = {p.name for p in tmp_path.iterdir()}
-    usage = invoke(cli_runner, ["canonicalize", walk_track, "-o", tmp_path / "c.npz", "--model", model_file], exit_code=2)
+    usage = invoke(
+        cli_runner, ["canonicalize", walk_track, "-o", tmp_path / "c.npz", "--model", model_file], exit_code=2
+    )
     assert "--view, --structure or --both" in usage.stderr, "a missing mode is a usage error"
     cases = [
         (["canonicalize", walk_track, "--view", "-o", tmp_path / "c.glb", "--model", model_file], "ending in .npz"),
-        (["canonicalize", tmp_path / "missing.mp4", "--view", "-o", tmp_path / "c.npz", "--model", model_file], "not found"),
-        (["retarget", walk_track, "--target", tmp_path / "nobody.mp4", "-o", tmp_path / "r.npz", "--model", model_file], "not found"),
-        (["retarget", walk_track, "--target", walk_track, "-o", tmp_path / "r.npz", "--model", tmp_path / "none.safetensors"], "not found"),
-        (["retarget", walk_track, "--target", walk_track, "-o", tmp_path / "r.npz", "--model", model_file,
-          "--preview", tmp_path / "p.gif"], "ending in .mp4"),
+        (
+            ["canonicalize", tmp_path / "missing.mp4", "--view", "-o", tmp_path / "c.npz", "--model", model_file],
+            "not found",
+        ),
+        (
+            [
+                "retarget",
+                walk_track,
+                "--target",
+                tmp_path / "nobody.mp4",
+                "-o",
+                tmp_path / "r.npz",
+                "--model",
+                model_file,
+            ],
+            "not found",
+        ),
+        (
+            [
+                "retarget",
+                walk_track,
+                "--target",
+                walk_track,
+                "-o",
+                tmp_path / "r.npz",
+                "--model",
+                tmp_path / "none.safetensors",
+            ],
+            "not found",
+        ),
+        (
+            [
+                "retarget",
+                walk_track,
+                "--target",
+                walk_track,
+                "-o",
+                tmp_path / "r.npz",
+                "--model",
+                model_file,
+                "--preview",
+                tmp_path / "p.gif",
+            ],
+            "ending in .mp4",
+        ),
         (["retarget", walk_track, "--target", walk_track, "-o", walk_track, "--model", model_file], "is an input"),
     ]
     for args, fragment in cases:

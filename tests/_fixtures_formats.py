@@ -6,31 +6,52 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from _usd_stages import clip, make_clip, make_shot, shot  # noqa: F401  (the USD authoring tests' stages)
 from scipy.spatial.transform import Rotation
 
 from mocanet_anim.formats import usd
 from mocanet_anim.formats._math import character_height, world_matrices
 from mocanet_anim.types import Animation
 
-from _usd_stages import clip, make_clip, make_shot, shot  # noqa: F401  (the USD authoring tests' stages)
-
 #: A small humanoid-like tree (names with a namespace, as Mixamo's), offsets in metres (Y up,
 #: facing +Z, X to the character's left).
 NAMES = (
-    "rig:Hips", "rig:Spine", "rig:Head", "rig:HeadTop_End",
-    "rig:LeftArm", "rig:LeftForeArm", "rig:LeftHand",
-    "rig:RightArm", "rig:RightForeArm", "rig:RightHand",
-    "rig:LeftUpLeg", "rig:LeftLeg", "rig:LeftFoot",
-    "rig:RightUpLeg", "rig:RightLeg", "rig:RightFoot",
-)  # fmt: skip
+    "rig:Hips",
+    "rig:Spine",
+    "rig:Head",
+    "rig:HeadTop_End",
+    "rig:LeftArm",
+    "rig:LeftForeArm",
+    "rig:LeftHand",
+    "rig:RightArm",
+    "rig:RightForeArm",
+    "rig:RightHand",
+    "rig:LeftUpLeg",
+    "rig:LeftLeg",
+    "rig:LeftFoot",
+    "rig:RightUpLeg",
+    "rig:RightLeg",
+    "rig:RightFoot",
+)
 PARENTS = (-1, 0, 1, 2, 1, 4, 5, 1, 7, 8, 0, 10, 11, 0, 13, 14)
 OFFSETS = (
-    (0, 0.95, 0), (0, 0.45, 0), (0, 0.15, 0.02), (0, 0.18, 0),
-    (0.18, 0.02, 0), (0.28, 0, 0), (0.25, 0, 0),
-    (-0.18, 0.02, 0), (-0.28, 0, 0), (-0.25, 0, 0),
-    (0.1, -0.05, 0), (0, -0.42, 0), (0, -0.42, 0),
-    (-0.1, -0.05, 0), (0, -0.42, 0), (0, -0.42, 0),
-)  # fmt: skip
+    (0, 0.95, 0),
+    (0, 0.45, 0),
+    (0, 0.15, 0.02),
+    (0, 0.18, 0),
+    (0.18, 0.02, 0),
+    (0.28, 0, 0),
+    (0.25, 0, 0),
+    (-0.18, 0.02, 0),
+    (-0.28, 0, 0),
+    (-0.25, 0, 0),
+    (0.1, -0.05, 0),
+    (0, -0.42, 0),
+    (0, -0.42, 0),
+    (-0.1, -0.05, 0),
+    (0, -0.42, 0),
+    (0, -0.42, 0),
+)
 
 
 def synthetic_animation(frames: int = 24, fps: float = 30.0, seed: int = 0, rest_spin: float = 0.3) -> Animation:

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-from _helpers import assert_clean_error, invoke
 
+from _helpers import assert_clean_error, invoke
 from mocanet_anim.model import load_model
 from mocanet_anim.train.checkpoint import latest_step
 
@@ -45,7 +45,9 @@ def test_a_tiny_run_writes_every_artefact(cli_runner, tiny_config, tmp_path):
     assert int(model.s_cano_count) == 12
     # a second run into the same folder is refused (nothing overwritten)
     before = _snapshot(run)
-    assert_clean_error(invoke(cli_runner, ["train", "--config", tiny_config, "-o", run], exit_code=1), "already exists", "--resume")
+    assert_clean_error(
+        invoke(cli_runner, ["train", "--config", tiny_config, "-o", run], exit_code=1), "already exists", "--resume"
+    )
     assert _snapshot(run) == before
 
 
@@ -56,7 +58,9 @@ def test_resume_with_changed_settings_keeps_them_for_the_next_resume(cli_runner,
     assert "config changed from step 4 on" in result.stderr
     text = (run / "config.toml").read_text()
     assert "max_steps = 6" in text and "w_hand = 1.5" in text
-    assert (run / "config_history.txt").read_text() == "step 4: resumed with w_hand=1.5 max_steps=6 (was w_hand=0.0 max_steps=4)\n"
+    assert (
+        run / "config_history.txt"
+    ).read_text() == "step 4: resumed with w_hand=1.5 max_steps=6 (was w_hand=0.0 max_steps=4)\n"
     assert _rows(run)[-1]["hand"] != ""  # the prior is on from then on
     invoke(cli_runner, ["train", "--resume", run])  # already at max_steps: nothing changes
     assert (run / "config_history.txt").read_text().count("\n") == 1
@@ -64,7 +68,10 @@ def test_resume_with_changed_settings_keeps_them_for_the_next_resume(cli_runner,
 
 def test_ablation_flags_reach_the_config(cli_runner, tiny_config, tmp_path):
     run = tmp_path / "abl"
-    invoke(cli_runner, ["train", "--config", tiny_config, "-o", run, "--no-adv", "--no-vc", "--no-sc", "--set", "max_steps=2"])
+    invoke(
+        cli_runner,
+        ["train", "--config", tiny_config, "-o", run, "--no-adv", "--no-vc", "--no-sc", "--set", "max_steps=2"],
+    )
     text = (run / "config.toml").read_text()
     assert "use_adv = false" in text and "use_vc = false" in text and "use_sc = false" in text
     row = _rows(run)[-1]
@@ -98,18 +105,25 @@ def test_an_empty_data_folder_is_a_clean_error(cli_runner, tmp_path):
     empty.mkdir()
     cfg = tmp_path / "c.toml"
     cfg.write_text(f'data = ["{empty.as_posix()}"]\n')
-    assert_clean_error(invoke(cli_runner, ["train", "--config", cfg, "-o", tmp_path / "run"], exit_code=1), "no .bvh files")
+    assert_clean_error(
+        invoke(cli_runner, ["train", "--config", cfg, "-o", tmp_path / "run"], exit_code=1), "no .bvh files"
+    )
     assert not (tmp_path / "run").exists()
 
 
-def test_unmappable_bvh_files_are_skipped_with_a_warning_naming_them(cli_runner, tmp_path, synth_mocap, tiny_config,
-                                                                   bvh_writer, unmappable_names):
+def test_unmappable_bvh_files_are_skipped_with_a_warning_naming_them(
+    cli_runner, tmp_path, synth_mocap, tiny_config, bvh_writer, unmappable_names
+):
     data = tmp_path / "data"
     shutil.copytree(synth_mocap, data)
     odd = unmappable_names
     bvh_writer(data / "synth" / "subject0" / "robot.bvh", 110, seed=5, names=odd)
     cfg = tmp_path / "c.toml"
-    cfg.write_text(tiny_config.read_text().replace(synth_mocap.as_posix(), data.as_posix()).replace("max_steps = 12", "max_steps = 2"))
+    cfg.write_text(
+        tiny_config.read_text()
+        .replace(synth_mocap.as_posix(), data.as_posix())
+        .replace("max_steps = 12", "max_steps = 2")
+    )
     result = invoke(cli_runner, ["train", "--config", cfg, "-o", tmp_path / "run"])
     assert "robot.bvh" in result.stderr and "skipped" in result.stderr
     # only unmappable files: an error
@@ -134,7 +148,9 @@ def test_a_corrupt_checkpoint_on_resume_is_a_clean_error_and_nothing_changes(cli
     assert _snapshot(run) == before
     (run / "checkpoints" / "latest.json").write_text("{")
     assert_clean_error(invoke(cli_runner, ["train", "--resume", run], exit_code=1), "corrupt")
-    assert_clean_error(invoke(cli_runner, ["train", "--resume", tmp_path / "nowhere"], exit_code=1), "not a training run folder")
+    assert_clean_error(
+        invoke(cli_runner, ["train", "--resume", tmp_path / "nowhere"], exit_code=1), "not a training run folder"
+    )
 
 
 def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(cli_runner, tiny_config, tmp_path):
@@ -143,8 +159,23 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(cli_runner
     good = _snapshot(run / "checkpoints")
     model_before = (run / "model.safetensors").read_bytes()
     # a huge learning rate blows the weights up within a few steps
-    result = invoke(cli_runner, ["train", "--resume", run, "--set", "max_steps=40", "--set", "lr=1e30",
-                                 "--set", "ckpt_every=100", "--set", "val_every=100"], exit_code=1)  # fmt: skip
+    result = invoke(
+        cli_runner,
+        [
+            "train",
+            "--resume",
+            run,
+            "--set",
+            "max_steps=40",
+            "--set",
+            "lr=1e30",
+            "--set",
+            "ckpt_every=100",
+            "--set",
+            "val_every=100",
+        ],
+        exit_code=1,
+    )
     last = result.stderr.strip().splitlines()[-1]  # after the progress lines
     assert last.startswith("Error: ") and "NaN or infinite" in last and "last good checkpoint (step 4) is kept" in last
     assert "Traceback" not in result.stderr
@@ -160,12 +191,22 @@ def test_kill_9_then_resume_repeats_the_uninterrupted_losses(tiny_config, tmp_pa
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     ref, run = tmp_path / "ref", tmp_path / "run"
     sets = ["--set", "max_steps=20", "--set", "val_every=1000"]
-    subprocess.run(_train_cmd("--config", str(tiny_config), "-o", str(ref), *sets), check=True, env=env,
-                   capture_output=True, timeout=300)  # fmt: skip
+    subprocess.run(
+        _train_cmd("--config", str(tiny_config), "-o", str(ref), *sets),
+        check=True,
+        env=env,
+        capture_output=True,
+        timeout=300,
+    )
     # the same run, killed with SIGKILL once a checkpoint past step 4 exists
-    proc = subprocess.Popen(_train_cmd("--config", str(tiny_config), "-o", str(run), "--set", "max_steps=100000",
-                                       "--set", "val_every=1000"), env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        _train_cmd(
+            "--config", str(tiny_config), "-o", str(run), "--set", "max_steps=100000", "--set", "val_every=1000"
+        ),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + 240
         while (latest_step(run) or 0) < 8 and time.time() < deadline and proc.poll() is None:
@@ -187,9 +228,27 @@ def test_torchrun_data_parallel_with_two_cpu_processes(tiny_config, tmp_path):
     torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
     run = tmp_path / "ddp"
     env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
-    result = subprocess.run([torchrun, "--standalone", "--nproc_per_node", "2", "-m", "mocanet_anim.cli", "train",
-                             "--config", str(tiny_config), "-o", str(run), "--set", "max_steps=4"],
-                            env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    result = subprocess.run(
+        [
+            torchrun,
+            "--standalone",
+            "--nproc_per_node",
+            "2",
+            "-m",
+            "mocanet_anim.cli",
+            "train",
+            "--config",
+            str(tiny_config),
+            "-o",
+            str(run),
+            "--set",
+            "max_steps=4",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "data-parallel: 2 processes, weights identical" in result.stderr
     assert latest_step(run) == 4

@@ -210,11 +210,42 @@ def test_bvh_of_an_unknown_skeleton_names_the_missing_joints(cli_runner, tmp_pat
     "arrays, fragment",
     [
         (dict(fps=np.float64(30)), "'joints'"),
-        (dict(joints=np.zeros((4, 14, 3), np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)), "shape"),
-        (dict(joints=np.full((4, 15, 3), np.nan, np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)), "non-finite"),
-        (dict(joints=np.full((4, 15, 3), np.inf, np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)), "non-finite"),
-        (dict(joints=np.array([{"a": 1}], dtype=object), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)), "pickled"),
-        (dict(joints=np.zeros((0, 15, 3), np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)), "no frames"),
+        (
+            dict(
+                joints=np.zeros((4, 14, 3), np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)
+            ),
+            "shape",
+        ),
+        (
+            dict(
+                joints=np.full((4, 15, 3), np.nan, np.float32),
+                fps=np.float64(30),
+                joint_names=np.array(skeleton.JOINT_NAMES),
+            ),
+            "non-finite",
+        ),
+        (
+            dict(
+                joints=np.full((4, 15, 3), np.inf, np.float32),
+                fps=np.float64(30),
+                joint_names=np.array(skeleton.JOINT_NAMES),
+            ),
+            "non-finite",
+        ),
+        (
+            dict(
+                joints=np.array([{"a": 1}], dtype=object),
+                fps=np.float64(30),
+                joint_names=np.array(skeleton.JOINT_NAMES),
+            ),
+            "pickled",
+        ),
+        (
+            dict(
+                joints=np.zeros((0, 15, 3), np.float32), fps=np.float64(30), joint_names=np.array(skeleton.JOINT_NAMES)
+            ),
+            "no frames",
+        ),
     ],
     ids=["missing-keys", "wrong-shape", "nan", "inf", "pickled", "T=0"],
 )

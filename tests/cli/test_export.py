@@ -9,9 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
+from scipy.spatial.transform import Rotation
 
-from mocanet_anim import formats, pipeline, render, skeleton
+from _helpers import assert_clean_error, invoke, no_new_files
+from mocanet_anim import formats, render, skeleton
+from mocanet_anim.model import infer
+from mocanet_anim.motion._common import ANKLES
+from mocanet_anim.preview import preview_source_frames
 from mocanet_anim.rigs import animation_joints, load_rig
 from mocanet_anim.types import Animation, Joints3D
 
@@ -25,8 +29,8 @@ def _check_animation(anim: Animation, rig_name: str) -> None:
     j = animation_joints(anim, load_rig(rig_name))
     assert np.all(np.isfinite(j))
     assert np.all(j[:, skeleton.NOSE, 1] > j[:, skeleton.MID_HIP, 1])
-    assert np.all(j[:, skeleton.MID_HIP, 1] > j[:, list(pipeline._ANKLES), 1].max(axis=1))
-    assert abs(np.percentile(j[:, list(pipeline._ANKLES), 1].min(axis=1), 5)) < 0.15  # near the floor
+    assert np.all(j[:, skeleton.MID_HIP, 1] > j[:, list(ANKLES), 1].max(axis=1))
+    assert abs(np.percentile(j[:, list(ANKLES), 1].min(axis=1), 5)) < 0.15  # near the floor
     left = j[0, skeleton.L_HIP] - j[0, skeleton.R_HIP]
     assert left[0] > 0.8 * np.linalg.norm(left)  # X to the character's left: facing +Z
 
@@ -34,8 +38,24 @@ def _check_animation(anim: Animation, rig_name: str) -> None:
 def test_video_to_glb_with_preview_report_and_json(tmp_path, cli_runner, model_file, walk_video):
     video, _ = walk_video
     out, prev, rep = tmp_path / "walk.glb", tmp_path / "walk_preview.mp4", tmp_path / "walk.json"
-    res = invoke(cli_runner, ["export", video, "--rig", "mixamo", "-o", out, "--model", model_file,
-                              "--preview", prev, "--report", rep, "--json"])  # fmt: skip
+    res = invoke(
+        cli_runner,
+        [
+            "export",
+            video,
+            "--rig",
+            "mixamo",
+            "-o",
+            out,
+            "--model",
+            model_file,
+            "--preview",
+            prev,
+            "--report",
+            rep,
+            "--json",
+        ],
+    )
     summary = json.loads(res.stdout)
     assert summary["event"] == "done" and summary["frames"] == 60 and summary["files"] == [str(out)]
     lines = [json.loads(ln) for ln in res.stderr.splitlines() if ln.strip()]
@@ -77,8 +97,14 @@ def test_canonical_rig_writes_3d_joints(tmp_path, cli_runner, model_file, walk_t
 
 def test_root_motion_in_place_and_no_foot_lock(tmp_path, cli_runner, model_file, walk_track):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", a, "--model", model_file, "--root-motion", "in-place"])
-    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", b, "--model", model_file, "--no-foot-lock", "--smooth", "0"])
+    invoke(
+        cli_runner,
+        ["export", walk_track, "--rig", "mixamo", "-o", a, "--model", model_file, "--root-motion", "in-place"],
+    )
+    invoke(
+        cli_runner,
+        ["export", walk_track, "--rig", "mixamo", "-o", b, "--model", model_file, "--no-foot-lock", "--smooth", "0"],
+    )
     ja = animation_joints(Animation.load(a), "mixamo")
     assert np.abs(ja[:, skeleton.MID_HIP][:, [0, 2]] - ja[0, skeleton.MID_HIP, [0, 2]]).max() < 1e-3
     assert not np.allclose(Animation.load(a).rotations, Animation.load(b).rotations)
@@ -92,8 +118,11 @@ def test_several_inputs_one_bad(tmp_path, cli_runner, model_file, walk_track, jo
     (folder / "broken.mp4").write_bytes(b"")
     outdir = tmp_path / "out"
     outdir.mkdir()
-    res = invoke(cli_runner, ["export", folder, "--rig", "mixamo", "-o", outdir, "--model", model_file, "--format", "bvh",
-                              "--jobs", jobs], exit_code=1)  # fmt: skip
+    res = invoke(
+        cli_runner,
+        ["export", folder, "--rig", "mixamo", "-o", outdir, "--model", model_file, "--format", "bvh", "--jobs", jobs],
+        exit_code=1,
+    )
     assert _files(outdir) == {"good.bvh"}
     assert formats.read(outdir / "good.bvh").num_frames == 70
     err = [ln for ln in res.stderr.splitlines() if ln.strip()]
@@ -103,7 +132,11 @@ def test_several_inputs_one_bad(tmp_path, cli_runner, model_file, walk_track, jo
 
 
 def test_several_inputs_need_an_output_folder(tmp_path, cli_runner, model_file, walk_track):
-    res = invoke(cli_runner, ["export", walk_track, walk_track.parent, "--rig", "mixamo", "-o", tmp_path / "x.glb", "--model", model_file], exit_code=1)
+    res = invoke(
+        cli_runner,
+        ["export", walk_track, walk_track.parent, "--rig", "mixamo", "-o", tmp_path / "x.glb", "--model", model_file],
+        exit_code=1,
+    )
     assert_clean_error(res, "folder")
 
 
@@ -120,8 +153,24 @@ def test_unreadable_videos(tmp_path, cli_runner, model_file, name, content, frag
     if content is not None:
         src.write_bytes(content)
     before = _files(tmp_path)
-    res = invoke(cli_runner, ["export", src, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file,
-                              "--preview", tmp_path / "p.mp4", "--report", tmp_path / "r.json"], exit_code=1)  # fmt: skip
+    res = invoke(
+        cli_runner,
+        [
+            "export",
+            src,
+            "--rig",
+            "mixamo",
+            "-o",
+            tmp_path / "a.glb",
+            "--model",
+            model_file,
+            "--preview",
+            tmp_path / "p.mp4",
+            "--report",
+            tmp_path / "r.json",
+        ],
+        exit_code=1,
+    )
     assert_clean_error(res, fragment, name)
     no_new_files(tmp_path, before)
 
@@ -134,10 +183,26 @@ def test_video_with_nobody_and_target_video_with_nobody(tmp_path, cli_runner, mo
     write_mp4(empty, [render.background(cam)] * 15, (256, 256), 30.0)
     (tmp_path / "a.glb").write_bytes(b"the user's old file")
     before = _files(tmp_path)
-    res = invoke(cli_runner, ["export", empty, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file], exit_code=1)
+    res = invoke(
+        cli_runner, ["export", empty, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file], exit_code=1
+    )
     assert_clean_error(res, "nobody was detected")
-    res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file,
-                              "--target-video", empty], exit_code=1)  # fmt: skip
+    res = invoke(
+        cli_runner,
+        [
+            "export",
+            walk_track,
+            "--rig",
+            "mixamo",
+            "-o",
+            tmp_path / "a.glb",
+            "--model",
+            model_file,
+            "--target-video",
+            empty,
+        ],
+        exit_code=1,
+    )
     assert_clean_error(res, "nobody was detected", "room.mp4")
     no_new_files(tmp_path, before)
     assert (tmp_path / "a.glb").read_bytes() == b"the user's old file"
@@ -145,7 +210,10 @@ def test_video_with_nobody_and_target_video_with_nobody(tmp_path, cli_runner, mo
 
 def test_target_video_gives_the_body(tmp_path, cli_runner, model_file, walk_track, walk_video):
     out = tmp_path / "t.npz"
-    invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", out, "--model", model_file, "--target-video", walk_video[0]])
+    invoke(
+        cli_runner,
+        ["export", walk_track, "--rig", "mixamo", "-o", out, "--model", model_file, "--target-video", walk_video[0]],
+    )
     _check_animation(Animation.load(out), "mixamo")
 
 
@@ -180,15 +248,24 @@ def test_bad_model_files(tmp_path, cli_runner, walk_track, model_file, kind):
         save_file({"w": np.zeros(3, np.float32)}, str(model))
     work = tmp_path / "work"
     work.mkdir()
-    res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", work / "a.glb", "--model", model], exit_code=1)
-    fragment = {"missing": "not found", "corrupt": "corrupt", "truncated": "corrupt", "pickle": "pickle", "torch_zip": "pickle", "not_a_model": "not a mocanet-anim model"}[kind]
+    res = invoke(
+        cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", work / "a.glb", "--model", model], exit_code=1
+    )
+    fragment = {
+        "missing": "not found",
+        "corrupt": "corrupt",
+        "truncated": "corrupt",
+        "pickle": "pickle",
+        "torch_zip": "pickle",
+        "not_a_model": "not a mocanet-anim model",
+    }[kind]
     assert_clean_error(res, fragment)
     assert not marker.exists()
     no_new_files(work, set())
 
 
 def test_no_default_model_asks_for_model(tmp_path, cli_runner, walk_track, monkeypatch):
-    monkeypatch.setattr(pipeline, "DEFAULT_MODEL", tmp_path / "none.safetensors")
+    monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "none.safetensors")
     res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb"], exit_code=1)
     assert_clean_error(res, "--model")
 
@@ -201,7 +278,9 @@ def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track
     broken.write_text(re.sub(r"(?m)^l_ankle\s*=.*\n", "", text).replace('name = "canonical"', 'name = "broken"'))
     work = tmp_path / "work"
     work.mkdir()
-    res = invoke(cli_runner, ["export", walk_track, "--rig", broken, "-o", work / "a.glb", "--model", model_file], exit_code=1)
+    res = invoke(
+        cli_runner, ["export", walk_track, "--rig", broken, "-o", work / "a.glb", "--model", model_file], exit_code=1
+    )
     assert_clean_error(res, "l_ankle")
     no_new_files(work, set())
 
@@ -253,8 +332,19 @@ def test_real_video_to_glb_bvh_usd(shared_data, tmp_path, cli_runner, model_file
         assert np.all(np.isfinite(j)) and np.all(j[:, skeleton.NECK, 1] > j[:, skeleton.MID_HIP, 1])
     q = json.loads((tmp_path / "r.json").read_text())["quality"]
     assert q["checks"]["read_back"] == "ok" and q["upright"] and q["nan_free"]
-    # measured, not asserted: with a stand-in model the rotations say nothing about the trained one
-    assert isinstance(q["rotation_jumps"], list) and q["max_rotation_step_deg"]["degrees"] >= 0
+    # the report's largest turn between frames is the written file's: recomputed from the GLB read back
+    glb = formats.read(tmp_path / "a.glb")
+    rot = (
+        Rotation.from_quat(glb.rotations[..., [1, 2, 3, 0]].reshape(-1, 4))
+        .as_matrix()
+        .reshape(glb.rotations.shape[:2] + (3, 3))
+    )
+    rel_rot = np.einsum("tbji,tbjk->tbik", rot[:-1], rot[1:])  # R_t^T R_{t+1}
+    steps = np.degrees(np.arccos(np.clip((np.trace(rel_rot, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)))
+    t, b = np.unravel_index(int(np.argmax(steps)), steps.shape)
+    step = q["max_rotation_step_deg"]
+    assert abs(step["degrees"] - steps[t, b]) < 0.05 and step["frame"] == t + 1 and step["bone"] == glb.joint_names[b]
+    assert isinstance(q["rotation_jumps"], list)
 
 
 def _slow_track(walk_track: Path, tmp_path: Path, step: int = 3) -> Path:
@@ -287,14 +377,17 @@ def test_slow_input_is_animated_at_the_model_rate(tmp_path, cli_runner, model_fi
 
 def test_preview_shows_each_frames_own_moment(tmp_path, cli_runner, model_file):
     """A 10 fps video animated at 30 fps: the preview's input panel holds each video frame 3 times."""
-    assert list(pipeline.preview_source_frames(7, 10.0, 30.0)) == [0, 0, 0, 1, 1, 1, 2]
-    assert list(pipeline.preview_source_frames(4, 30.0, 15.0)) == [0, 2, 4, 6]
-    assert list(pipeline.preview_source_frames(3, 25.0, 25.0)) == [0, 1, 2]
+    assert list(preview_source_frames(7, 10.0, 30.0)) == [0, 0, 0, 1, 1, 1, 2]
+    assert list(preview_source_frames(4, 30.0, 15.0)) == [0, 2, 4, 6]
+    assert list(preview_source_frames(3, 25.0, 25.0)) == [0, 1, 2]
     motion = render.synthetic_motion("walk", 20, 10.0, turn=30.0)
     cam = render.fit_camera(motion.joints, 256, 256, yaw=20.0, pitch=10.0)
     video, prev = tmp_path / "slow.mp4", tmp_path / "p.mp4"
     render.render_video(motion, video, cam, 10.0)
-    invoke(cli_runner, ["export", video, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file, "--preview", prev])
+    invoke(
+        cli_runner,
+        ["export", video, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--model", model_file, "--preview", prev],
+    )
     import imageio.v3 as iio
 
     frames = iio.imread(prev)
@@ -307,7 +400,7 @@ def test_preview_shows_each_frames_own_moment(tmp_path, cli_runner, model_file):
     # the panel is the video frame with the skeleton and a label drawn over it: the closest frame wins
     band = (slice(40, 320), slice(0, 320))
     err = np.array([[np.abs(panel[t][band] - want[s][band]).mean() for s in range(len(src))] for t in range(0, 58, 7)])
-    assert list(err.argmin(axis=1)) == list(pipeline.preview_source_frames(58, 10.0, 30.0)[::7])
+    assert list(err.argmin(axis=1)) == list(preview_source_frames(58, 10.0, 30.0)[::7])
 
 
 def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):

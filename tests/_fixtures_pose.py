@@ -30,7 +30,9 @@ class Clip:
 
 def ffmpeg(*args: str) -> None:
     """Run the bundled ffmpeg quietly; fail the test with its message on error."""
-    proc = subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", *args], capture_output=True, text=True)
+    proc = subprocess.run(
+        [ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", *args], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
 
 

@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from _helpers import assert_clean_error, invoke, no_new_files
 
+from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim import render, skeleton
 from mocanet_anim.pose import video
 from mocanet_anim.types import PoseTrack2D
@@ -160,7 +160,9 @@ def test_portrait_and_rotated(tmp_path, cli_runner, kit, rotation):
     clip = kit.render_clip(tmp_path / "portrait.mp4", motion, cam)
     path = clip.path
     if rotation:
-        stored = kit.write_frames(tmp_path / "stored.mp4", [np.ascontiguousarray(np.rot90(f, k=-1)) for f in clip.frames])
+        stored = kit.write_frames(
+            tmp_path / "stored.mp4", [np.ascontiguousarray(np.rot90(f, k=-1)) for f in clip.frames]
+        )
         path = tmp_path / "rotated.mp4"
         kit.ffmpeg("-display_rotation", str(rotation), "-i", str(stored), "-c", "copy", str(path))
     res = invoke(cli_runner, ["extract", path, "-o", tmp_path / "t.npz", "--json"])
@@ -191,7 +193,17 @@ def test_identity_jump_is_reported(tmp_path, cli_runner, kit):
 def test_variable_frame_rate_track_is_on_the_regular_grid(tmp_path, cli_runner, walk_clip, kit):
     """Every third frame dropped with timestamps kept: the track still has one pose per 1/30 s."""
     vfr = tmp_path / "vfr.mp4"
-    kit.ffmpeg("-i", str(walk_clip.path), "-vf", "select='not(eq(mod(n\\,3)\\,2))'", "-fps_mode", "vfr", "-c:v", "libx264", str(vfr))
+    kit.ffmpeg(
+        "-i",
+        str(walk_clip.path),
+        "-vf",
+        "select='not(eq(mod(n\\,3)\\,2))'",
+        "-fps_mode",
+        "vfr",
+        "-c:v",
+        "libx264",
+        str(vfr),
+    )
     res = invoke(cli_runner, ["extract", vfr, "-o", tmp_path / "t.npz", "--json"])
     summary = json.loads(res.stdout)
     assert summary["frames_decoded"] == 27 and summary["frames"] in (kit.FRAMES - 1, kit.FRAMES)

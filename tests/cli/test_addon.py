@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import tomllib
 import zipfile
 
-from _helpers import assert_clean_error, invoke, no_new_files
+import tomllib
 
+from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim._version import __version__
 
 
@@ -16,7 +16,11 @@ def test_zip_holds_the_package_and_its_manifest(addon_zip, addon_dir):
         manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
     assert {"blender_manifest.toml", "__init__.py", "runner.py", "operators.py", "panel.py", "preferences.py"} <= names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
-    assert names == {p.relative_to(addon_dir).as_posix() for p in addon_dir.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    assert names == {
+        p.relative_to(addon_dir).as_posix()
+        for p in addon_dir.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
     assert manifest["version"] == __version__
     assert manifest["schema_version"] == "1.0.0"
     assert manifest["id"] == "mocanet_anim_blender"
@@ -43,7 +47,9 @@ def test_build_writes_the_package_version_even_if_the_source_differs(tmp_path, c
 def test_bad_output_paths(tmp_path, cli_runner):
     before = {p.name for p in tmp_path.iterdir()}
     assert_clean_error(invoke(cli_runner, ["addon", "build", "-o", tmp_path / "x.tar"], exit_code=1), ".zip")
-    assert_clean_error(invoke(cli_runner, ["addon", "build", "-o", tmp_path / "nope" / "x.zip"], exit_code=1), "does not exist")
+    assert_clean_error(
+        invoke(cli_runner, ["addon", "build", "-o", tmp_path / "nope" / "x.zip"], exit_code=1), "does not exist"
+    )
     no_new_files(tmp_path, before)
 
 
@@ -55,7 +61,11 @@ def _blender_ext_cli():
     from conftest import missing  # noqa: PLC0415 - tests/conftest.py (skip, or fail under MOCANET_REQUIRE_SHARED=1)
 
     spec = importlib.util.find_spec("bpy")
-    found = sorted(Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py")) if spec and spec.origin else []
+    found = (
+        sorted(Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+        if spec and spec.origin
+        else []
+    )
     if not found:
         missing("Blender's blender_ext.py (from the bpy wheel) not found")
     return found[-1]
@@ -67,5 +77,7 @@ def test_blender_validates_the_zip_and_the_source(addon_zip, addon_dir):
 
     tool = _blender_ext_cli()
     for target in (addon_zip, addon_dir):
-        proc = subprocess.run([sys.executable, str(tool), "validate", str(target)], capture_output=True, text=True, timeout=60)
+        proc = subprocess.run(
+            [sys.executable, str(tool), "validate", str(target)], capture_output=True, text=True, timeout=60
+        )
         assert proc.returncode == 0 and "Success" in proc.stdout, proc.stdout + proc.stderr
