@@ -83,6 +83,18 @@ def _read_bvh(path: Path) -> Animation:
     return bvh.read_bvh_animation(path)
 
 
+def _write_fbx(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
+    from mocanet_anim.formats import fbx
+
+    return {path: fbx.write_fbx(anim, **opts)}
+
+
+def _read_fbx(path: Path) -> Animation:
+    from mocanet_anim.formats import fbx_read
+
+    return fbx_read.read_fbx(path, _read_bytes(path))
+
+
 def _read_npz(path: Path) -> Animation:
     return Animation.load(path)
 
@@ -92,11 +104,12 @@ FORMATS: tuple[FormatSpec, ...] = (
     FormatSpec("glTF", (".gltf",), _write_gltf, _read_gltf, ()),
     FormatSpec("GLB", (".glb",), _write_glb, _read_gltf, ()),
     FormatSpec("USD", (".usda", ".usdc", ".usdz", ".usd"), _write_usd, _read_usd, ("units", "up_axis")),
+    FormatSpec("FBX", (".fbx",), _write_fbx, _read_fbx, ("units", "up_axis")),
     FormatSpec("animation .npz", (".npz",), None, _read_npz, ()),
 )
 
 #: Extensions :func:`write` accepts (the extension picks the format).
-SUPPORTED_EXTENSIONS: tuple[str, ...] = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
+SUPPORTED_EXTENSIONS: tuple[str, ...] = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
 #: Extensions :func:`read` and :func:`inspect` accept.
 READABLE_EXTENSIONS: tuple[str, ...] = SUPPORTED_EXTENSIONS + (".usd", ".npz")
 
