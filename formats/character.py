@@ -1,7 +1,8 @@
 """Read a character file's skeleton into a :class:`~mocanet_anim.rigs.Rig`.
 
 A character file is a ``.glb``/``.gltf`` (the first skin's joints), a ``.usda``/``.usdc``/``.usdz``
-(the first UsdSkel Skeleton) or a ``.bvh`` (its hierarchy). The skeleton is read with its rest local
+(the first UsdSkel Skeleton), a ``.fbx`` (its largest LimbNode tree, read with ufbx) or a ``.bvh``
+(its hierarchy). The skeleton is read with its rest local
 transforms, rest *rotations* included (bone rolls, A-poses), converted to the project's frame (Y up,
 metres, facing +Z); whatever sits above the skeleton (an ``Armature`` node or Xform with a 0.01
 scale, a Z-up stage) is folded into the root, so a character at 0.01 object scale comes out at its
@@ -24,7 +25,7 @@ from mocanet_anim.rigs import rotations as rot
 __all__ = ["CHARACTER_EXTENSIONS", "CharacterSkeleton", "read_character_skeleton", "read_character"]
 
 #: Extensions accepted as character files.
-CHARACTER_EXTENSIONS = (".glb", ".gltf", ".usd", ".usda", ".usdc", ".usdz", ".bvh")
+CHARACTER_EXTENSIONS = (".glb", ".gltf", ".usd", ".usda", ".usdc", ".usdz", ".bvh", ".fbx")
 
 
 @dataclass
@@ -128,6 +129,11 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
         fmt, units = "glTF", "m"
         # read_gltf folds the nodes above the root into it; report the scale it folded
         scale_above = _gltf_scale_above(path)
+    elif ext == ".fbx":  # ufbx folds the nodes above the skeleton (a 0.01 Armature) into the root
+        anim = formats.read(path)
+        fmt = "FBX"
+        units = "cm" if abs(float(anim.meta.get("meters_per_unit", 1.0)) - 0.01) < 1e-6 else "m"
+        scale_above = float(anim.meta.get("scale_above", 1.0))
     elif ext == ".bvh":
         from mocanet_anim.formats.bvh import bvh_to_animation, read_bvh
 

@@ -115,7 +115,7 @@ def _tree(scene) -> tuple[list, dict[int, int]]:
 
 
 def _skeleton(nodes: list, parent_of: dict[int, int], where: str) -> list:
-    """The bones of the largest bone tree, parents first (depth first)."""
+    """The bones of the largest bone tree, parents first: in the file's order when it has parents first, else depth first."""
     bones = [n for n in nodes if _k(n.bone) is not None]
     if not bones:
         raise FormatError(f"{where}: the FBX file has no skeleton (no LimbNode bones); export the character with its armature")
@@ -134,7 +134,14 @@ def _skeleton(nodes: list, parent_of: dict[int, int], where: str) -> list:
             stack.extend(reversed(kids[n.element_id]))
         return out
 
-    return max((walk(r) for r in roots), key=len)
+    tree = max((walk(r) for r in roots), key=len)
+    in_file = sorted(tree, key=lambda n: n.element_id)  # element ids follow the file's object order
+    pos = {n.element_id: i for i, n in enumerate(in_file)}
+    if in_file[0] is tree[0] and all(
+        pos[_bone_parent(n.element_id, parent_of, ids)] < pos[n.element_id] for n in in_file[1:]
+    ):
+        return in_file  # parents already first: keep the file's order
+    return tree
 
 
 def _bone_parent(eid: int, parent_of: dict[int, int], ids) -> int | None:
