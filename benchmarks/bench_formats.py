@@ -11,7 +11,8 @@ Usage::
 
     .venv/bin/python benchmarks/bench_formats.py [--frames 18000] [--repeat 3] [--no-blender]
 
-Targets (issue 3): each writer <= 2 s and >= 10x faster than Blender's exporter.
+Targets (issue 3; FBX: issue 19): each writer <= 2 s and >= 10x faster than Blender's exporter.
+``--formats .fbx`` times one format only (our GLB is always written: Blender imports it).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from mocanet_anim.rigs import load_rig
 from mocanet_anim.types import Animation
 from _common import cpu_model
 
-EXTS = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
+EXTS = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
 
 
 
@@ -67,10 +68,10 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - w0, time.process_time() - c0
 
 
-def time_ours(anim: Animation, rig: object, folder: Path, repeat: int) -> dict[str, tuple[float, float, int]]:
+def time_ours(anim: Animation, rig: object, folder: Path, repeat: int, exts=EXTS) -> dict[str, tuple[float, float, int]]:
     """Best-of-``repeat`` wall and CPU seconds, and file size (bytes, .gltf + .bin together), per writer."""
     out = {}
-    for ext in EXTS:
+    for ext in exts:
         path = folder / f"ours{ext}"
         runs = [_timed(lambda: formats.write(anim, path, rig=rig)) for _ in range(repeat)]
         files = [path] + ([path.with_suffix(".bin")] if ext == ".gltf" else [])
@@ -78,7 +79,7 @@ def time_ours(anim: Animation, rig: object, folder: Path, repeat: int) -> dict[s
     return out
 
 
-def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, tuple[float, float, int]]:
+def time_blender(glb: Path, frames: int, fps: float, folder: Path, exts=EXTS) -> dict[str, tuple[float, float, int]]:
     """Wall and CPU seconds and size for Blender's exporters, after importing ``glb`` (not timed)."""
     import bpy  # noqa: PLC0415 - optional, and slow to import
 
@@ -94,6 +95,8 @@ def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, 
     out = {}
 
     def run(ext: str, fn) -> None:
+        if ext not in exts:
+            return
         path = folder / f"blender{ext}"
         wall, cpu = _timed(lambda: fn(str(path)))
         size = path.stat().st_size + (path.with_suffix(".bin").stat().st_size if ext == ".gltf" else 0)
@@ -104,6 +107,8 @@ def time_blender(glb: Path, frames: int, fps: float, folder: Path) -> dict[str, 
     run(".glb", lambda p: bpy.ops.export_scene.gltf(filepath=p, export_format="GLB", export_animations=True))
     for ext in (".usda", ".usdc", ".usdz"):
         run(ext, lambda p: bpy.ops.wm.usd_export(filepath=p, export_animation=True, export_armatures=True))
+    # FBX: the exporter's defaults (binary 7.4, baked animation of every frame, leaf bones added)
+    run(".fbx", lambda p: bpy.ops.export_scene.fbx(filepath=p, bake_anim=True))
     return out
 
 
@@ -112,7 +117,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frames", type=int, default=18000, help="animation length in frames (default 18000)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per writer; the best is reported (default 3)")
     parser.add_argument("--no-blender", action="store_true", help="skip Blender's exporters (no baseline)")
+    parser.add_argument("--formats", nargs="+", default=list(EXTS), metavar="EXT",
+                        help="extensions to time (default: all of " + " ".join(EXTS) + ")")
     args = parser.parse_args(argv)
+    exts = tuple(e if e.startswith(".") else "." + e for e in args.formats)
 
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     t0 = time.perf_counter()
@@ -123,13 +131,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     with tempfile.TemporaryDirectory(prefix="bench-formats-") as tmp:
         folder = Path(tmp)
-        ours = time_ours(anim, rig, folder, args.repeat)
-        theirs = {} if args.no_blender else time_blender(folder / "ours.glb", anim.num_frames, anim.fps, folder)
+        ours = time_ours(anim, rig, folder, args.repeat, tuple(dict.fromkeys(exts + (".glb",))))
+        theirs = {} if args.no_blender else time_blender(folder / "ours.glb", anim.num_frames, anim.fps, folder, exts)
 
     print()
     print("seconds: wall clock (CPU time of the process in brackets); ours = best of --repeat runs")
     print(f"{'format':<7} {'ours s':>14} {'MB':>6} {'Blender s':>16} {'MB':>6} {'speed-up wall (cpu)':>20}  targets: <= 2 s, >= 10x")
-    for ext in EXTS:
+    for ext in exts:
         t, c, size = ours[ext]
         mine = f"{t:6.2f} ({c:5.2f})"
         if ext in theirs:
@@ -142,7 +150,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{ext:<7} {mine:>14} {size / 1e6:6.1f} {'-':>16} {'-':>6} {'-':>20}  {verdict}")
     print()
     print("ours: mocanet_anim.formats.write (body mesh included); Blender: bpy 5.0.1 exporters, defaults plus")
-    print("export_animations / export_animation, armature and mesh imported from our GLB (import not timed).")
+    print("export_animations / export_animation (FBX: export_scene.fbx defaults, bake_anim), armature and mesh")
+    print("imported from our GLB (import not timed).")
     print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the machine slows both sides)")
 
 

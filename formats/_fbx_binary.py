@@ -14,6 +14,8 @@ documented by the readers that parse it (Blender's ``io_scene_fbx/encode_bin.py`
 * a property: one type-code byte then its data -- ``Y`` int16, ``C`` bool, ``I`` int32,
   ``F`` float32, ``D`` float64, ``L`` int64, ``S`` string / ``R`` raw (uint32 length + bytes), and
   arrays ``i l f d b`` (uint32 count, uint32 encoding 0 = raw or 1 = zlib, uint32 byte length, data);
+* arrays of at least :data:`COMPRESS_MIN_BYTES` are zlib-compressed, except those wrapped in
+  :class:`Plain` (key values, which barely compress);
 * after the top-level records a null record and the footer (a fixed 16-byte id, padding to a
   multiple of 16, the version, 120 zero bytes and a fixed 16-byte magic).
 
@@ -74,13 +76,20 @@ _ARRAY_CODES = {
 }
 
 
-def _array(arr: np.ndarray) -> bytes:
+class Plain:
+    """An array written without compression (animation key values: float noise, zlib saves ~10 %)."""
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array = array
+
+
+def _array(arr: np.ndarray, compress: bool = True) -> bytes:
     arr = np.ascontiguousarray(arr.reshape(-1))
     code = _ARRAY_CODES.get(arr.dtype)
     if code is None:
         raise TypeError(f"no FBX array type for dtype {arr.dtype}")
     data = arr.astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()
-    if len(data) >= COMPRESS_MIN_BYTES:
+    if compress and len(data) >= COMPRESS_MIN_BYTES:
         data = zlib.compress(data, ZLIB_LEVEL)
         return code + struct.pack("<3I", arr.size, 1, len(data)) + data
     return code + struct.pack("<3I", arr.size, 0, len(data)) + data
@@ -92,6 +101,8 @@ def encode_property(value: Any) -> bytes:
         return bytes(value)
     if isinstance(value, np.ndarray):
         return _array(value)
+    if isinstance(value, Plain):
+        return _array(value.array, compress=False)
     if isinstance(value, bool):
         return b"C" + (b"\x01" if value else b"\x00")
     if isinstance(value, I64):

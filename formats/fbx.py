@@ -28,7 +28,8 @@ edge only. ``up_axis="Y"`` keeps the axes (FBX's Y-up right-handed system, front
 ``up_axis="Z"`` turns the character +90° about X (Z up, facing -Y: Blender's and Unreal's
 convention once their importers convert); lengths are multiplied by 100 for ``units="cm"``. The
 turn is folded into the root joint, so only the root's rest and animated transforms change.
-Large arrays are zlib-compressed (level 1).
+Large arrays are zlib-compressed (level 1), apart from the key values (float curves that zlib
+shrinks by only ~10 %, at a third of the writer's time).
 """
 
 from __future__ import annotations
@@ -339,7 +340,7 @@ def write_fbx(
             curve.add("Default", float(values[0, i]))
             curve.add("KeyVer", 4008)
             curve.add("KeyTime", fb.Encoded(times_prop))
-            curve.add("KeyValueFloat", np.ascontiguousarray(vals32[:, i]))
+            curve.add("KeyValueFloat", fb.Plain(np.ascontiguousarray(vals32[:, i])))
             curve.add("KeyAttrFlags", _KEY_FLAGS)
             curve.add("KeyAttrDataFloat", _KEY_DATA)
             curve.add("KeyAttrRefCount", np.array([nf], dtype=np.int32))
