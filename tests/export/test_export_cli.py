@@ -212,7 +212,7 @@ def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track
         (["--start", "1.0", "--end", "0.5"], "must be after"),
         (["--preview", "p.gif"], "mp4"),
         (["--report", "r.txt"], "json"),
-        (["-o", "a.fbx"], "unsupported output extension"),
+        (["-o", "a.abc"], "unsupported output extension"),
         (["--fps", "-3"], "--fps"),
         (["--pose3d-weight", "1.5"], "--pose3d-weight"),
     ],

@@ -38,9 +38,9 @@ def _png() -> bytes:
 
 def test_unknown_output_extension_lists_the_supported_ones(tmp_path, anim):
     with pytest.raises(FormatError) as err:
-        formats.write(anim, tmp_path / "clip.fbx")
+        formats.write(anim, tmp_path / "clip.abc")
     msg = str(err.value)
-    assert "'.fbx'" in msg and all(ext in msg for ext in formats.SUPPORTED_EXTENSIONS)
+    assert "'.abc'" in msg and all(ext in msg for ext in formats.SUPPORTED_EXTENSIONS)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -48,16 +48,16 @@ def test_convert_to_unknown_extension_is_a_clean_error(tmp_path, cli_runner, ani
     src = tmp_path / "anim.npz"
     anim.save(src)
     before = {p.name for p in tmp_path.iterdir()}
-    result = invoke(cli_runner, ["convert", src, "-o", tmp_path / "out.fbx"], exit_code=1)
-    assert_clean_error(result, ".fbx", ".glb", ".usdz", ".bvh")
+    result = invoke(cli_runner, ["convert", src, "-o", tmp_path / "out.abc"], exit_code=1)
+    assert_clean_error(result, ".abc", ".glb", ".usdz", ".bvh")
     no_new_files(tmp_path, before)
 
 
 def test_inspect_unknown_extension_lists_the_readable_ones(tmp_path, cli_runner):
-    f = tmp_path / "clip.fbx"
-    f.write_bytes(b"Kaydara FBX Binary  \0")
+    f = tmp_path / "clip.abc"
+    f.write_bytes(b"Ogawa\0")
     result = invoke(cli_runner, ["inspect", f], exit_code=1)
-    assert_clean_error(result, "unsupported", ".fbx", ".glb", ".usdc", ".bvh")
+    assert_clean_error(result, "unsupported", ".abc", ".glb", ".usdc", ".bvh")
 
 
 def test_unwritable_folder(tmp_path, cli_runner, anim):

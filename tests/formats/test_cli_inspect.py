@@ -23,7 +23,7 @@ def _inspect_wired(monkeypatch):
     else:
         monkeypatch.setitem(LAZY_COMMANDS, "inspect", INSPECT)
 
-WRITABLE = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
+WRITABLE = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
 
 
 def test_supported_extensions_are_the_documented_ones():
@@ -45,7 +45,7 @@ def test_inspect_json_summarises_the_file(tmp_path, cli_runner, anim, ext):
     assert info["duration_s"] == pytest.approx(anim.num_frames / 30.0)
     step = np.linalg.norm(np.diff(anim.root_translation, axis=0), axis=-1).sum()
     assert info["root_path_length_m"] == pytest.approx(step, abs=1e-5)
-    assert info["format"].split()[0] == {".bvh": "BVH", ".gltf": "glTF", ".glb": "GLB", ".npz": "animation"}.get(ext, "USD")
+    assert info["format"].split()[0] == {".bvh": "BVH", ".gltf": "glTF", ".glb": "GLB", ".npz": "animation", ".fbx": "FBX"}.get(ext, "USD")
 
 
 def test_inspect_text_output(tmp_path, cli_runner, anim):

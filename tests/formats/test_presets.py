@@ -59,8 +59,8 @@ def test_unknown_preset_is_a_one_line_error_listing_the_valid_ones(walk):
     msg = str(err.value)
     assert "\n" not in msg and "'maya'" in msg
     assert all(name in msg for name in PRESET_NAMES)
-    with pytest.raises(FormatError, match="unknown output format 'fbx'"):
-        preset_options("unity", "fbx")
+    with pytest.raises(FormatError, match="unknown output format 'abc'"):
+        preset_options("unity", "abc")
     assert get_preset("Unreal") is PRESETS["unreal"]
 
 
