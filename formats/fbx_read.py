@@ -200,10 +200,12 @@ def _split(world: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _sample(keys, times: np.ndarray, width: int, default) -> np.ndarray:
+    """A baked key list resampled at ``times`` (the keys are plain values: they need no keeping alive)."""
     if len(keys) == 0:
         return np.broadcast_to(np.asarray(default, dtype=np.float64), (len(times), width)).copy()
-    kt = np.array([k.time for k in keys], dtype=np.float64)
-    kv = np.array([list(k.value) for k in keys], dtype=np.float64)
+    items = [keys[i] for i in range(len(keys))]
+    kt = np.array([k.time for k in items], dtype=np.float64)
+    kv = np.array([tuple(k.value) for k in items], dtype=np.float64)
     if len(kt) == 1:
         return np.broadcast_to(kv[0], (len(times), width)).copy()
     if width == 4:
@@ -325,9 +327,9 @@ def _animated_world(ufbx, scene, anim, order: list, parent_of: dict[int, int], b
             q = np.broadcast_to(np.array(list(lt.rotation)), (nt, 4))
             s = np.broadcast_to(np.array(list(lt.scale)), (nt, 3))
         else:
-            t = _sample(_klist(bn.translation_keys), times, 3, list(lt.translation))
-            q = _sample(_klist(bn.rotation_keys), times, 4, list(lt.rotation))
-            s = _sample(_klist(bn.scale_keys), times, 3, list(lt.scale))
+            t = _sample(_k(bn.translation_keys), times, 3, list(lt.translation))
+            q = _sample(_k(bn.rotation_keys), times, 4, list(lt.rotation))
+            s = _sample(_k(bn.scale_keys), times, 3, list(lt.scale))
         m = np.zeros((nt, 4, 4))
         m[:, :3, :3] = quat_to_matrix(q[:, [3, 0, 1, 2]]) * s[:, None, :]
         m[:, :3, 3] = t
