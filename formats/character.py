@@ -426,3 +426,33 @@ def embed_usd_layer(character: str | os.PathLike[str], anim, out: str | os.PathL
     stage = Usd.Stage.Open(layer)
     add_animation_layer(stage, anim_local, out, mode="sublayer", keep_rest_offsets=True, strict=True)
     return out
+
+
+def embed_fbx(character: str | os.PathLike[str], anim, out: str | os.PathLike[str]) -> Path:
+    """Write an FBX of ``anim`` on an FBX character's own skeleton, with the character's skinned meshes.
+
+    The skeleton is the character's (its bone names and rest pose, as :func:`read_character_skeleton`
+    reads them: nodes above it folded in), the meshes are the character's skinned meshes in their
+    bind pose with their skin weights (read by ufbx; materials and textures are not copied), and the
+    file keeps the character's units and up axis. The character file is not modified.
+
+    Raises:
+        FormatError: ``out`` is not an ``.fbx`` path, or the character cannot be read.
+        RigError: the animation's joints are not the character's bones.
+    """
+    from mocanet_anim import formats
+    from mocanet_anim._fsutil import write_bytes_atomic
+    from mocanet_anim.formats.fbx import write_fbx
+    from mocanet_anim.formats.fbx_read import read_fbx_meshes
+
+    src, out = Path(character), Path(out)
+    if out.suffix.lower() != ".fbx":
+        raise FormatError(f"--embed with an FBX character writes an FBX: give a .fbx output, not '{out.name}'")
+    skel = formats.read(src)
+    missing = [j for j in anim.joint_names if j not in skel.joint_names]
+    if missing:
+        raise RigError(f"{src}: the animation's joint '{missing[0]}' is not a bone of the character")
+    units = "cm" if abs(float(skel.meta.get("meters_per_unit", 1.0)) - 0.01) < 1e-6 else "m"
+    meshes = read_fbx_meshes(src, anim.joint_names)
+    data = write_fbx(anim, units=units, up_axis=str(skel.meta.get("up_axis", "Y")), meshes=meshes)
+    return write_bytes_atomic(out, data)

@@ -34,6 +34,7 @@ shrinks by only ~10 %, at a third of the writer's time).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -46,7 +47,7 @@ from mocanet_anim.formats._math import animated_joints, quat_continuous, quat_mu
 from mocanet_anim.formats._mesh import body_mesh
 from mocanet_anim.types import Animation
 
-__all__ = ["write_fbx", "read_fbx", "FBX_KTIME", "to_euler_xyz"]
+__all__ = ["write_fbx", "read_fbx", "FBX_KTIME", "to_euler_xyz", "SkinnedMesh", "capsule_mesh"]
 
 #: FBX 7.x time units per second.
 FBX_KTIME = 46186158000
@@ -168,8 +169,111 @@ def _model(objects: Node, mid: I64, name: str, kind: str, t: np.ndarray, euler: 
     model.add("Culling", "CullingOff")
 
 
+
+@dataclass
+class SkinnedMesh:
+    """A mesh to write, bound to the skeleton in its rest pose.
+
+    Attributes:
+        name: the mesh's name.
+        positions: ``(V, 3)`` rest-pose world positions, metres, the toolkit's frame (Y up).
+        polygons: flat ``int32`` vertex indices, the last corner of each polygon stored as
+            ``-(index) - 1`` (FBX's ``PolygonVertexIndex``).
+        normals: ``(V, 3)`` per-vertex unit normals, or ``None``.
+        weights: ``{joint index: (vertex indices int32, weights float64)}``.
+    """
+
+    name: str
+    positions: np.ndarray
+    polygons: np.ndarray
+    normals: np.ndarray | None
+    weights: dict[int, tuple[np.ndarray, np.ndarray]]
+
+
+def capsule_mesh(body) -> SkinnedMesh:
+    """The capsule body of :mod:`mocanet_anim.formats._mesh` as a :class:`SkinnedMesh`."""
+    tri = body.indices.astype(np.int32).reshape(-1, 3).copy()
+    tri[:, 2] = -tri[:, 2] - 1
+    weights = {}
+    for b in np.unique(body.joints).tolist():
+        verts = np.flatnonzero(body.joints == b).astype(np.int32)
+        weights[int(b)] = (verts, np.ones(len(verts), dtype=np.float64))
+    return SkinnedMesh("Body", body.positions.astype(np.float64), tri.reshape(-1), body.normals.astype(np.float64), weights)
+
+
+def _write_mesh(objects: Node, ids, oo, count, sm: SkinnedMesh, k: float, turn: np.ndarray, model_ids: list,
+                rest_world: np.ndarray, joint_names) -> I64:  # fmt: skip
+    """Geometry, mesh Model, Material, Skin and Clusters of one skinned mesh; returns the Model's id."""
+    geo_id, mesh_id, skin_id, mat_id = ids(), ids(), ids(), ids()
+    geo = objects.add("Geometry", geo_id, name_class(sm.name, "Geometry"), "Mesh")
+    geo.add("GeometryVersion", 124)
+    geo.add("Vertices", np.ascontiguousarray((np.asarray(sm.positions, dtype=np.float64) * k) @ turn.T).reshape(-1))
+    geo.add("PolygonVertexIndex", np.ascontiguousarray(sm.polygons, dtype=np.int32))
+    layers = []
+    if sm.normals is not None:
+        le = geo.add("LayerElementNormal", 0)
+        le.add("Version", 101)
+        le.add("Name", "")
+        le.add("MappingInformationType", "ByVertice")
+        le.add("ReferenceInformationType", "Direct")
+        le.add("Normals", np.ascontiguousarray(np.asarray(sm.normals, dtype=np.float64) @ turn.T).reshape(-1))
+        layers.append("LayerElementNormal")
+    lem = geo.add("LayerElementMaterial", 0)
+    lem.add("Version", 101)
+    lem.add("Name", "")
+    lem.add("MappingInformationType", "AllSame")
+    lem.add("ReferenceInformationType", "IndexToDirect")
+    lem.add("Materials", np.zeros(1, dtype=np.int32))
+    layers.append("LayerElementMaterial")
+    layer = geo.add("Layer", 0)
+    layer.add("Version", 100)
+    for kind in layers:
+        lel = layer.add("LayerElement")
+        lel.add("Type", kind)
+        lel.add("TypedIndex", 0)
+    _model(objects, mesh_id, sm.name, "Mesh", np.zeros(3), np.zeros(3))
+    mat = objects.add("Material", mat_id, name_class(sm.name, "Material"), "")
+    mat.add("Version", 102)
+    mat.add("ShadingModel", "lambert")
+    mat.add("MultiLayer", 0)
+    _props70(mat, [_p("DiffuseColor", "Color", "", "A", 0.8, 0.8, 0.8)])
+    oo(geo_id, mesh_id)
+    oo(mat_id, mesh_id)
+    oo(mesh_id, I64(0))
+    skin = objects.add("Deformer", skin_id, name_class(sm.name, "Deformer"), "Skin")
+    skin.add("Version", 101)
+    skin.add("Link_DeformAcuracy", 50.0)
+    oo(skin_id, geo_id)
+    for b in sorted(sm.weights):
+        verts, w = sm.weights[b]
+        if not len(verts):
+            continue
+        cid = ids()
+        cl = objects.add("Deformer", cid, name_class(joint_names[b], "SubDeformer"), "Cluster")
+        cl.add("Version", 100)
+        cl.add("UserData", "", "")
+        cl.add("Indexes", np.ascontiguousarray(verts, dtype=np.int32))
+        cl.add("Weights", np.ascontiguousarray(w, dtype=np.float64))
+        cl.add("Transform", _fbx_matrix(np.linalg.inv(rest_world[b])))  # the mesh (at the origin) relative to the bone
+        cl.add("TransformLink", _fbx_matrix(rest_world[b]))
+        oo(cid, skin_id)
+        oo(model_ids[b], cid)
+        count("Deformer")
+    count("Geometry")
+    count("Model")
+    count("Material")
+    count("Deformer")
+    return mesh_id
+
+
 def write_fbx(
-    anim: Animation, *, mesh: bool = True, units: str | None = "m", up_axis: str | None = "Y", **_: Any
+    anim: Animation,
+    *,
+    mesh: bool = True,
+    units: str | None = "m",
+    up_axis: str | None = "Y",
+    meshes: list[SkinnedMesh] | None = None,
+    **_: Any,
 ) -> bytes:
     """Serialise ``anim`` as a binary FBX 7.4 file (see the module docstring).
 
@@ -178,6 +282,8 @@ def write_fbx(
         mesh: include the skinned capsule body.
         units: ``"m"`` or ``"cm"``: the file's length unit (``UnitScaleFactor`` 100 or 1).
         up_axis: ``"Y"`` or ``"Z"``.
+        meshes: skinned meshes to write instead of the capsule body (a character's own meshes, see
+            :func:`mocanet_anim.formats.fbx_read.read_fbx_meshes`); ``mesh`` is then ignored.
 
     Returns:
         The file's bytes (identical for identical input).
@@ -231,71 +337,13 @@ def write_fbx(
     count("NodeAttribute", nb)
     count("Model", nb)
 
-    # body mesh, skin and clusters
+    # skinned meshes: the capsule body, or the meshes given (a character's own, for --embed)
     pose_nodes: list[tuple[I64, np.ndarray]] = []
-    body = body_mesh(src) if mesh else None
-    if body is not None:
-        geo_id, mesh_id, skin_id = ids(), ids(), ids()
-        pos = (body.positions.astype(np.float64) * k) @ turn.T
-        nrm = body.normals.astype(np.float64) @ turn.T
-        tri = body.indices.astype(np.int32).reshape(-1, 3).copy()
-        tri[:, 2] = -tri[:, 2] - 1  # the last corner of each polygon is stored as -(index) - 1
-        geo = objects.add("Geometry", geo_id, name_class("Body", "Geometry"), "Mesh")
-        geo.add("GeometryVersion", 124)
-        geo.add("Vertices", np.ascontiguousarray(pos).reshape(-1))
-        geo.add("PolygonVertexIndex", tri.reshape(-1))
-        le = geo.add("LayerElementNormal", 0)
-        le.add("Version", 101)
-        le.add("Name", "")
-        le.add("MappingInformationType", "ByVertice")
-        le.add("ReferenceInformationType", "Direct")
-        le.add("Normals", np.ascontiguousarray(nrm).reshape(-1))
-        lem = geo.add("LayerElementMaterial", 0)
-        lem.add("Version", 101)
-        lem.add("Name", "")
-        lem.add("MappingInformationType", "AllSame")
-        lem.add("ReferenceInformationType", "IndexToDirect")
-        lem.add("Materials", np.zeros(1, dtype=np.int32))
-        layer = geo.add("Layer", 0)
-        layer.add("Version", 100)
-        for kind in ("LayerElementNormal", "LayerElementMaterial"):
-            lel = layer.add("LayerElement")
-            lel.add("Type", kind)
-            lel.add("TypedIndex", 0)
-        _model(objects, mesh_id, "Body", "Mesh", np.zeros(3), np.zeros(3))
-        mat_id = ids()
-        mat = objects.add("Material", mat_id, name_class("Body", "Material"), "")
-        mat.add("Version", 102)
-        mat.add("ShadingModel", "lambert")
-        mat.add("MultiLayer", 0)
-        _props70(mat, [_p("DiffuseColor", "Color", "", "A", 0.8, 0.8, 0.8)])
-        oo(geo_id, mesh_id)
-        oo(mat_id, mesh_id)
-        oo(mesh_id, I64(0))
-        count("Material")
-        skin = objects.add("Deformer", skin_id, name_class("Body", "Deformer"), "Skin")
-        skin.add("Version", 101)
-        skin.add("Link_DeformAcuracy", 50.0)
-        oo(skin_id, geo_id)
-        clusters = 0
-        for b in range(nb):
-            verts = np.flatnonzero(body.joints == b).astype(np.int32)
-            if not len(verts):
-                continue
-            cid = ids()
-            cl = objects.add("Deformer", cid, name_class(anim.joint_names[b], "SubDeformer"), "Cluster")
-            cl.add("Version", 100)
-            cl.add("UserData", "", "")
-            cl.add("Indexes", verts)
-            cl.add("Weights", np.ones(len(verts), dtype=np.float64))
-            cl.add("Transform", _fbx_matrix(np.linalg.inv(rest_world[b])))  # mesh (identity) relative to the bone
-            cl.add("TransformLink", _fbx_matrix(rest_world[b]))
-            oo(cid, skin_id)
-            oo(model_ids[b], cid)
-            clusters += 1
-        count("Geometry")
-        count("Model")
-        count("Deformer", 1 + clusters)
+    if meshes is None:
+        body = body_mesh(src) if mesh else None
+        meshes = [] if body is None else [capsule_mesh(body)]
+    for sm in meshes:
+        mesh_id = _write_mesh(objects, ids, oo, count, sm, k, turn, model_ids, rest_world, anim.joint_names)
         pose_nodes.append((mesh_id, np.eye(4)))
 
     # bind pose

@@ -19,9 +19,10 @@ into the bone offsets (the :class:`~mocanet_anim.types.Animation` type has no sc
 
 ufbx 0.0.5's Python bindings cache one wrapper object per scene element without owning it: once a
 wrapper is garbage-collected, fetching that element again (or an element later allocated at the
-same address, in another scene) returns a freed object and crashes the interpreter. So every
-wrapper this module touches is kept in :data:`_ALIVE`, together with its scene, for the life of the
-process (a read leaks the loaded scene: a few MB for a typical clip). ``Node.parent`` is never used
+same address, in another scene) returns a freed object and crashes the interpreter, and so does
+freeing them in the garbage collector's order at exit. So every wrapper this module touches is kept
+in :data:`_ALIVE`, together with its scene, for the life of the process and past its shutdown (a
+read leaks the loaded scene: a few MB for a typical clip; tens of MB for a 10-minute one). ``Node.parent`` is never used
 (it is unreliable in 0.0.5); the hierarchy comes from ``children`` lists.
 """
 
@@ -42,6 +43,20 @@ __all__ = ["read_fbx", "FBX_REQUIREMENT"]
 FBX_REQUIREMENT = "ufbx==0.0.5"
 #: every ufbx scene and wrapper object ever touched (see the module docstring)
 _ALIVE: list = []
+
+
+def _immortal(obj) -> None:
+    """Hold one reference to ``obj`` that is never released, so not even interpreter shutdown frees it.
+
+    Tearing ufbx 0.0.5's scenes and wrappers down in the garbage collector's order at exit
+    crashes the interpreter; left alone, the operating system reclaims them with the process.
+    """
+    import ctypes
+
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+_immortal(_ALIVE)
 
 
 def _k(obj):
@@ -225,7 +240,7 @@ def read_fbx(path: str | os.PathLike[str], data: bytes | None = None) -> Animati
 
     Returns:
         The animation in metres, Y up; ``meta`` holds ``format``, ``name`` (the stack's),
-        ``meters_per_unit`` (the file's unit), ``scale_above`` (the scale folded in from the nodes
+        ``meters_per_unit`` (the file's unit), ``up_axis`` (the file's, ``"Y"`` or ``"Z"``), ``scale_above`` (the scale folded in from the nodes
         above the skeleton) and ``warnings`` (ufbx's, as text).
 
     Raises:
@@ -295,6 +310,7 @@ def _to_animation(ufbx, scene, where: str) -> Animation:
             "format": "FBX",
             "name": name,
             "meters_per_unit": float(settings.unit_meters),
+            "up_axis": "Z" if "_Z" in str(settings.axes.up.name) else "Y",
             "scale_above": scale_above,
             "warnings": [_one_line(w.description) for w in _klist(_k(scene.metadata).warnings)],
         },
@@ -337,3 +353,66 @@ def _animated_world(ufbx, scene, anim, order: list, parent_of: dict[int, int], b
         parent = parent_of.get(eid)
         world[eid] = m if parent is None else world[parent] @ m
     return np.stack([world[n.element_id] for n in order], axis=1)
+
+
+def _numbers(seq, dtype) -> np.ndarray:
+    """A ufbx list of numbers as an array (through the buffer protocol where the list has it)."""
+    try:
+        return np.array(memoryview(seq)).astype(dtype).reshape(-1)
+    except TypeError:
+        return np.array([seq[i] for i in range(len(seq))], dtype=dtype)
+
+
+def read_fbx_meshes(path: str | os.PathLike[str], joint_names: tuple[str, ...] | list[str]) -> list:
+    """The skinned meshes of an FBX character, bound to ``joint_names`` (for ``--embed``).
+
+    Each mesh comes back in its bind pose, in world space (metres, Y up, as :func:`read_fbx`),
+    with its skin weights per joint. Meshes without a skin, and weights of bones that are not in
+    ``joint_names``, are left out.
+
+    Returns:
+        A list of :class:`mocanet_anim.formats.fbx.SkinnedMesh`.
+
+    Raises:
+        FormatError: the file cannot be read.
+    """
+    from mocanet_anim.formats.fbx import SkinnedMesh
+
+    ufbx = _ufbx()
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    scene = _load(ufbx, data, str(path))
+    index = {n: i for i, n in enumerate(joint_names)}
+    out = []
+    for m in _klist(scene.meshes):
+        deformers = _klist(m.skin_deformers)
+        if not deformers:
+            continue
+        clusters = _klist(deformers[0].clusters)
+        if not clusters:
+            continue
+        verts = np.array(memoryview(_k(m.vertices)), dtype=np.float64).reshape(-1, 3)
+        bind = _mat(clusters[0].geometry_to_world)  # the geometry at bind time, to world
+        positions = verts @ bind[:3, :3].T + bind[:3, 3]
+        corners = _numbers(_k(m.vertex_indices), np.int64)
+        fl = _k(m.faces)
+        faces = np.array([tuple(fl[i]) for i in range(len(fl))], dtype=np.int64).reshape(-1, 2)  # (index_begin, count)
+        faces = faces[faces[:, 1] >= 3]
+        polygons = np.concatenate([corners[b : b + n] for b, n in faces]).astype(np.int32)
+        ends = np.cumsum(faces[:, 1]) - 1
+        polygons[ends] = -polygons[ends] - 1
+        weights: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for cl in clusters:
+            node = _k(cl.bone_node)
+            if node is None or node.name not in index:
+                continue
+            idx = _numbers(_k(cl.vertices), np.int32)
+            w = _numbers(_k(cl.weights), np.float64)
+            if len(idx):
+                weights[index[node.name]] = (idx, w)
+        if weights:
+            out.append(SkinnedMesh(m.name or "Mesh", positions, polygons, None, weights))
+    return out

@@ -68,19 +68,24 @@ def check_embed(rig: Rig, out: str | os.PathLike[str]) -> None:
     if kind in (".glb", ".gltf"):
         if ext != kind:
             raise RigError(f"--embed writes a copy of the character {Path(src).name}: give a {kind} output, not '{Path(out).name}'")
+    elif kind == ".fbx":
+        if ext != ".fbx":
+            raise RigError(f"--embed with an FBX character writes an FBX on its skeleton: give a .fbx output, not '{Path(out).name}'")
     elif kind in (".usd", ".usda", ".usdc", ".usdz"):
         if ext not in (".usda", ".usdc", ".usd"):
             raise RigError(f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{Path(out).name}'")
     else:
-        raise RigError("--embed needs --rig with a .glb, .gltf or USD character file")
+        raise RigError("--embed needs --rig with a .glb, .gltf, .fbx or USD character file")
 
 
 def write_embedded(rig: Rig, anim, out: str | os.PathLike[str]) -> Path:
     """Write ``anim`` for ``--embed`` (see :func:`check_embed`): a glTF copy or a USD animation layer."""
-    from mocanet_anim.formats.character import embed_animation, embed_usd_layer
+    from mocanet_anim.formats.character import embed_animation, embed_fbx, embed_usd_layer
 
     check_embed(rig, out)
     assert rig.path is not None
+    if Path(rig.path).suffix.lower() == ".fbx":
+        return embed_fbx(rig.path, anim, out)
     if Path(rig.path).suffix.lower() in (".glb", ".gltf"):
         return embed_animation(rig.path, anim, out)
     return embed_usd_layer(rig.path, anim, out)

@@ -93,3 +93,31 @@ def test_convert_onto_blender_fbx_character_plays_in_blender(tmp_path, bpy_modul
     assert np.median(err) < 5.0, np.median(err, axis=0)
     assert np.percentile(err, 90) < 10.0, np.percentile(err, 90, axis=0)
     assert re.sub(r"\W", "", rig.bone_names[0])  # the character's own bone names are kept
+
+
+@pytest.mark.parametrize("case", ["mixamo_a_pose_rolls", "mixamo_scale_0.01"])
+def test_embed_writes_an_fbx_on_the_characters_own_skeleton_and_mesh(tmp_path, bpy_module, cli_runner, case):
+    """--embed onto an FBX character: its bones and skinned mesh, the new animation; plays in Blender."""
+    bpy = bpy_module
+    rename = _build(bpy, **CASES[case])
+    char = tmp_path / "char.fbx"
+    _export_fbx(bpy, char)
+    char_bytes = char.read_bytes()
+    joints = synthetic_joints(24, seed=4)
+    src = tmp_path / "clip.npz"
+    Joints3D(joints=joints, fps=30.0).save(src)
+    out = tmp_path / "embedded.fbx"
+    invoke(cli_runner, ["convert", src, "--rig", char, "--embed", "-o", out])
+    assert char.read_bytes() == char_bytes  # the character is not modified
+    rig = resolve_rig(char)
+    got = _imported_fbx_joints(bpy, out, rig, 24)
+    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    assert set(rename.values()) <= {b.name for b in arm.data.bones}  # the character's own bone names
+    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    assert len(meshes) == 1 and len(meshes[0].data.vertices) == 3 * len(rename)  # its mesh, not the capsules
+    assert {g.name for g in meshes[0].vertex_groups} == set(rename.values())
+    err = bone_direction_errors(got, joints)[:, 1:]
+    assert np.median(err) < 5.0, np.median(err, axis=0)
+    # a glTF output is refused with a one-line message, nothing written
+    res = invoke(cli_runner, ["convert", src, "--rig", char, "--embed", "-o", tmp_path / "x.glb"], exit_code=1)
+    assert "give a .fbx output" in res.stderr and not (tmp_path / "x.glb").exists()
