@@ -261,6 +261,35 @@ def test_euler_conversion_round_trips():
     assert np.abs((back.inv() * gimbal).magnitude()).max() < 1e-6
 
 
+def test_euler_keys_interpolate_through_full_turns(tmp_path):
+    """A root turning round twice while tumbling (y through ±90°): ufbx, interpolating the written
+    Euler keys half-way between frames, stays within 1° of the quaternion slerp (keys never spin)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from mocanet_anim.types import Animation
+
+    n = 200
+    t = np.linspace(0.0, 1.0, n)
+    r = Rotation.from_euler("YX", np.stack([720.0 * t, 30.0 * np.sin(6 * t)], -1), degrees=True)
+    r = r * Rotation.from_rotvec(np.outer(np.sin(9 * t), [0.3, 0.1, -0.2]))
+    q = r.as_quat()[:, [3, 0, 1, 2]]
+    anim = Animation(("root", "tip"), np.array([-1, 0]), np.array([[0, 1.0, 0], [0, 0.5, 0]]), np.tile([1.0, 0, 0, 0], (2, 1)),
+                     np.stack([q, np.tile([1.0, 0, 0, 0], (n, 1))], 1), np.tile([0, 1.0, 0], (n, 1)), 30.0)  # fmt: skip
+    path = tmp_path / "spin.fbx"
+    formats.write(anim, path, mesh=False)
+    import ufbx
+
+    from mocanet_anim.formats import fbx_read
+
+    scene = fbx_read._k(ufbx.load_file(str(path)))
+    root = next(nd for nd in fbx_read._tree(scene)[0] if nd.name == "root")
+    anim_obj = fbx_read._k(scene.anim)
+    mids = (np.arange(n - 1) + 0.5) / 30.0
+    got = Rotation.from_quat([tuple(root.evaluate_transform(anim_obj, float(m)).rotation) for m in mids])
+    want = Slerp(np.arange(n) / 30.0, r)(mids)
+    assert np.degrees((got.inv() * want).magnitude()).max() < 1.0
+
+
 def test_bad_options(anim, tmp_path):
     with pytest.raises(FormatError, match="unknown units"):
         formats.write(anim, tmp_path / "x.fbx", units="mm")
