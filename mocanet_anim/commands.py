@@ -81,6 +81,11 @@ def load_source(src: Path, fps: float | None, start: float | None, end: float | 
         from mocanet_anim import api
 
         return api.load_mocap(src, fps=fps, start=start, end=end)
+    if ext == ".fbx":  # an FBX animation: its skeleton mapped like a character's (mocap_fbx)
+        from mocanet_anim.mocap_fbx import load_mocap_fbx
+
+        data = trim_joints(load_mocap_fbx(src), start, end, str(src))
+        return resample_joints(data, fps) if fps else data
     if ext == ".npz":
         data = load_any(src)
         if isinstance(data, Joints3D):
@@ -91,7 +96,7 @@ def load_source(src: Path, fps: float | None, start: float | None, end: float | 
                 raise InputError(f"{src}: --fps/--start/--end apply to mocap and 3D-joint sources, not to an animation")
             return data
         raise InputError(f"{src}: is a 2D pose track; convert takes 3D joints or mocap (use 'export' for pose tracks)")
-    raise InputError(f"{src}: unsupported source '{src.suffix or '(none)'}': give a mocap .bvh or a 3D-joints .npz")
+    raise InputError(f"{src}: unsupported source '{src.suffix or '(none)'}': give a mocap .bvh or .fbx, or a 3D-joints .npz")
 
 
 def apply_root_motion(anim: Animation, mode: str) -> Animation:

@@ -311,6 +311,28 @@ def test_fbx_character_as_rig(written):
     assert sk.units == "cm" and not mapping.missing()
 
 
+@pytest.mark.parametrize(("rig_name", "preset"), [("mixamo", "blender"), ("ue5_mannequin", "unreal"), ("smpl", "unity")])
+def test_convert_from_an_fbx_animation(written, shared_data, tmp_path, cli_runner, rig_name, preset):
+    """``convert SRC.fbx``: the FBX's skeleton is mapped like a character's; the joints follow the walk."""
+    from _helpers import invoke
+    from characters.char_helpers import bone_direction_errors
+
+    from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.types import Joints3D
+
+    _, _, path = written[rig_name, preset]
+    out = tmp_path / "joints.npz"
+    invoke(cli_runner, ["convert", path, "--rig", "canonical", "-o", out])
+    got = Joints3D.load(out)
+    truth = load_mocap(shared_data / "mocap" / CLIP, fps=30.0, start=0.0, end=1.0)
+    assert got.num_frames == truth.num_frames and got.fps == pytest.approx(30.0)
+    err = bone_direction_errors(got.joints, truth.joints)[:, 1:]  # limb directions, degrees (no nose)
+    assert np.median(err) < 5.0, np.median(err, axis=0)
+    # and onto another rig, as an animation
+    invoke(cli_runner, ["convert", path, "--rig", "smpl", "-o", tmp_path / "smpl.glb"])
+    assert formats.read(tmp_path / "smpl.glb").num_frames == truth.num_frames
+
+
 def _ascii_fbx() -> bytes:
     return b"""; FBX 7.4.0 project file
 FBXHeaderExtension:  {
