@@ -47,7 +47,7 @@ def resolve_rig(spec: str | os.PathLike[str] | Rig, map_file: str | os.PathLike[
         rig, _, _ = read_character(spec, explicit=explicit)
         return rig
     if map_file is not None:
-        raise RigError(f"--map applies to a character file (.glb, .gltf, .usd*, .bvh), not to rig '{spec}'")
+        raise RigError(f"--map applies to a character file (.glb, .gltf, .usd*, .fbx, .bvh), not to rig '{spec}'")
     return load_rig(spec)
 
 

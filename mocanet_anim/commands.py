@@ -146,7 +146,7 @@ def rigs_command(as_json: bool) -> None:
 
 @click.command("convert")
 @click.argument("src", type=click.Path(path_type=Path))
-@click.option("--rig", "rig_name", default=None, help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).")
+@click.option("--rig", "rig_name", default=None, help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.fbx/.bvh).")
 @click.option("--map", "map_file", default=None, type=click.Path(path_type=Path), help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').")
 @click.option("--embed", is_flag=True,
               help="With a glTF character: write a copy of it with the new animation added; with a USD character: an animation layer to sublayer onto it.")  # fmt: skip
@@ -184,10 +184,10 @@ def convert_command(
     preset: str | None,
     as_json: bool,
 ) -> None:
-    """Convert mocap (.bvh) or 3D joints (.npz) to an animation on a named rig.
+    """Convert mocap (.bvh, .fbx) or 3D joints (.npz) to an animation on a named rig.
 
     With --rig canonical and an .npz output, writes 3D joints; otherwise runs IK and writes an
-    animation .npz, or a .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
+    animation .npz, or a .bvh/.gltf/.glb/.usda/.usdc/.usdz/.fbx file chosen by the extension of -o.
     """
     from mocanet_anim.characters import check_embed, resolve_rig
     from mocanet_anim import api

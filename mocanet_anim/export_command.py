@@ -263,7 +263,7 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 @click.command("export")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--rig", "rig_name", required=True,
-              help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).")  # fmt: skip
+              help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.fbx/.bvh).")  # fmt: skip
 @click.option("--map", "map_file", default=None, type=click.Path(path_type=Path),
               help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').")  # fmt: skip
 @click.option("--embed", is_flag=True,
@@ -320,7 +320,7 @@ def export_command(
     """Animate the person in each INPUT (video or pose track .npz) on a named rig.
 
     With --rig canonical and an .npz output, writes the 3D joints; otherwise an animation .npz or a
-    .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
+    .bvh/.gltf/.glb/.usda/.usdc/.usdz/.fbx file chosen by the extension of -o.
     """
     from mocanet_anim import api, pipeline  # noqa: PLC0415
     from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
