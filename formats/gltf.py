@@ -97,9 +97,9 @@ class _BinaryBuilder:
 
 def _check_options(units: str | None, up_axis: str | None) -> None:
     if units not in (None, "m"):
-        raise FormatError(f"glTF is always in metres; --units {units} applies to BVH and USD only")
+        raise FormatError(f"glTF is always in metres; --units {units} applies to BVH, USD and FBX only")
     if up_axis not in (None, "Y", "y"):
-        raise FormatError(f"glTF is always +Y up; --up-axis {up_axis} applies to USD only")
+        raise FormatError(f"glTF is always +Y up; --up-axis {up_axis} applies to USD and FBX only")
 
 
 def _build(anim: Animation, mesh: bool, buffer_uri: str | None) -> tuple[g.GLTF2, bytes]:

@@ -6,7 +6,8 @@ animation to write (with a root bone extracted when the preset wants one) and th
 for :func:`mocanet_anim.formats.registry.write`.
 
 Options are only given where the file format has a choice: BVH takes ``units``; USD takes
-``units`` and ``up_axis`` (stage ``metersPerUnit`` / ``upAxis``); glTF is always metres and +Y up by
+``units`` and ``up_axis`` (stage ``metersPerUnit`` / ``upAxis``), and so does FBX
+(``UnitScaleFactor`` / ``UpAxis``); glTF is always metres and +Y up by
 its specification, so a glTF file is the same under every preset apart from the root bone (each
 application's glTF importer converts to its own axes and units).
 

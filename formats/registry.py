@@ -4,7 +4,7 @@ Writers are pure functions of an :class:`~mocanet_anim.types.Animation` (metres,
 returning bytes; :func:`write` puts them on disk through temporary files renamed into place, so a
 failed write leaves nothing behind and never touches an existing file.
 
-Options: ``units`` (``"m"`` or ``"cm"``; BVH and USD) and ``up_axis`` (``"Y"`` or ``"Z"``; USD)
+Options: ``units`` (``"m"`` or ``"cm"``; BVH, USD, FBX) and ``up_axis`` (``"Y"`` or ``"Z"``; USD, FBX)
 default to the rig's own (``rig.units`` / ``rig.up``, e.g. ``"+Y"``) when a rig is given, else metres and Y.
 glTF is always metres and +Y up.
 """
@@ -162,9 +162,9 @@ def resolve_options(
     units = _norm_units(units, where)
     up_axis = _norm_up(up_axis, where)
     if "units" not in spec.options and units not in (None, "m"):
-        raise FormatError(f"{where}: {spec.name} is always in metres; --units {units} applies to BVH and USD only")
+        raise FormatError(f"{where}: {spec.name} is always in metres; --units {units} applies to BVH, USD and FBX only")
     if "up_axis" not in spec.options and up_axis not in (None, "Y"):
-        raise FormatError(f"{where}: {spec.name} is always +Y up; --up-axis {up_axis} applies to USD only")
+        raise FormatError(f"{where}: {spec.name} is always +Y up; --up-axis {up_axis} applies to USD and FBX only")
     opts: dict[str, str | None] = {}
     if "units" in spec.options:
         rig_units = None
@@ -203,12 +203,12 @@ def write(
 
     Args:
         anim: the animation (metres, Y up, facing +Z).
-        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz``. A ``.gltf`` also writes its
+        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz .fbx``. A ``.gltf`` also writes its
             ``.bin`` buffer beside it (same stem).
         rig: the rig the animation is on, when known; its ``units`` / ``up_axis`` are the defaults.
-        units: ``"m"`` or ``"cm"`` (BVH, USD).
-        up_axis: ``"Y"`` or ``"Z"`` (USD).
-        mesh: include the generated capsule body (glTF, USD).
+        units: ``"m"`` or ``"cm"`` (BVH, USD, FBX).
+        up_axis: ``"Y"`` or ``"Z"`` (USD, FBX).
+        mesh: include the generated capsule body (glTF, USD, FBX).
 
     Returns:
         The paths written (the ``.gltf`` first, then its ``.bin``).
