@@ -10,7 +10,7 @@ applications read (``kind="animation"``: BVH, glTF/GLB, USD) and the toolkit's o
 ``.npz`` (``kind="interchange"``: an animation, or 3D joints), which :func:`write` and :func:`read`
 handle like any other format.
 
-Options: ``units`` (``"m"`` or ``"cm"``; BVH and USD) and ``up_axis`` (``"Y"`` or ``"Z"``; USD)
+Options: ``units`` (``"m"`` or ``"cm"``; BVH, USD, FBX) and ``up_axis`` (``"Y"`` or ``"Z"``; USD, FBX)
 default to the rig's own (``rig.units`` / ``rig.up``, e.g. ``"+Y"``) when a rig is given, else metres and Y.
 glTF is always metres and +Y up.
 """
@@ -130,6 +130,18 @@ def _read_bvh(path: Path) -> Animation:
     return bvh.read_bvh_animation(path)
 
 
+def _write_fbx(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
+    from mocanet_anim.formats import fbx
+
+    return {path: fbx.write_fbx(anim, **opts)}
+
+
+def _read_fbx(path: Path) -> Animation:
+    from mocanet_anim.formats import fbx_read
+
+    return fbx_read.read_fbx(path, _read_bytes(path))
+
+
 def _read_npz(path: Path) -> Animation:
     return Animation.load(path)
 
@@ -139,6 +151,7 @@ FORMATS: tuple[FormatSpec, ...] = (
     FormatSpec("glTF", (".gltf",), _write_gltf, _read_gltf, ()),
     FormatSpec("GLB", (".glb",), _write_glb, _read_gltf, ()),
     FormatSpec("USD", USD_EXTENSIONS, _write_usd, _read_usd, ("units", "up_axis"), read_only=(".usd",)),
+    FormatSpec("FBX", (".fbx",), _write_fbx, _read_fbx, ("units", "up_axis")),
     FormatSpec(
         "animation .npz", (".npz",), _write_npz, _read_npz, (), kind="interchange", accepts=(Animation, Joints3D)
     ),
@@ -234,9 +247,9 @@ def resolve_options(
     units = _norm_units(units, where)
     up_axis = _norm_up(up_axis, where)
     if "units" not in spec.options and units not in (None, "m"):
-        raise FormatError(f"{where}: {spec.name} is always in metres; --units {units} applies to BVH and USD only")
+        raise FormatError(f"{where}: {spec.name} is always in metres; --units {units} applies to BVH, USD and FBX only")
     if "up_axis" not in spec.options and up_axis not in (None, "Y"):
-        raise FormatError(f"{where}: {spec.name} is always +Y up; --up-axis {up_axis} applies to USD only")
+        raise FormatError(f"{where}: {spec.name} is always +Y up; --up-axis {up_axis} applies to USD and FBX only")
     opts: dict[str, str | None] = {}
     if "units" in spec.options:
         rig_units = None
@@ -265,13 +278,13 @@ def write(
     Args:
         anim: the animation (metres, Y up, facing +Z); for a ``.npz`` also 3D joints
             (:class:`~mocanet_anim.types.Joints3D`, the ``--rig canonical`` output).
-        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz``, or ``.npz`` (the toolkit's
+        path: output file; ``.bvh .gltf .glb .usda .usdc .usdz .fbx``, or ``.npz`` (the toolkit's
             interchange file: the data's own ``save`` layout). A ``.gltf`` also writes its
             ``.bin`` buffer beside it (same stem).
         rig: the rig the animation is on, when known; its ``units`` / ``up_axis`` are the defaults.
-        units: ``"m"`` or ``"cm"`` (BVH, USD).
-        up_axis: ``"Y"`` or ``"Z"`` (USD).
-        mesh: include the generated capsule body (glTF, USD).
+        units: ``"m"`` or ``"cm"`` (BVH, USD, FBX).
+        up_axis: ``"Y"`` or ``"Z"`` (USD, FBX).
+        mesh: include the generated capsule body (glTF, USD, FBX).
 
     Returns:
         The paths written (the ``.gltf`` first, then its ``.bin``).

@@ -12,7 +12,13 @@ import os
 from pathlib import Path
 
 from mocanet_anim.errors import RigError
-from mocanet_anim.formats.character import CHARACTER_EXTENSIONS, embed_animation, embed_usd_layer, read_character
+from mocanet_anim.formats.character import (
+    CHARACTER_EXTENSIONS,
+    embed_animation,
+    embed_fbx,
+    embed_usd_layer,
+    read_character,
+)
 from mocanet_anim.rigs.loading import load_rig
 from mocanet_anim.rigs.mapping import read_mapping_toml
 from mocanet_anim.rigs.rig import Rig
@@ -45,7 +51,7 @@ def resolve_rig(spec: str | os.PathLike[str] | Rig, map_file: str | os.PathLike[
         rig, _, _ = read_character(spec, explicit=explicit)
         return rig
     if map_file is not None:
-        raise RigError(f"--map applies to a character file (.glb, .gltf, .usd*, .bvh), not to rig '{spec}'")
+        raise RigError(f"--map applies to a character file (.glb, .gltf, .usd*, .fbx, .bvh), not to rig '{spec}'")
     return load_rig(spec)
 
 
@@ -68,19 +74,26 @@ def check_embed(rig: Rig, out: str | os.PathLike[str]) -> None:
             raise RigError(
                 f"--embed writes a copy of the character {Path(src).name}: give a {kind} output, not '{Path(out).name}'"
             )
+    elif kind == ".fbx":
+        if ext != ".fbx":
+            raise RigError(
+                f"--embed with an FBX character writes an FBX on its skeleton: give a .fbx output, not '{Path(out).name}'"
+            )
     elif kind in (".usd", ".usda", ".usdc", ".usdz"):
         if ext not in (".usda", ".usdc", ".usd"):
             raise RigError(
                 f"--embed with a USD character writes an animation layer: give a .usda, .usdc or .usd output, not '{Path(out).name}'"
             )
     else:
-        raise RigError("--embed needs --rig with a .glb, .gltf or USD character file")
+        raise RigError("--embed needs --rig with a .glb, .gltf, .fbx or USD character file")
 
 
 def write_embedded(rig: Rig, anim, out: str | os.PathLike[str]) -> Path:
     """Write ``anim`` for ``--embed`` (see :func:`check_embed`): a glTF copy or a USD animation layer."""
     check_embed(rig, out)
     assert rig.path is not None
+    if Path(rig.path).suffix.lower() == ".fbx":
+        return embed_fbx(rig.path, anim, out)
     if Path(rig.path).suffix.lower() in (".glb", ".gltf"):
         return embed_animation(rig.path, anim, out)
     return embed_usd_layer(rig.path, anim, out)

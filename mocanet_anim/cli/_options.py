@@ -78,7 +78,7 @@ def rig_options(required: bool) -> Callable[[F], F]:
             "rig_name",
             required=required,
             default=None,
-            help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.bvh).",
+            help="Target rig: a built-in name (see 'mocanet-anim rigs'), a rig TOML path, or a character file (.glb/.gltf/.usd*/.fbx/.bvh).",
         ),
         click.option(
             "--map",

@@ -292,7 +292,7 @@ def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track
         (["--start", "-1"], "non-negative", 2),
         (["--preview", "p.gif"], "mp4", 1),
         (["--report", "r.txt"], "json", 1),
-        (["-o", "a.fbx"], "unsupported output extension", 1),
+        (["-o", "a.abc"], "unsupported output extension", 1),
         (["--fps", "-3"], "--fps", 2),
         (["--fps", "nan"], "--fps", 2),
         (["--jobs", "0"], "--jobs", 2),
