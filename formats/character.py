@@ -142,7 +142,7 @@ def read_character_skeleton(path: str | os.PathLike[str]) -> CharacterSkeleton:
         # read_gltf folds the nodes above the root into it; report the scale it folded
         scale_above = _gltf_scale_above(path)
     elif ext == ".fbx":  # ufbx folds the nodes above the skeleton (a 0.01 Armature) into the root
-        anim = formats.read(path)
+        anim = registry.read(path)
         fmt = "FBX"
         units = "cm" if abs(float(anim.meta.get("meters_per_unit", 1.0)) - 0.01) < 1e-6 else "m"
         scale_above = float(anim.meta.get("scale_above", 1.0))

@@ -208,7 +208,7 @@ def _sample_armature(bpy, arm) -> tuple[list[str], np.ndarray, int]:
 def test_blender_reads_the_same_motion(written, bpy_module, blender_check, capfd):
     bpy = bpy_module
     done = 0
-    for (rig_name, preset), (anim, _, path) in written.items():
+    for anim, _, path in written.values():
         bpy.ops.wm.read_factory_settings(use_empty=True)
         capfd.readouterr()
         result = bpy.ops.import_scene.fbx(filepath=str(path))
@@ -236,7 +236,7 @@ def test_blender_reads_the_same_motion(written, bpy_module, blender_check, capfd
 
 
 def test_writing_twice_gives_identical_bytes(written, tmp_path):
-    for (rig_name, preset), (anim, opts, path) in list(written.items())[::3]:
+    for anim, opts, path in list(written.values())[::3]:
         again = tmp_path / f"again_{path.name}"
         formats.write(anim, again, **opts)
         assert again.read_bytes() == path.read_bytes(), path.name
