@@ -1,9 +1,18 @@
-"""MediaPipe BlazePose (``solutions.pose``, full model) and the 33 → 15 joint mapping.
+"""BlazePose (full model) person landmarks and the 33 → 15 joint mapping.
 
-Only ``model_complexity=1`` is used: its weights ship inside the mediapipe 0.10.21 wheel, so
-nothing is ever downloaded. The detector runs in tracking mode (the person found in one frame is
-followed into the next); MediaPipe's own landmark smoothing is off, the track is smoothed later by
-:mod:`mocanet_anim.pose.clean` with a filter the user controls.
+Two backends give the same outputs:
+
+* ``"onnx"``: the BlazePose networks of the mediapipe 0.10.21 wheel converted to ONNX (shipped in
+  the package) run by onnxruntime, with MediaPipe's pipeline reimplemented in numpy
+  (:mod:`mocanet_anim.pose.blazepose`); no mediapipe needed, any Python and numpy 2.
+* ``"mediapipe"``: mediapipe 0.10.21's ``solutions.pose`` itself (``model_complexity=1``, whose
+  weights ship inside its wheel), the reference.
+
+The default (``backend=None``) is ``$MOCANET_POSE_BACKEND`` if set, else ``"onnx"`` where
+onnxruntime is installed, else ``"mediapipe"``. Nothing is ever downloaded. The detector runs in
+tracking mode (the person found in one frame is followed into the next); MediaPipe's own landmark
+smoothing is off, the track is smoothed later by :mod:`mocanet_anim.pose.clean` with a filter the
+user controls.
 
 Landmarks come out in pixels of the frame given (x right, y down); MediaPipe's "left" is the
 person's left, as is the canonical skeleton's ``l_*``.
@@ -38,6 +47,19 @@ MEDIAPIPE_INDEX: tuple[int, ...] = (
     27,  # l_ankle
 )
 NUM_LANDMARKS = 33
+BACKENDS = ("onnx", "mediapipe")
+
+
+def default_backend() -> str:
+    """``$MOCANET_POSE_BACKEND``, else ``"onnx"`` where onnxruntime imports, else ``"mediapipe"``."""
+    env = os.environ.get("MOCANET_POSE_BACKEND", "").strip().lower()
+    if env:
+        if env not in BACKENDS:
+            raise ValueError(f"MOCANET_POSE_BACKEND={env!r}: must be one of {', '.join(BACKENDS)}")
+        return env
+    import importlib.util  # noqa: PLC0415
+
+    return "onnx" if importlib.util.find_spec("onnxruntime") is not None else "mediapipe"
 
 
 def landmarks_to_canonical(points: np.ndarray, visibility: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,23 +115,40 @@ class _QuietStderr:
 
 
 class PoseDetector:
-    """One person's 33 landmarks per frame, from MediaPipe BlazePose full (tracking mode).
+    """One person's 33 landmarks per frame, from BlazePose full (tracking mode).
 
     Use as a context manager, or call :meth:`close`. Frames must be given in time order.
 
     Args:
         min_detection_confidence: person-detector threshold (MediaPipe's default 0.5).
         min_tracking_confidence: below this the tracker re-runs the detector (default 0.5).
+        backend: ``"onnx"``, ``"mediapipe"`` or None (:func:`default_backend`).
     """
 
-    def __init__(self, min_detection_confidence: float = 0.5, min_tracking_confidence: float = 0.5) -> None:
+    def __init__(
+        self,
+        min_detection_confidence: float = 0.5,
+        min_tracking_confidence: float = 0.5,
+        backend: str | None = None,
+    ) -> None:
+        self.backend = backend or default_backend()
+        if self.backend not in BACKENDS:
+            raise ValueError(f"pose backend {self.backend!r}: must be one of {', '.join(BACKENDS)}")
+        self.world: np.ndarray | None = None
+        self._frames = 0
+        self._pose = None
+        if self.backend == "onnx":
+            from mocanet_anim.pose.blazepose import BlazePose  # noqa: PLC0415
+
+            self._quiet = None
+            self._onnx = BlazePose(min_detection_confidence, min_tracking_confidence, smooth_landmarks=False)
+            return
+        self._onnx = None
         os.environ.setdefault("GLOG_minloglevel", "2")
         os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
         self._quiet = _QuietStderr()
         self._started = time.monotonic()
         self._landmark_frames = 0
-        self._frames = 0
-        self.world: np.ndarray | None = None
         try:
             import mediapipe as mp  # noqa: PLC0415 - heavy, imported on first use
 
@@ -132,11 +171,13 @@ class PoseDetector:
         self.close()
 
     def close(self) -> None:
-        """Release MediaPipe's graph."""
+        """Release MediaPipe's graph (or the ONNX sessions)."""
+        self._onnx = None
         if self._pose is not None:
             self._pose.close()
             self._pose = None
-        self._quiet.restore()
+        if self._quiet is not None:
+            self._quiet.restore()
 
     def process(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Find the person in one RGB frame.
@@ -150,6 +191,15 @@ class PoseDetector:
             hip-centred, x right, y down, z away from the camera (None when nobody is found).
         """
         h, w = image.shape[:2]
+        if self._onnx is not None:
+            self._frames += 1
+            res = self._onnx.process(np.ascontiguousarray(image))
+            self.world = None
+            if res is None:
+                return None
+            self.world = res.world.astype(np.float64)
+            pts = res.landmarks[:, :2] * np.array([w, h], dtype=np.float64)
+            return pts, np.clip(res.landmarks[:, 3], 0.0, 1.0)
         result = self._pose.process(image)
         self._frames += 1
         self._landmark_frames += result.pose_landmarks is not None

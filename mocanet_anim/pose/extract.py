@@ -48,6 +48,8 @@ class ExtractOptions:
             (:func:`mocanet_anim.pose.clean.fix_left_right_swaps`).
         min_detection_confidence: MediaPipe person-detector threshold.
         min_tracking_confidence: MediaPipe tracking threshold.
+        pose_backend: ``"onnx"``, ``"mediapipe"`` or None for the default
+            (:func:`mocanet_anim.pose.detect.default_backend`).
     """
 
     start: float | None = None
@@ -59,6 +61,7 @@ class ExtractOptions:
     fix_swaps: bool = True
     min_detection_confidence: float = 0.5
     min_tracking_confidence: float = 0.5
+    pose_backend: str | None = None
 
 
 @dataclass
@@ -170,7 +173,7 @@ def extract_track(
     empty_w = np.zeros((skeleton.NUM_JOINTS, 3))
     empty_c = np.zeros(skeleton.NUM_JOINTS)
     t0 = time.perf_counter()
-    with PoseDetector(opts.min_detection_confidence, opts.min_tracking_confidence) as detector:
+    with PoseDetector(opts.min_detection_confidence, opts.min_tracking_confidence, opts.pose_backend) as detector:
         for frame in iter_frames(info, opts.start, opts.end, opts.max_side, stats):
             res = detector.process(frame.image)
             times.append(frame.time)

@@ -1,0 +1,658 @@
+"""BlazePose (detector + full landmark network) on onnxruntime, with MediaPipe's pipeline in numpy.
+
+The two networks are the ones the mediapipe 0.10.21 wheel carries (``pose_detection.tflite`` and
+``pose_landmark_full.tflite``, Apache-2.0), converted once to ONNX by
+``tools/convert_blazepose.py`` and shipped in :mod:`mocanet_anim.pose.models`. Around them, this
+module reimplements what MediaPipe's ``pose_landmark_cpu`` graph does (``model_complexity=1``,
+tracking mode), step by step:
+
+1. person detection on the whole frame, letterboxed to 224x224 in [-1, 1]
+   (``ImageToTensorCalculator``, zero border);
+2. decoding of the 2254 SSD anchors' boxes and 4 key points, sigmoid scores, the score threshold
+   (``min_detection_confidence``) and weighted non-maximum suppression (IoU 0.3);
+3. the person ROI from the first detection's key points (mid-hip centre, the vector to the second
+   key point gives size and rotation; x1.25, squared);
+4. the ROI cropped by a perspective (affine) warp to 256x256 in [0, 1], replicated border;
+5. 39 landmarks (33 + 6 auxiliary) x (x, y, z, visibility, presence) with sigmoid activations,
+   refined from the 64x64 heatmaps (9x9 kernel: the proto default that 0.10.21 runs, not the 7 of
+   the current graph text), projected back to the frame; 33 world landmarks
+   rotated by the ROI's angle;
+6. the pose presence flag (``min_tracking_confidence``): below it the frame has no pose and the next
+   frame runs the detector again;
+7. the next frame's ROI from the two auxiliary landmarks after MediaPipe's one-euro filter
+   (min cutoff 0.01, beta 10, derivative cutoff 1, values scaled by the auxiliary ROI's size),
+   x1.25 and squared;
+8. optionally (``smooth_landmarks=True``, off in this project, as in
+   :class:`~mocanet_anim.pose.detect.PoseDetector`) the landmark filters MediaPipe applies to the
+   output: visibility low-pass (alpha 0.1) and one-euro (min cutoff 0.05, beta 80) on the image
+   landmarks, one-euro (min cutoff 0.1, beta 40, unscaled) on the world landmarks.
+
+Timestamps follow ``mediapipe.solutions``: 33 333 µs per call, whatever the video's frame rate,
+so the filters behave as in the reference.
+
+Several people: :meth:`BlazePose.detect_people` gives every person the detector finds (after
+NMS), and :class:`BlazePose` can be started on a given ROI, so one tracker per person is possible
+(see :mod:`mocanet_anim.pose.people`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+DETECTOR_FILE = "pose_detection.onnx"
+LANDMARK_FILE = "pose_landmark_full.onnx"
+
+DETECTOR_SIZE = 224
+LANDMARK_SIZE = 256
+NUM_ANCHORS = 2254
+NUM_LANDMARKS = 33
+NUM_ALL_LANDMARKS = 39  # 33 + 2 auxiliary (ROI) + 4 unused
+#: seconds between two calls, as ``mediapipe.solutions`` simulates (33333 µs)
+FRAME_STEP_US = 33333
+
+
+# ---------------------------------------------------------------------------------------------
+# anchors, decoding, NMS
+# ---------------------------------------------------------------------------------------------
+
+
+def ssd_anchors(
+    input_size: int = DETECTOR_SIZE,
+    strides: tuple[int, ...] = (8, 16, 32, 32, 32),
+    offset: float = 0.5,
+    anchors_per_layer: int = 2,
+) -> np.ndarray:
+    """Anchor centres ``(2254, 2)`` (x, y in [0, 1]) of the pose detector.
+
+    As ``SsdAnchorsCalculator`` with MediaPipe's pose options (5 layers, aspect ratio 1 plus the
+    interpolated one, fixed anchor size): consecutive layers of equal stride share one grid, the
+    anchors of a cell are consecutive, cells are in row-major order.
+    """
+    out: list[np.ndarray] = []
+    i = 0
+    while i < len(strides):
+        j = i
+        while j < len(strides) and strides[j] == strides[i]:
+            j += 1
+        n = (j - i) * anchors_per_layer
+        fm = int(math.ceil(input_size / strides[i]))
+        ys, xs = np.meshgrid(np.arange(fm), np.arange(fm), indexing="ij")
+        centers = np.stack([(xs + offset) / fm, (ys + offset) / fm], axis=-1).reshape(-1, 1, 2)
+        out.append(np.repeat(centers, n, axis=1).reshape(-1, 2))
+        i = j
+    return np.concatenate(out).astype(np.float64)
+
+
+@dataclass
+class Detections:
+    """Person detections in normalised coordinates of an image.
+
+    Attributes:
+        boxes: ``(N, 4)`` xmin, ymin, xmax, ymax (the face box).
+        keypoints: ``(N, 4, 2)`` mid-hip centre, full-body size/rotation point, mid-shoulder centre,
+            upper-body size/rotation point.
+        scores: ``(N,)`` in [0, 1], best first.
+    """
+
+    boxes: np.ndarray
+    keypoints: np.ndarray
+    scores: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.scores))
+
+    def take(self, idx) -> "Detections":
+        return Detections(self.boxes[idx], self.keypoints[idx], self.scores[idx])
+
+
+def decode_detections(raw_boxes: np.ndarray, raw_scores: np.ndarray, anchors: np.ndarray, min_score: float) -> Detections:
+    """Decode the detector's ``(2254, 12)`` regressors and ``(2254,)`` logits (``TensorsToDetections``).
+
+    Boxes are (x centre, y centre, w, h) and the 4 key points (x, y), in 224-pixel units relative to
+    each anchor centre (fixed anchor size 1); scores are ``sigmoid(clip(logit, -100, 100))``.
+    """
+    raw_boxes = np.asarray(raw_boxes, dtype=np.float64).reshape(-1, 12)
+    logits = np.clip(np.asarray(raw_scores, dtype=np.float64).reshape(-1), -100.0, 100.0)
+    scores = 1.0 / (1.0 + np.exp(-logits))
+    keep = np.nonzero(scores >= min_score)[0]
+    s = float(DETECTOR_SIZE)
+    rb = raw_boxes[keep]
+    an = anchors[keep]
+    xc = rb[:, 0] / s + an[:, 0]
+    yc = rb[:, 1] / s + an[:, 1]
+    w = rb[:, 2] / s
+    h = rb[:, 3] / s
+    boxes = np.stack([xc - w / 2, yc - h / 2, xc + w / 2, yc + h / 2], axis=-1)
+    kps = rb[:, 4:12].reshape(-1, 4, 2) / s + an[:, None, :]
+    return Detections(boxes, kps, scores[keep])
+
+
+def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    ix0 = np.maximum(box[0], boxes[:, 0])
+    iy0 = np.maximum(box[1], boxes[:, 1])
+    ix1 = np.minimum(box[2], boxes[:, 2])
+    iy1 = np.minimum(box[3], boxes[:, 3])
+    inter = np.clip(ix1 - ix0, 0, None) * np.clip(iy1 - iy0, 0, None)
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    union = area + areas - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where((inter > 0) & (union > 0), inter / np.where(union > 0, union, 1.0), 0.0)
+    return out
+
+
+def weighted_nms(det: Detections, iou_threshold: float = 0.3, max_detections: int = -1) -> Detections:
+    """MediaPipe's WEIGHTED non-maximum suppression.
+
+    Detections are taken best first; every remaining one overlapping the best by IoU > threshold
+    (the best included) is merged into it: box and key points averaged with the scores as weights,
+    the best one's score kept.
+    """
+    order = np.argsort(-det.scores, kind="stable")
+    boxes, kps, scores = [], [], []
+    remaining = order
+    while remaining.size:
+        top = remaining[0]
+        sim = _iou(det.boxes[top], det.boxes[remaining])
+        cand = remaining[sim > iou_threshold]
+        rest = remaining[~(sim > iou_threshold)]
+        if cand.size:
+            w = det.scores[cand]
+            tot = w.sum()
+            boxes.append((det.boxes[cand] * w[:, None]).sum(0) / tot)
+            kps.append((det.keypoints[cand] * w[:, None, None]).sum(0) / tot)
+        else:
+            boxes.append(det.boxes[top])
+            kps.append(det.keypoints[top])
+        scores.append(det.scores[top])
+        if max_detections > 0 and len(scores) >= max_detections:
+            break
+        if rest.size == remaining.size:
+            break
+        remaining = rest
+    if not scores:
+        return Detections(np.zeros((0, 4)), np.zeros((0, 4, 2)), np.zeros(0))
+    return Detections(np.array(boxes), np.array(kps), np.array(scores))
+
+
+# ---------------------------------------------------------------------------------------------
+# rectangles and crops
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Rect:
+    """A rotated rectangle in normalised image coordinates (MediaPipe's ``NormalizedRect``).
+
+    ``rotation`` is in radians, clockwise on screen (x right, y down).
+    """
+
+    x_center: float
+    y_center: float
+    width: float
+    height: float
+    rotation: float = 0.0
+
+    def pixels(self, w: int, h: int) -> tuple[float, float, float, float, float]:
+        return self.x_center * w, self.y_center * h, self.width * w, self.height * h, self.rotation
+
+
+def normalize_radians(angle: float) -> float:
+    return angle - 2 * math.pi * math.floor((angle + math.pi) / (2 * math.pi))
+
+
+def rect_from_alignment_points(
+    center: np.ndarray,
+    scale_point: np.ndarray,
+    image_size: tuple[int, int],
+    scale: float,
+    target_angle_deg: float = 90.0,
+) -> Rect:
+    """``AlignmentPointsRectsCalculator`` + ``RectTransformationCalculator`` (``square_long``).
+
+    Args:
+        center, scale_point: normalised (x, y) of the two alignment points.
+        image_size: (width, height) in pixels.
+        scale: enlargement of the squared rectangle.
+    """
+    w, h = image_size
+    x0, y0 = float(center[0]) * w, float(center[1]) * h
+    x1, y1 = float(scale_point[0]) * w, float(scale_point[1]) * h
+    box = 2.0 * math.hypot(x1 - x0, y1 - y0)
+    rotation = normalize_radians(math.radians(target_angle_deg) - math.atan2(-(y1 - y0), x1 - x0))
+    long_side = max(box, box)  # square already (the box is box x box pixels)
+    return Rect(x0 / w, y0 / h, long_side / w * scale, long_side / h * scale, rotation)
+
+
+def _box_points(cx: float, cy: float, w: float, h: float, rotation: float) -> np.ndarray:
+    """Corners of a rotated rect as ``cv2.boxPoints``: bottom-left, top-left, top-right, bottom-right."""
+    c, s = math.cos(rotation), math.sin(rotation)
+    local = np.array([[-w / 2, h / 2], [-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2]])
+    rot = np.array([[c, -s], [s, c]])
+    return (local @ rot.T + [cx, cy]).astype(np.float32)
+
+
+def crop_matrix(roi_px: tuple[float, float, float, float, float], out_w: int, out_h: int) -> np.ndarray:
+    """2x3 affine map from image pixels to the ``out_w x out_h`` crop of a rotated rect (pixels)."""
+    cx, cy, w, h, rot = roi_px
+    src = _box_points(cx, cy, w, h, rot).astype(np.float64)
+    dst = np.array([[0, out_h], [0, 0], [out_w, 0], [out_w, out_h]], dtype=np.float64)
+    # solve the affine map through 3 of the corners (the 4th is consistent: it is a rectangle)
+    a = np.concatenate([src[:3], np.ones((3, 1))], axis=1)
+    m = np.linalg.solve(a, dst[:3]).T
+    return m
+
+
+def pad_roi(w: float, h: float, out_w: int, out_h: int) -> tuple[float, float, tuple[float, float, float, float]]:
+    """``PadRoi`` (keep aspect ratio): the padded ROI size and the letterbox padding (l, t, r, b)."""
+    tensor_ar = out_h / out_w
+    roi_ar = h / w
+    if tensor_ar > roi_ar:
+        vp = (1.0 - roi_ar / tensor_ar) / 2.0
+        return w, w * tensor_ar, (0.0, vp, 0.0, vp)
+    hp = (1.0 - tensor_ar / roi_ar) / 2.0
+    return h / tensor_ar, h, (hp, 0.0, hp, 0.0)
+
+
+try:  # opencv-contrib comes with mediapipe, opencv-python-headless without it
+    import cv2 as _cv2
+except ImportError:  # pragma: no cover - exercised where OpenCV is absent
+    _cv2 = None
+
+
+def warp_crop(image: np.ndarray, roi_px, out_w: int, out_h: int, zero_border: bool) -> np.ndarray:
+    """The ``out_h x out_w x 3`` uint8 crop of a rotated rect (bilinear), as MediaPipe's OpenCV converter.
+
+    With OpenCV this is ``getPerspectiveTransform`` on ``boxPoints`` then ``warpPerspective`` (the
+    same calls as MediaPipe); without it, a numpy bilinear warp of the same geometry.
+    """
+    if _cv2 is not None:
+        cx, cy, w, h, rot = roi_px
+        src = _cv2.boxPoints(((float(cx), float(cy)), (float(w), float(h)), float(rot) * 180.0 / math.pi))
+        dst = np.array([[0, out_h], [0, 0], [out_w, 0], [out_w, out_h]], dtype=np.float32)
+        m = _cv2.getPerspectiveTransform(src.astype(np.float32), dst)
+        border = _cv2.BORDER_CONSTANT if zero_border else _cv2.BORDER_REPLICATE
+        return _cv2.warpPerspective(image, m, (out_w, out_h), flags=_cv2.INTER_LINEAR, borderMode=border)
+    return _numpy_warp(image, crop_matrix(roi_px, out_w, out_h), out_w, out_h, zero_border)
+
+
+def _numpy_warp(image: np.ndarray, m: np.ndarray, out_w: int, out_h: int, zero_border: bool) -> np.ndarray:
+    inv = np.linalg.inv(np.vstack([m, [0, 0, 1]]))[:2]
+    ys, xs = np.mgrid[0:out_h, 0:out_w].astype(np.float64)
+    sx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
+    sy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
+    x0 = np.floor(sx).astype(np.int64)
+    y0 = np.floor(sy).astype(np.int64)
+    fx = (sx - x0)[..., None]
+    fy = (sy - y0)[..., None]
+    h, w = image.shape[:2]
+    img = image.astype(np.float32)
+
+    def at(yy, xx):
+        if zero_border:
+            ok = ((xx >= 0) & (xx < w) & (yy >= 0) & (yy < h))[..., None]
+            return np.where(ok, img[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0)
+        return img[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)]
+
+    out = (at(y0, x0) * (1 - fx) * (1 - fy) + at(y0, x0 + 1) * fx * (1 - fy)
+           + at(y0 + 1, x0) * (1 - fx) * fy + at(y0 + 1, x0 + 1) * fx * fy)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+# ---------------------------------------------------------------------------------------------
+# filters
+# ---------------------------------------------------------------------------------------------
+
+
+class OneEuroFilter:
+    """MediaPipe's ``OneEuroFilter`` on an array of values (each element filtered on its own)."""
+
+    def __init__(self, frequency: float = 30.0, min_cutoff: float = 1.0, beta: float = 0.0, derivate_cutoff: float = 1.0) -> None:
+        self.frequency = frequency
+        self.min_cutoff = min_cutoff
+        self.beta = beta
+        self.derivate_cutoff = derivate_cutoff
+        self.last_time = 0
+        self.raw: np.ndarray | None = None
+        self.x: np.ndarray | None = None
+        self.dx: np.ndarray | None = None
+
+    def _alpha(self, cutoff):
+        te = 1.0 / self.frequency
+        tau = 1.0 / (2 * math.pi * cutoff)
+        return 1.0 / (1.0 + tau / te)
+
+    def apply(self, timestamp_ns: int, value_scale: float, value: np.ndarray) -> np.ndarray:
+        value = np.asarray(value, dtype=np.float64)
+        if self.last_time >= timestamp_ns:
+            return value
+        if self.last_time != 0 and timestamp_ns != 0:
+            self.frequency = 1.0 / ((timestamp_ns - self.last_time) * 1e-9)
+        self.last_time = timestamp_ns
+        dvalue = (value - self.raw) * value_scale * self.frequency if self.raw is not None else np.zeros_like(value)
+        a_d = self._alpha(self.derivate_cutoff)
+        self.dx = dvalue if self.dx is None else a_d * dvalue + (1 - a_d) * self.dx
+        cutoff = self.min_cutoff + self.beta * np.abs(self.dx)
+        a = self._alpha(cutoff)
+        self.x = value if self.x is None else a * value + (1 - a) * self.x
+        self.raw = value
+        return self.x
+
+
+class LandmarksSmoother:
+    """``LandmarksSmoothingCalculator`` with a one-euro filter (pixels in, pixels out; reset on loss).
+
+    The value scale is 1 / the object scale: given (MediaPipe's ``OBJECT_SCALE_ROI``, the size of
+    the ROI of the auxiliary landmarks), or else the mean of the points' bounding-box sides; none
+    with ``scale_by_object=False`` (world landmarks).
+    """
+
+    def __init__(self, min_cutoff: float, beta: float, derivate_cutoff: float, scale_by_object: bool = True) -> None:
+        self.params = (min_cutoff, beta, derivate_cutoff)
+        self.scale_by_object = scale_by_object
+        self.filter: OneEuroFilter | None = None
+
+    def reset(self) -> None:
+        self.filter = None
+
+    def apply(self, timestamp_ns: int, points: np.ndarray, object_scale: float | None = None) -> np.ndarray:
+        if self.filter is None:
+            self.filter = OneEuroFilter(30.0, *self.params)
+        value_scale = 1.0
+        if self.scale_by_object:
+            size = object_scale
+            if size is None:
+                size = ((points[:, 0].max() - points[:, 0].min()) + (points[:, 1].max() - points[:, 1].min())) / 2.0
+            if size < 1e-6:
+                return points
+            value_scale = 1.0 / size
+        return self.filter.apply(timestamp_ns, value_scale, points)
+
+
+class LowPass:
+    """``VisibilitySmoothingCalculator`` (low-pass, alpha) on an array; reset on loss."""
+
+    def __init__(self, alpha: float) -> None:
+        self.alpha = alpha
+        self.state: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.state = None
+
+    def apply(self, value: np.ndarray) -> np.ndarray:
+        value = np.asarray(value, dtype=np.float64)
+        self.state = value if self.state is None else self.alpha * value + (1 - self.alpha) * self.state
+        return self.state
+
+
+# ---------------------------------------------------------------------------------------------
+# the networks
+# ---------------------------------------------------------------------------------------------
+
+
+def _session(path: Path, threads: int | None):
+    try:
+        import onnxruntime as ort  # noqa: PLC0415
+    except ImportError as exc:  # pragma: no cover
+        raise ImportError("the ONNX pose backend needs onnxruntime (pip install onnxruntime)") from exc
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: BlazePose ONNX model missing (run tools/convert_blazepose.py)")
+    so = ort.SessionOptions()
+    n = threads if threads is not None else int(os.environ.get("MOCANET_POSE_THREADS", "0") or 0)
+    if n > 0:
+        so.intra_op_num_threads = n
+    so.inter_op_num_threads = 1
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.log_severity_level = 3
+    return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+
+
+class Networks:
+    """The two ONNX sessions and their I/O names (shared by several trackers)."""
+
+    def __init__(self, models_dir: Path | None = None, threads: int | None = None) -> None:
+        d = Path(models_dir) if models_dir is not None else MODELS_DIR
+        self.detector = _session(d / DETECTOR_FILE, threads)
+        self.landmark = _session(d / LANDMARK_FILE, threads)
+        self.det_in = self.detector.get_inputs()[0].name
+        self.lm_in = self.landmark.get_inputs()[0].name
+        self.det_nchw = self.detector.get_inputs()[0].shape[1] == 3
+        self.lm_nchw = self.landmark.get_inputs()[0].shape[1] == 3
+        self._det_out = self._sort_outputs(self.detector, {"boxes": 12, "scores": 1})
+        self._lm_out = self._landmark_outputs()
+        self.anchors = ssd_anchors()
+
+    @staticmethod
+    def _sort_outputs(sess, want: dict[str, int]) -> dict[str, str]:
+        out = {}
+        for o in sess.get_outputs():
+            for k, last in want.items():
+                if o.shape and o.shape[-1] == last and k not in out:
+                    out[k] = o.name
+                    break
+        return out
+
+    def _landmark_outputs(self) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for o in self.landmark.get_outputs():
+            shape = [d if isinstance(d, int) else -1 for d in o.shape]
+            numel = int(np.prod([d for d in shape if d > 0]))
+            if numel == 195 and "landmarks" not in out:
+                out["landmarks"] = o.name  # (1, 195): 39 x 5 image landmarks (first of the two)
+            elif numel == 117:
+                out["world"] = o.name
+            elif numel == 1:
+                out["flag"] = o.name
+            elif numel == 64 * 64 * 39:
+                out["heatmap"] = o.name
+        return out
+
+    def detect(self, image: np.ndarray, min_score: float) -> Detections:
+        """Every person in the frame (normalised to the frame), best first."""
+        h, w = image.shape[:2]
+        pw, ph, pad = pad_roi(float(w), float(h), DETECTOR_SIZE, DETECTOR_SIZE)
+        crop = warp_crop(image, (w / 2.0, h / 2.0, pw, ph, 0.0), DETECTOR_SIZE, DETECTOR_SIZE, zero_border=True)
+        x = crop.astype(np.float32) * np.float32(2.0 / 255.0) - np.float32(1.0)
+        x = x[None]
+        if self.det_nchw:
+            x = x.transpose(0, 3, 1, 2)
+        outs = self.detector.run([self._det_out["boxes"], self._det_out["scores"]], {self.det_in: np.ascontiguousarray(x)})
+        det = weighted_nms(decode_detections(outs[0], outs[1], self.anchors, min_score), 0.3)
+        if len(det):
+            l, t, r, b = pad
+            sx, sy = 1.0 - l - r, 1.0 - t - b
+            det.boxes = (det.boxes - [l, t, l, t]) / [sx, sy, sx, sy]
+            det.keypoints = (det.keypoints - [l, t]) / [sx, sy]
+        return det
+
+    def landmarks(self, crops: np.ndarray) -> dict[str, np.ndarray]:
+        """Run the landmark network on ``(B, 256, 256, 3)`` float32 crops in [0, 1]."""
+        x = crops.transpose(0, 3, 1, 2) if self.lm_nchw else crops
+        names = [self._lm_out[k] for k in ("landmarks", "flag", "heatmap", "world")]
+        res = self.landmark.run(names, {self.lm_in: np.ascontiguousarray(x, dtype=np.float32)})
+        hm = res[2]
+        if hm.ndim == 4 and hm.shape[1] == NUM_ALL_LANDMARKS and hm.shape[-1] != NUM_ALL_LANDMARKS:
+            hm = hm.transpose(0, 2, 3, 1)  # NCHW -> NHWC
+        b = crops.shape[0]
+        return {
+            "landmarks": res[0].reshape(b, NUM_ALL_LANDMARKS, 5),
+            "flag": res[1].reshape(b),
+            "heatmap": hm.reshape(b, 64, 64, NUM_ALL_LANDMARKS),
+            "world": res[3].reshape(b, NUM_ALL_LANDMARKS, 3),
+        }
+
+
+def _sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def refine_from_heatmap(lm: np.ndarray, heatmap: np.ndarray, kernel: int = 9, min_conf: float = 0.5) -> np.ndarray:
+    """``RefineLandmarksFromHeatmapCalculator``: x, y (normalised to the crop) from the heatmaps."""
+    hh, hw, nc = heatmap.shape
+    out = lm.copy()
+    off = (kernel - 1) // 2
+    conf = _sigmoid(heatmap.astype(np.float64))
+    for i in range(nc):
+        col = int(lm[i, 0] * hw)  # C++ truncation toward zero
+        row = int(lm[i, 1] * hh)
+        if col < 0 or col >= hw or row < 0 or row >= hh:
+            continue
+        r0, r1 = max(0, row - off), min(hh, row + off + 1)
+        c0, c1 = max(0, col - off), min(hw, col + off + 1)
+        patch = conf[r0:r1, c0:c1, i]
+        total = patch.sum()
+        if patch.max() >= min_conf and total > 0:
+            rows, cols = np.mgrid[r0:r1, c0:c1]
+            out[i, 0] = (cols * patch).sum() / hw / total
+            out[i, 1] = (rows * patch).sum() / hh / total
+    return out
+
+
+@dataclass
+class PoseResult:
+    """One person's pose in one frame.
+
+    Attributes:
+        landmarks: ``(33, 5)`` normalised x, y (to the frame), z (x-scaled), visibility, presence.
+        world: ``(33, 3)`` metres, hip-centred (x right, y down, z away from the camera).
+        presence: the pose presence score.
+        roi: the rectangle the landmarks were found in.
+        auxiliary: ``(2, 2)`` normalised auxiliary (ROI) landmarks, unfiltered.
+    """
+
+    landmarks: np.ndarray
+    world: np.ndarray
+    presence: float
+    roi: Rect
+    auxiliary: np.ndarray
+
+
+def landmarks_in_roi(nets: Networks, image: np.ndarray, rois: list[Rect]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Landmarks of each ROI (batched): ``[(39x5 landmarks normalised to the frame, 33x3 world, presence)]``."""
+    h, w = image.shape[:2]
+    crops, pads = [], []
+    for roi in rois:
+        cx, cy, rw, rh, rot = roi.pixels(w, h)
+        pw, ph, pad = pad_roi(rw, rh, LANDMARK_SIZE, LANDMARK_SIZE)
+        crops.append(warp_crop(image, (cx, cy, pw, ph, rot), LANDMARK_SIZE, LANDMARK_SIZE, zero_border=False))
+        pads.append(pad)
+    x = np.stack(crops).astype(np.float32) * np.float32(1.0 / 255.0)
+    out = nets.landmarks(x)
+    results = []
+    for k, roi in enumerate(rois):
+        raw = out["landmarks"][k].astype(np.float64)
+        lm = np.empty((NUM_ALL_LANDMARKS, 5))
+        lm[:, 0] = raw[:, 0] / LANDMARK_SIZE
+        lm[:, 1] = raw[:, 1] / LANDMARK_SIZE
+        lm[:, 2] = raw[:, 2] / LANDMARK_SIZE
+        lm[:, 3] = _sigmoid(raw[:, 3])
+        lm[:, 4] = _sigmoid(raw[:, 4])
+        lm = refine_from_heatmap(lm, out["heatmap"][k])
+        l, t, r, b = pads[k]
+        lm[:, 0] = (lm[:, 0] - l) / (1.0 - l - r)
+        lm[:, 1] = (lm[:, 1] - t) / (1.0 - t - b)
+        lm[:, 2] = lm[:, 2] / (1.0 - l - r)
+        # LandmarkProjectionCalculator
+        c, s = math.cos(roi.rotation), math.sin(roi.rotation)
+        px, py = lm[:, 0] - 0.5, lm[:, 1] - 0.5
+        lm[:, 0] = (c * px - s * py) * roi.width + roi.x_center
+        lm[:, 1] = (s * px + c * py) * roi.height + roi.y_center
+        lm[:, 2] = lm[:, 2] * roi.width
+        wl = out["world"][k].astype(np.float64)[:NUM_LANDMARKS]
+        world = np.stack([c * wl[:, 0] - s * wl[:, 1], s * wl[:, 0] + c * wl[:, 1], wl[:, 2]], axis=-1)
+        results.append((lm, world, float(out["flag"][k])))
+    return results
+
+
+class BlazePose:
+    """One person followed through frames, as MediaPipe's ``Pose(model_complexity=1)`` in tracking mode.
+
+    Args:
+        min_detection_confidence: detector score threshold.
+        min_tracking_confidence: pose presence threshold; below it the next frame re-detects.
+        smooth_landmarks: apply MediaPipe's output landmark filters (off in this project).
+        networks: share loaded sessions between trackers.
+        static_image_mode: detect on every frame (no tracking, no filters).
+    """
+
+    def __init__(
+        self,
+        min_detection_confidence: float = 0.5,
+        min_tracking_confidence: float = 0.5,
+        smooth_landmarks: bool = False,
+        networks: Networks | None = None,
+        static_image_mode: bool = False,
+    ) -> None:
+        self.nets = networks if networks is not None else Networks()
+        self.min_det = float(min_detection_confidence)
+        self.min_track = float(min_tracking_confidence)
+        self.smooth = bool(smooth_landmarks)
+        self.static = bool(static_image_mode)
+        self.timestamp_us = 0
+        self.prev_roi: Rect | None = None
+        self.last_detection_frame = False
+        self._aux_vis = LowPass(0.1)
+        # the filters of mediapipe 0.10.21's PoseLandmarkFiltering graph
+        self._aux = LandmarksSmoother(0.01, 10.0, 1.0)
+        self._vis = LowPass(0.1)
+        self._lm = LandmarksSmoother(0.05, 80.0, 1.0)
+        self._world_vis = LowPass(0.1)
+        self._world = LandmarksSmoother(0.1, 40.0, 1.0, scale_by_object=False)
+
+    def reset(self, roi: Rect | None = None) -> None:
+        """Forget the tracked person (or start from ``roi`` on the next frame)."""
+        self.prev_roi = roi
+        for f in (self._aux_vis, self._aux, self._vis, self._lm, self._world_vis, self._world):
+            f.reset()
+
+    def _lost(self) -> None:
+        self.reset(None)
+
+    def process(self, image: np.ndarray) -> PoseResult | None:
+        """The person in one RGB ``(H, W, 3)`` uint8 frame, or None (frames in time order)."""
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise ValueError(f"expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}")
+        self.timestamp_us += FRAME_STEP_US
+        h, w = image.shape[:2]
+        roi = None if self.static else self.prev_roi
+        self.last_detection_frame = roi is None
+        if roi is None:
+            det = self.nets.detect(image, self.min_det)
+            if not len(det):
+                self._lost()
+                return None
+            roi = rect_from_alignment_points(det.keypoints[0, 0], det.keypoints[0, 1], (w, h), 1.25)
+        lm, world, flag = landmarks_in_roi(self.nets, image, [roi])[0]
+        if flag < self.min_track:
+            self._lost()
+            return None
+        aux = lm[NUM_LANDMARKS:NUM_LANDMARKS + 2, :2].copy()
+        ts_ns = self.timestamp_us * 1000
+        # object scale of the filters: the size of the auxiliary landmarks' (unscaled) ROI, pixels
+        scale = 2.0 * math.hypot((aux[1, 0] - aux[0, 0]) * w, (aux[1, 1] - aux[0, 1]) * h)
+        if not self.static:
+            # next frame's ROI: the auxiliary landmarks after MediaPipe's (always on) one-euro filter
+            pix = np.stack([aux[:, 0] * w, aux[:, 1] * h, lm[NUM_LANDMARKS:NUM_LANDMARKS + 2, 2] * w], axis=-1)
+            filt = self._aux.apply(ts_ns, pix, scale)
+            self.prev_roi = rect_from_alignment_points(filt[0, :2] / [w, h], filt[1, :2] / [w, h], (w, h), 1.25)
+        out = lm[:NUM_LANDMARKS].copy()
+        if self.smooth and not self.static:
+            out[:, 3] = self._vis.apply(out[:, 3])
+            pix = np.stack([out[:, 0] * w, out[:, 1] * h, out[:, 2] * w], axis=-1)
+            pix = self._lm.apply(ts_ns, pix, scale)
+            out[:, 0], out[:, 1], out[:, 2] = pix[:, 0] / w, pix[:, 1] / h, pix[:, 2] / w
+            world = self._world.apply(ts_ns, world)
+        return PoseResult(landmarks=out, world=world, presence=flag, roi=roi, auxiliary=aux)
+
+    def detect_people(self, image: np.ndarray) -> tuple[Detections, list[Rect]]:
+        """Every person the detector finds in a frame, and the landmark ROI of each."""
+        h, w = image.shape[:2]
+        det = self.nets.detect(image, self.min_det)
+        rois = [rect_from_alignment_points(det.keypoints[i, 0], det.keypoints[i, 1], (w, h), 1.25) for i in range(len(det))]
+        return det, rois
