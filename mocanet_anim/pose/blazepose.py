@@ -405,9 +405,12 @@ def _session(path: Path, threads: int | None):
         raise FileNotFoundError(f"{path}: BlazePose ONNX model missing (run tools/convert_blazepose.py)")
     so = ort.SessionOptions()
     n = threads if threads is not None else int(os.environ.get("MOCANET_POSE_THREADS", "0") or 0)
-    if n > 0:
-        so.intra_op_num_threads = n
+    if n <= 0:  # half the cores (1 to 4): the rest decode the video; on 2 cores 1 thread was fastest
+        n = max(1, min(4, (os.cpu_count() or 2) // 2))
+    so.intra_op_num_threads = n
     so.inter_op_num_threads = 1
+    # no busy-waiting between the small kernels: on a loaded machine spinning threads only compete
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.log_severity_level = 3
     return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
@@ -493,24 +496,36 @@ def _sigmoid(x):
 
 
 def refine_from_heatmap(lm: np.ndarray, heatmap: np.ndarray, kernel: int = 9, min_conf: float = 0.5) -> np.ndarray:
-    """``RefineLandmarksFromHeatmapCalculator``: x, y (normalised to the crop) from the heatmaps."""
+    """``RefineLandmarksFromHeatmapCalculator``: x, y (normalised to the crop) from the heatmaps.
+
+    For each landmark, the sigmoid of its heatmap in a ``kernel x kernel`` window around the
+    landmark's cell (cut at the heatmap's edges) weights the cell indices; the landmark moves to
+    that mean if the window's largest confidence is at least ``min_conf``. Landmarks outside the
+    heatmap are kept.
+    """
     hh, hw, nc = heatmap.shape
     out = lm.copy()
     off = (kernel - 1) // 2
-    conf = _sigmoid(heatmap.astype(np.float64))
-    for i in range(nc):
-        col = int(lm[i, 0] * hw)  # C++ truncation toward zero
-        row = int(lm[i, 1] * hh)
-        if col < 0 or col >= hw or row < 0 or row >= hh:
-            continue
-        r0, r1 = max(0, row - off), min(hh, row + off + 1)
-        c0, c1 = max(0, col - off), min(hw, col + off + 1)
-        patch = conf[r0:r1, c0:c1, i]
-        total = patch.sum()
-        if patch.max() >= min_conf and total > 0:
-            rows, cols = np.mgrid[r0:r1, c0:c1]
-            out[i, 0] = (cols * patch).sum() / hw / total
-            out[i, 1] = (rows * patch).sum() / hh / total
+    col = np.trunc(lm[:nc, 0] * hw).astype(np.int64)  # C++ float -> int truncates toward zero
+    row = np.trunc(lm[:nc, 1] * hh).astype(np.int64)
+    inside = (col >= 0) & (col < hw) & (row >= 0) & (row < hh)
+    idx = np.nonzero(inside)[0]
+    if idx.size == 0:
+        return out
+    d = np.arange(-off, off + 1)
+    rr = row[idx, None, None] + d[None, :, None]  # (n, k, 1)
+    cc = col[idx, None, None] + d[None, None, :]  # (n, 1, k)
+    valid = (rr >= 0) & (rr < hh) & (cc >= 0) & (cc < hw)
+    vals = heatmap[np.clip(rr, 0, hh - 1), np.clip(cc, 0, hw - 1), idx[:, None, None]].astype(np.float64)
+    conf = np.where(valid, 1.0 / (1.0 + np.exp(-vals)), 0.0)  # outside the heatmap: no weight
+    total = conf.sum(axis=(1, 2))
+    best = conf.max(axis=(1, 2))
+    ok = (best >= min_conf) & (total > 0)
+    wc = (conf * cc).sum(axis=(1, 2))
+    wr = (conf * rr).sum(axis=(1, 2))
+    sel = idx[ok]
+    out[sel, 0] = wc[ok] / hw / total[ok]
+    out[sel, 1] = wr[ok] / hh / total[ok]
     return out
 
 
