@@ -7,9 +7,12 @@ timed in the same run:
 * bare decode + MediaPipe: the same reader feeding ``mp.solutions.pose.Pose(model_complexity=1)``
   (construction included) — the baseline;
 * pose: the MediaPipe share of that loop (time inside ``Pose.process``);
+* bare decode + ONNX: the same reader feeding the ONNX BlazePose backend
+  (:class:`mocanet_anim.pose.blazepose.BlazePose`, construction included), same frames, same run;
+  its pose share, and the ratio ONNX / MediaPipe of pose frames/s (target >= 1);
 * ours, decode only: :func:`mocanet_anim.pose.video.iter_frames`;
-* ours, whole extract: :func:`mocanet_anim.pose.extract_track` (probe, decode, MediaPipe,
-  mapping, cleaning, smoothing), and its ratio to the baseline (target ≥ 0.95).
+* ours, whole extract: :func:`mocanet_anim.pose.extract_track` (probe, decode, pose with the
+  default backend, mapping, cleaning, smoothing), and its ratio to the baseline (target ≥ 0.95).
 
 Then peak RSS of ``mocanet-anim extract`` in a child process on 1080p clips of 20 s and 5 min
 (made by looping a short clip with ``-stream_loop``, no re-encode), to show memory is bounded and
@@ -20,6 +23,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_pose.py            # about 5-6 minutes on 2 cores
     .venv/bin/python benchmarks/bench_pose.py --quick    # fewer frames, no 5-minute clip
+    .venv/bin/python benchmarks/bench_pose.py --quick --no-memory   # the throughput table only
 """
 
 from __future__ import annotations
@@ -81,6 +85,26 @@ def bare_decode_pose(path: Path) -> tuple[int, float, float, int]:
     return n, time.perf_counter() - t0, in_pose, found
 
 
+def bare_decode_onnx(path: Path) -> tuple[int, float, float, int]:
+    import imageio.v2 as iio
+
+    from mocanet_anim.pose.blazepose import BlazePose
+
+    t0 = time.perf_counter()
+    pose = BlazePose(smooth_landmarks=False)
+    reader = iio.get_reader(str(path), "ffmpeg")
+    n = found = 0
+    in_pose = 0.0
+    for frame in reader:
+        t = time.perf_counter()
+        res = pose.process(frame)
+        in_pose += time.perf_counter() - t
+        found += res is not None
+        n += 1
+    reader.close()
+    return n, time.perf_counter() - t0, in_pose, found
+
+
 def our_decode(path: Path) -> tuple[int, float]:
     t0 = time.perf_counter()
     n = sum(1 for _ in iter_frames(probe(path)))
@@ -134,6 +158,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="60 frames per clip and no 5-minute clip")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each measurement; the best is kept (default 2)")
     ap.add_argument("--full", action="store_true", help="5-minute clip at 30 fps (9000 frames) instead of 10 fps")
+    ap.add_argument("--no-memory", action="store_true", help="skip the peak-RSS runs on long 1080p clips")
     args = ap.parse_args()
     frames = 60 if args.quick else args.frames
     if args.quick:
@@ -142,7 +167,8 @@ def main() -> None:
     print(f"clips: cartoon walk, {frames} frames at 30 fps, H.264; fps = frames per second of wall time, best of {args.repeats}\n")
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        head = f"{'size':>10} | {'bare decode':>11} | {'bare dec+MP':>11} | {'pose (MP)':>9} | {'our decode':>10} | {'extract':>8} | {'extract/bare':>12} | detected"
+        head = (f"{'size':>10} | {'bare decode':>11} | {'bare dec+MP':>11} | {'pose (MP)':>9} | {'dec+ONNX':>8} | "
+                f"{'pose (ONNX)':>11} | {'ONNX/MP':>7} | {'our decode':>10} | {'extract':>8} | {'extract/bare':>12} | detected")
         print(head)
         print("-" * len(head))
         clips = {}
@@ -153,20 +179,25 @@ def main() -> None:
             # best of `repeats`, baseline and ours interleaved, so both see the same machine load
             best: dict[str, tuple] = {}
             for _ in range(args.repeats):
-                for name, fn in (("dec", bare_decode), ("bare", bare_decode_pose), ("ours", our_decode), ("ext", our_extract)):
+                for name, fn in (("dec", bare_decode), ("bare", bare_decode_pose), ("onnx", bare_decode_onnx), ("ours", our_decode), ("ext", our_extract)):
                     r = fn(clip)
                     if name not in best or r[1] < best[name][1]:
                         best[name] = r
             n_d, t_d = best["dec"]
             n_b, t_b, t_p, found_b = best["bare"]
+            n_x, t_x, t_xp, found_x = best["onnx"]
             n_o, t_o = best["ours"]
             n_e, t_e, found_e = best["ext"]
             bare_fps, ext_fps = n_b / t_b, n_e / t_e
             print(
-                f"{f'{w}x{h}':>10} | {n_d / t_d:11.1f} | {bare_fps:11.1f} | {n_b / t_p:9.1f} | {n_o / t_o:10.1f} | "
-                f"{ext_fps:8.1f} | {ext_fps / bare_fps:12.3f} | {found_e}/{n_e} (bare {found_b}/{n_b})"
+                f"{f'{w}x{h}':>10} | {n_d / t_d:11.1f} | {bare_fps:11.1f} | {n_b / t_p:9.1f} | {n_x / t_x:8.1f} | "
+                f"{n_x / t_xp:11.1f} | {(n_x / t_xp) / (n_b / t_p):7.2f} | {n_o / t_o:10.1f} | "
+                f"{ext_fps:8.1f} | {ext_fps / bare_fps:12.3f} | {found_e}/{n_e} (MP {found_b}/{n_b}, ONNX {found_x}/{n_x})"
             )
         print()
+        if args.no_memory:
+            print("targets: ONNX/MP >= 1; extract/bare >= 0.95")
+            return
         src = clips[(1920, 1080)]
         rows = [("20 s", 20.0, 30.0)]
         if not args.quick:
@@ -177,7 +208,7 @@ def main() -> None:
             n = probe(clip).expected_frames
             py_mb, ff_mb, wall = peak_rss(clip, tmp / "t.npz")
             print(f"{label + f' @{fps:g}fps':>12} | {n:6d} | {py_mb:12.0f} MB | {ff_mb:12.0f} MB | {wall:7.1f} | {n / wall:5.1f}")
-        print("\ntargets: extract/bare >= 0.95; peak RSS <= 1 GB and flat in video length")
+        print("\ntargets: ONNX/MP >= 1; extract/bare >= 0.95; peak RSS <= 1 GB and flat in video length")
 
 
 if __name__ == "__main__":

@@ -456,23 +456,49 @@ class Networks:
                 out["heatmap"] = o.name
         return out
 
-    def detect(self, image: np.ndarray, min_score: float) -> Detections:
-        """Every person in the frame (normalised to the frame), best first."""
+    def detect(self, image: np.ndarray, min_score: float, tiles: bool = False) -> Detections:
+        """Every person in the frame (normalised to the frame), best first.
+
+        The whole frame is letterboxed to 224x224 as MediaPipe does. With ``tiles``, square tiles
+        along the frame's long side (as many as it is times longer than the short one, rounded
+        up) are searched too, in the same batch, and all detections merged by the weighted NMS:
+        people that are small in a wide frame (a face of less than about 8 detector pixels) are
+        then found as well. One person's tracking (MediaPipe's behaviour) uses no tiles.
+        """
         h, w = image.shape[:2]
-        pw, ph, pad = pad_roi(float(w), float(h), DETECTOR_SIZE, DETECTOR_SIZE)
-        crop = warp_crop(image, (w / 2.0, h / 2.0, pw, ph, 0.0), DETECTOR_SIZE, DETECTOR_SIZE, zero_border=True)
-        x = crop.astype(np.float32) * np.float32(2.0 / 255.0) - np.float32(1.0)
-        x = x[None]
+        regions = [(w / 2.0, h / 2.0, float(w), float(h))]
+        if tiles and max(w, h) > 1.2 * min(w, h):
+            side = float(min(w, h))
+            n = int(math.ceil(max(w, h) / side))
+            for c in np.linspace(side / 2.0, max(w, h) - side / 2.0, n):
+                regions.append((c, h / 2.0, side, side) if w >= h else (w / 2.0, c, side, side))
+        crops, maps = [], []
+        for cx, cy, rw, rh in regions:
+            pw, ph, pad = pad_roi(rw, rh, DETECTOR_SIZE, DETECTOR_SIZE)
+            crops.append(warp_crop(image, (cx, cy, pw, ph, 0.0), DETECTOR_SIZE, DETECTOR_SIZE, zero_border=True))
+            maps.append((cx, cy, pw, ph))
+        x = np.stack(crops).astype(np.float32) * np.float32(2.0 / 255.0) - np.float32(1.0)
         if self.det_nchw:
             x = x.transpose(0, 3, 1, 2)
         outs = self.detector.run([self._det_out["boxes"], self._det_out["scores"]], {self.det_in: np.ascontiguousarray(x)})
-        det = weighted_nms(decode_detections(outs[0], outs[1], self.anchors, min_score), 0.3)
-        if len(det):
-            l, t, r, b = pad
-            sx, sy = 1.0 - l - r, 1.0 - t - b
-            det.boxes = (det.boxes - [l, t, l, t]) / [sx, sy, sx, sy]
-            det.keypoints = (det.keypoints - [l, t]) / [sx, sy]
-        return det
+        parts = []
+        for k, (cx, cy, pw, ph) in enumerate(maps):
+            d = decode_detections(outs[0][k], outs[1][k], self.anchors, min_score)
+            # crop-normalised -> frame-normalised (the crop is the padded region, axis-aligned)
+            x0, y0 = (cx - pw / 2.0) / w, (cy - ph / 2.0) / h
+            sx, sy = pw / w, ph / h
+            d.boxes = d.boxes * [sx, sy, sx, sy] + [x0, y0, x0, y0]
+            d.keypoints = d.keypoints * [sx, sy] + [x0, y0]
+            parts.append(d)
+        if len(parts) == 1:
+            merged = parts[0]
+        else:
+            merged = Detections(
+                np.concatenate([p.boxes for p in parts]).reshape(-1, 4),
+                np.concatenate([p.keypoints for p in parts]).reshape(-1, 4, 2),
+                np.concatenate([p.scores for p in parts]),
+            )
+        return weighted_nms(merged, 0.3)
 
     def landmarks(self, crops: np.ndarray) -> dict[str, np.ndarray]:
         """Run the landmark network on ``(B, 256, 256, 3)`` float32 crops in [0, 1]."""
@@ -633,7 +659,7 @@ class BlazePose:
         """The person in one RGB ``(H, W, 3)`` uint8 frame, or None (frames in time order)."""
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError(f"expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}")
-        self.timestamp_us += FRAME_STEP_US
+        self.tick()
         h, w = image.shape[:2]
         roi = None if self.static else self.prev_roi
         self.last_detection_frame = roi is None
@@ -644,6 +670,15 @@ class BlazePose:
                 return None
             roi = rect_from_alignment_points(det.keypoints[0, 0], det.keypoints[0, 1], (w, h), 1.25)
         lm, world, flag = landmarks_in_roi(self.nets, image, [roi])[0]
+        return self.accept((w, h), roi, lm, world, flag)
+
+    def accept(self, image_size: tuple[int, int], roi: Rect, lm: np.ndarray, world: np.ndarray, flag: float) -> PoseResult | None:
+        """The second half of :meth:`process`: the landmark network's result for ``roi`` (from
+        :func:`landmarks_in_roi`) checked against the presence threshold, the next frame's ROI
+        from the filtered auxiliary landmarks, the optional output filters. For callers that run
+        several people's ROIs in one batch; call :meth:`tick` once per frame before it.
+        """
+        w, h = image_size
         if flag < self.min_track:
             self._lost()
             return None
@@ -665,9 +700,13 @@ class BlazePose:
             world = self._world.apply(ts_ns, world)
         return PoseResult(landmarks=out, world=world, presence=flag, roi=roi, auxiliary=aux)
 
-    def detect_people(self, image: np.ndarray) -> tuple[Detections, list[Rect]]:
+    def tick(self) -> None:
+        """Advance the simulated clock by one frame (what :meth:`process` does first)."""
+        self.timestamp_us += FRAME_STEP_US
+
+    def detect_people(self, image: np.ndarray, tiles: bool = True) -> tuple[Detections, list[Rect]]:
         """Every person the detector finds in a frame, and the landmark ROI of each."""
         h, w = image.shape[:2]
-        det = self.nets.detect(image, self.min_det)
+        det = self.nets.detect(image, self.min_det, tiles=tiles)
         rois = [rect_from_alignment_points(det.keypoints[i, 0], det.keypoints[i, 1], (w, h), 1.25) for i in range(len(det))]
         return det, rois
