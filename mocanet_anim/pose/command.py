@@ -82,6 +82,13 @@ def _seconds(ctx: click.Context, param: click.Parameter, value: float | None) ->
 @click.option("--smooth", type=float, default=0.15, show_default=True, help="Smoothing window in seconds (Savitzky-Golay, order 2); 0 turns it off.")
 @click.option("--max-gap", type=float, default=0.5, show_default=True, help="Gaps (nobody detected) longer than this many seconds are reported.")
 @click.option("--max-side", type=int, default=1920, show_default=True, help="Downscale larger frames to this longer side for detection.")
+@click.option(
+    "--person",
+    default=None,
+    metavar="N|largest|all",
+    help="Several people: track everyone (ONNX backend) and write person N (1-based, in order of appearance), "
+    "the largest, or all of them (OUTPUT's name + .person1, .person2, ...). Default: one person, as before.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout and JSON progress lines on stderr.")
 def extract_command(
     video: Path,
@@ -92,6 +99,7 @@ def extract_command(
     smooth: float,
     max_gap: float,
     max_side: int,
+    person: str | None,
     as_json: bool,
 ) -> None:
     """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
@@ -111,7 +119,14 @@ def extract_command(
             raise InputError("--preview and -o name the same file; give two different paths")
     if video.exists() and output.exists() and video.resolve() == output.resolve():
         raise InputError(f"-o {output} is the input video; choose another output path")
+    if person is not None:
+        person = person.strip().lower()
+        if person not in ("all", "largest") and not (person.isdigit() and int(person) >= 1):
+            raise InputError(f"--person {person}: give a person number (1, 2, ...), 'largest' or 'all'")
     opts = ExtractOptions(start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap)
+    if person is not None:
+        _extract_people(video, output, preview, opts, person, as_json)
+        return
     bar = Progress("pose", as_json)
     track = api.extract(video, progress=bar, **dataclasses.asdict(opts))
     report = ExtractReport(**track.meta["report"])
@@ -141,4 +156,53 @@ def extract_command(
         if preview is not None:
             click.echo(f"Wrote {preview}: preview with the skeleton and confidences.")
     err.flush()
+    sys.stdout.flush()
+
+
+def person_path(path: Path, number: int) -> Path:
+    """``track.npz`` -> ``track.person2.npz``."""
+    return path.with_name(f"{path.stem}.person{number}{path.suffix}")
+
+
+def _extract_people(video: Path, output: Path, preview: Path | None, opts, person: str, as_json: bool) -> None:
+    """``extract --person N|largest|all``: every person tracked, the chosen one(s) written."""
+    from mocanet_anim.pose.extract import extract_people, select_people, write_preview  # noqa: PLC0415
+
+    bar = Progress("pose", as_json)
+    people = extract_people(video, opts, progress=bar)
+    bar.finish()
+    chosen = select_people(people, person if person in ("all", "largest") else int(person))
+    written = []
+    for track, report in chosen:
+        number = int(track.meta["person"])
+        out = person_path(output, number) if person == "all" else output
+        prev = (person_path(preview, number) if person == "all" else preview) if preview is not None else None
+        if prev is not None:
+            pbar = Progress("preview", as_json)
+            write_preview(video, track, prev, opts, progress=pbar)
+            pbar.finish()
+        track.meta["warnings"] = report.warnings()
+        track.save(out)
+        for w in track.meta["warnings"]:
+            click.echo(f"Warning: person {number}: {w}", err=True)
+        written.append((number, out, prev, report, track.meta["warnings"]))
+    if as_json:
+        summary = {"event": "done", "people_found": len(people), "people": []}
+        for number, out, prev, report, warnings in written:
+            item = {"person": number, "output": str(out), "preview": str(prev) if prev else None}
+            item.update(report.to_dict())
+            item["seconds"] = round(report.seconds, 3)
+            item["warnings"] = warnings
+            summary["people"].append(item)
+        click.echo(json.dumps(summary))
+    else:
+        click.echo(f"Found {len(people)} person(s) in {video}.")
+        for number, out, prev, report, _ in written:
+            w, h = report.image_size
+            click.echo(
+                f"Wrote {out}: person {number}, {report.frames} frames at {report.fps:g} fps, {w}x{h} px; "
+                f"detected in {report.frames_detected}/{report.frames} frames."
+            )
+            if prev is not None:
+                click.echo(f"Wrote {prev}: preview of person {number}.")
     sys.stdout.flush()
