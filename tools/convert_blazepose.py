@@ -15,8 +15,21 @@ weights, which the files store as float16 and partly sparse) and onnx / onnxrunt
 ``experimental_preserve_all_tensors``, so sparse (``DENSIFY``) and float16 (``DEQUANTIZE``)
 constants come out exactly as TFLite computes with them. The graph is rewritten in ONNX's NCHW
 layout, with the TFLite input and output layout (NHWC, same names and shapes) at its boundary and a
-free batch dimension. The script then runs both on random inputs and reports the largest
-difference of each output.
+free batch dimension. The landmark network's segmentation head, unused here, is dropped unless
+``--keep-segmentation``. The script then runs both on random inputs and reports the largest
+difference of each output; the conversion is deterministic (the same sha256 each run). Its output
+on the 0.10.21 wheel::
+
+    pose_detection: ... (sha256 9ba9dd3d42efaaba) -> .../pose_detection.onnx (sha256 8d7afa8337319f01), 248 nodes
+      output Identity: max |tflite - onnx| = 0.000429
+      output Identity_1: max |tflite - onnx| = 0.000404
+    pose_landmark_full: ... (sha256 e9a5c5cb17f736fa) -> .../pose_landmark_full.onnx (sha256 4cef5013712231a4), 318 nodes
+      output Identity: max |tflite - onnx| = 0.00446
+      output Identity_1: max |tflite - onnx| = 1.76e-08
+      output Identity_3: max |tflite - onnx| = 0.000275
+      output Identity_4: max |tflite - onnx| = 2.96e-05
+
+(on real frames the tests compare with mediapipe itself: ``tests/pose/test_blazepose.py``).
 """
 
 from __future__ import annotations
@@ -307,6 +320,20 @@ class Converter:
         return model
 
 
+def drop_outputs(model, drop):
+    """The model without the outputs ``drop(output)`` selects, and the nodes only they needed."""
+    import onnx  # noqa: PLC0415
+
+    keep = [o.name for o in model.graph.output if not drop(o)]
+    ex = onnx.utils.Extractor(model)
+    out = ex.extract_model([i.name for i in model.graph.input], keep)
+    out.producer_name = model.producer_name
+    del out.opset_import[:]
+    out.opset_import.extend(model.opset_import)
+    out.ir_version = model.ir_version
+    return out
+
+
 def compare(tflite_path: Path, onnx_path: Path, seed: int = 0, runs: int = 3) -> dict[str, float]:
     """Largest absolute difference of each output, TFLite vs ONNX, on random inputs in the model's range."""
     import onnxruntime as ort  # noqa: PLC0415
@@ -326,7 +353,8 @@ def compare(tflite_path: Path, onnx_path: Path, seed: int = 0, runs: int = 3) ->
         ref = {d["name"]: it.get_tensor(d["index"]) for d in it.get_output_details()}
         got = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {sess.get_inputs()[0].name: x})))
         for k, v in ref.items():
-            worst[k] = max(worst.get(k, 0.0), float(np.abs(v - got[k]).max()))
+            if k in got:  # (the landmark model's segmentation output is dropped)
+                worst[k] = max(worst.get(k, 0.0), float(np.abs(v - got[k]).max()))
     return worst
 
 
@@ -334,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--tflite-dir", type=Path, required=True, help="mediapipe/modules of a mediapipe 0.10.21 install")
     ap.add_argument("--out", type=Path, required=True, help="folder for the .onnx files")
+    ap.add_argument("--keep-segmentation", action="store_true",
+                    help="keep the landmark model's person-segmentation head (unused here; dropping it saves ~30%% of its time)")
     args = ap.parse_args(argv)
     import onnx  # noqa: PLC0415
 
@@ -343,6 +373,9 @@ def main(argv: list[str] | None = None) -> int:
         conv = Converter(src)
         model = conv.convert(name)
         onnx.checker.check_model(model)
+        if name == "pose_landmark_full" and not args.keep_segmentation:
+            model = drop_outputs(model, lambda o: [d.dim_value for d in o.type.tensor_type.shape.dim[1:]] == [256, 256, 1])
+            onnx.checker.check_model(model)
         dst = args.out / f"{name}.onnx"
         onnx.save(model, str(dst))
         diffs = compare(src, dst)

@@ -203,6 +203,50 @@ def _check(stats: dict[str, float], label: str) -> None:
 
 
 @pytest.mark.shared
+def test_same_roi_same_landmarks_as_mediapipe(shared_data):
+    """Given the ROI mediapipe used, the ONNX networks + decoding give mediapipe's landmarks.
+
+    MediaPipe's own graph is run with its internal ``pose_rect`` stream observed; that rectangle
+    goes through our crop, networks and post-processing. This isolates the networks and the
+    per-frame decoding (crop, sigmoid, heatmap refinement, projection) from the tracking loop,
+    where tiny differences feed back.
+    """
+    pytest.importorskip("mediapipe")
+    from mediapipe.python.solution_base import SolutionBase
+    from mediapipe.python.solutions import pose as mp_pose
+
+    info = probe(shared_data / "video" / VIDEOS[0])
+    frames = [f.image for f in iter_frames(info)][:30]
+    h, w = frames[0].shape[:2]
+    graph = SolutionBase(
+        binary_graph_path=mp_pose._BINARYPB_FILE_PATH,
+        side_inputs={"model_complexity": 1, "smooth_landmarks": False, "enable_segmentation": False,
+                     "smooth_segmentation": False, "use_prev_landmarks": True},
+        outputs=["pose_landmarks", "pose_world_landmarks", "pose_rect"],
+    )
+    nets = bp.Networks()
+    px, cm = [], []
+    try:
+        for img in frames:
+            r = graph.process({"image": img})
+            if r.pose_landmarks is None:
+                continue
+            roi = bp.Rect(r.pose_rect.x_center, r.pose_rect.y_center, r.pose_rect.width, r.pose_rect.height, r.pose_rect.rotation)
+            lm, world, _ = bp.landmarks_in_roi(nets, img, [roi])[0]
+            ref = np.array([(p.x, p.y) for p in r.pose_landmarks.landmark])
+            ref_w = np.array([(p.x, p.y, p.z) for p in r.pose_world_landmarks.landmark])
+            px.append(np.linalg.norm((lm[:33, :2] - ref) * [w, h], axis=1))
+            cm.append(np.linalg.norm(world - ref_w, axis=1) * 100)
+    finally:
+        graph.close()
+    px_a, cm_a = np.concatenate(px), np.concatenate(cm)
+    print(f"\nsame ROI: median {np.median(px_a):.4f} px, p99 {np.percentile(px_a, 99):.4f} px; world median {np.median(cm_a):.4f} cm")
+    assert len(px) >= 25
+    assert np.median(px_a) < 0.05 and np.percentile(px_a, 99) < 1.0
+    assert np.median(cm_a) < 0.05
+
+
+@pytest.mark.shared
 @pytest.mark.parametrize("rel", VIDEOS, ids=[v.split("/")[0] for v in VIDEOS])
 def test_agrees_with_mediapipe_on_real_video(shared_data, rel):
     pytest.importorskip("mediapipe")
