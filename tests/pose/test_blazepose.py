@@ -15,6 +15,8 @@ import sys
 import numpy as np
 import pytest
 
+pytest.importorskip("onnxruntime", reason="the ONNX pose backend needs onnxruntime")
+
 from mocanet_anim import render
 from mocanet_anim.pose import blazepose as bp
 from mocanet_anim.pose.detect import PoseDetector
