@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from mocanet_anim import skeleton
+from mocanet_anim.errors import ConfigError
 
 #: MediaPipe landmark index of each canonical joint; -1 for the two midpoints (neck, mid-hip).
 MEDIAPIPE_INDEX: tuple[int, ...] = (
@@ -55,7 +56,7 @@ def default_backend() -> str:
     env = os.environ.get("MOCANET_POSE_BACKEND", "").strip().lower()
     if env:
         if env not in BACKENDS:
-            raise ValueError(f"MOCANET_POSE_BACKEND={env!r}: must be one of {', '.join(BACKENDS)}")
+            raise ConfigError(f"MOCANET_POSE_BACKEND={env!r}: must be one of {', '.join(BACKENDS)}")
         return env
     import importlib.util  # noqa: PLC0415
 
@@ -133,7 +134,7 @@ class PoseDetector:
     ) -> None:
         self.backend = backend or default_backend()
         if self.backend not in BACKENDS:
-            raise ValueError(f"pose backend {self.backend!r}: must be one of {', '.join(BACKENDS)}")
+            raise ConfigError(f"pose backend {self.backend!r}: must be one of {', '.join(BACKENDS)}")
         self.world: np.ndarray | None = None
         self._frames = 0
         self._pose = None

@@ -171,6 +171,23 @@ print("ok")
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
 
 
+def test_extract_with_either_backend(walk_clip):
+    from mocanet_anim.errors import ConfigError
+    from mocanet_anim.pose import ExtractOptions, extract_track
+
+    tracks = {}
+    for backend in ("onnx", "mediapipe"):
+        if backend == "mediapipe":
+            pytest.importorskip("mediapipe")
+        tracks[backend], report = extract_track(walk_clip.path, ExtractOptions(pose_backend=backend))
+        assert report.frames_detected == report.frames == 40
+    if len(tracks) == 2:
+        d = np.linalg.norm(tracks["onnx"].keypoints - tracks["mediapipe"].keypoints, axis=-1)
+        assert np.median(d) < 1.0, np.median(d)
+    with pytest.raises(ConfigError, match="pose backend"):
+        extract_track(walk_clip.path, ExtractOptions(pose_backend="tflite"))
+
+
 def agreement(frames: list[np.ndarray]) -> dict[str, float]:
     """Both backends on the same frames: median px at 720 lines, median cm, detection agreement."""
     h, w = frames[0].shape[:2]
