@@ -94,3 +94,42 @@ def test_cli_person_all_writes_one_file_per_person(crossing_clip, tmp_path, cli_
     assert t2.keypoints.shape == (FRAMES, 15, 2)
     res = cli_runner.invoke(main, ["extract", str(crossing_clip[0]), "-o", str(out), "--person", "zero"])
     assert res.exit_code != 0 and "--person" in (res.output + str(getattr(res, "stderr", "")))
+
+
+@pytest.mark.shared
+def test_two_real_people_side_by_side(shared_data):
+    """Real footage with two people: the two shared clips side by side in one 1440x1280 frame.
+
+    Each person found must stay on its own side's person, and agree with that clip's own
+    one-person tracking (the same pixels, another crop history) within a few pixels.
+    """
+    import cv2
+
+    from mocanet_anim.pose import blazepose as bp
+    from mocanet_anim.pose.people import MultiPoseTracker
+    from mocanet_anim.pose.video import iter_frames, probe
+
+    video = shared_data / "video"
+    a = [f.image for f in iter_frames(probe(video / "tfjs_pose_squats/pose_squats.mp4"))][:40]
+    b = [cv2.resize(f.image, (720, 1280), interpolation=cv2.INTER_AREA)
+         for f in iter_frames(probe(video / "mmhuman3d_single_person/single_person_demo.mp4"))][:40]
+    nets = bp.Networks()
+    single_a, single_b = bp.BlazePose(networks=nets), bp.BlazePose(networks=nets)
+    ref = [(single_a.process(x), single_b.process(y)) for x, y in zip(a, b)]
+    tracker = MultiPoseTracker(networks=nets)
+    seen: dict[int, list[tuple[int, float, float]]] = {}
+    for k, (x, y) in enumerate(zip(a, b)):
+        for pid, res in tracker.process(np.ascontiguousarray(np.concatenate([x, y], axis=1))).items():
+            p = res.landmarks[:, :2] * [1440, 1280]
+            ra, rb = ref[k]
+            ea = np.median(np.linalg.norm(p - ra.landmarks[:, :2] * [720, 1280], axis=1))
+            eb = np.median(np.linalg.norm(p - (rb.landmarks[:, :2] * [720, 1280] + [720, 0]), axis=1))
+            seen.setdefault(pid, []).append((k, ea, eb))
+    assert sorted(seen) == [1, 2]
+    first = {pid: v[0][0] for pid, v in seen.items()}
+    assert first[1] == 0 and first[2] <= 10  # the smaller person is found by the periodic detection
+    for pid, rows in seen.items():
+        own = np.array([r[1] if pid == 1 else r[2] for r in rows])
+        other = np.array([r[2] if pid == 1 else r[1] for r in rows])
+        assert len(rows) >= 30 and np.all(own < other), (pid, own, other)  # no identity swap
+        assert np.median(own) < 6.0, (pid, np.median(own))
