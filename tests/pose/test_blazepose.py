@@ -277,3 +277,28 @@ def test_agrees_with_mediapipe_on_real_video(shared_data, rel):
 def test_agrees_with_mediapipe_on_rendered_clip(rendered_frames):
     pytest.importorskip("mediapipe")
     _check(agreement(rendered_frames), "rendered walk 1280x720")
+
+
+@pytest.mark.shared
+def test_landmark_smoothing_agrees_with_mediapipe(shared_data):
+    """``smooth_landmarks=True`` (off in this project): MediaPipe's output filters, same result."""
+    mp = pytest.importorskip("mediapipe")
+    frames = [f.image for f in iter_frames(probe(shared_data / "video" / VIDEOS[0]))]
+    h, w = frames[0].shape[:2]
+    pose = mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=True)
+    ours = bp.BlazePose(smooth_landmarks=True)
+    px, cm, vis = [], [], []
+    try:
+        for f in frames:
+            r, o = pose.process(f), ours.process(f)
+            if r.pose_landmarks is None or o is None:
+                continue
+            a = np.array([(p.x, p.y, p.visibility) for p in r.pose_landmarks.landmark])
+            aw = np.array([(p.x, p.y, p.z) for p in r.pose_world_landmarks.landmark])
+            px.append(np.linalg.norm((a[:, :2] - o.landmarks[:, :2]) * [w, h], axis=1) * 720.0 / min(w, h))
+            cm.append(np.linalg.norm(aw - o.world, axis=1) * 100.0)
+            vis.append(np.abs(a[:, 2] - o.landmarks[:, 3]))
+    finally:
+        pose.close()
+    print(f"\nsmoothed: median {np.median(px):.3f} px, {np.median(cm):.3f} cm, visibility {np.median(vis):.4f}")
+    assert len(px) >= 60 and np.median(px) <= 2.0 and np.median(cm) <= 2.0 and np.median(vis) < 0.01
