@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mocanet_anim import skeleton
 from mocanet_anim.pose.detect import MEDIAPIPE_INDEX, PoseDetector, landmarks_to_canonical
@@ -28,8 +30,10 @@ def test_mapping_of_the_33_landmarks():
     assert len(MEDIAPIPE_INDEX) == skeleton.NUM_JOINTS
 
 
-def test_detector_finds_the_rendered_person(walk_clip):
-    with PoseDetector() as det:
+@pytest.mark.parametrize("backend", ["onnx", "mediapipe"])
+def test_detector_finds_the_rendered_person(walk_clip, backend):
+    pytest.importorskip("onnxruntime" if backend == "onnx" else "mediapipe")
+    with PoseDetector(backend=backend) as det:
         results = [det.process(f) for f in walk_clip.frames[:10]]
     assert all(r is not None for r in results)
     pts, vis = results[5]
@@ -58,6 +62,8 @@ except SystemExit as e:
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["frames_detected"] == 40
+    if importlib.util.find_spec("mediapipe") is None:
+        return  # the ONNX backend alone: its models ship in the package
     import mediapipe
 
     models = Path(mediapipe.__file__).parent / "modules"
