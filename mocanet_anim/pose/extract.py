@@ -310,6 +310,11 @@ def extract_people(
     if not times:
         rng = "" if opts.start is None and opts.end is None else " in the chosen --start/--end range"
         raise InputError(f"{info.path}: no video frames could be decoded{rng}")
+    # frames the tracker found, after the fact, to belong to another person (or to nobody)
+    for f, old, new in tracker.relabels:
+        item = seen.get(old, {}).pop(f, None)
+        if item is not None and new and f not in seen.setdefault(new, {}):
+            seen[new][f] = item
     min_frames = max(3, int(round(min_seconds * info.fps)))
     people = [pid for pid in sorted(seen) if len(seen[pid]) >= min_frames]
     if not people:

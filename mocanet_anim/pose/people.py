@@ -15,7 +15,15 @@ batch. Per frame:
 3. the detector runs when nobody is tracked, while someone is dormant, and every ``detect_every``
    frames otherwise; detections not on a tracked person are checked with the landmark network and
    matched to the dormant people by predicted position (constant velocity, Hungarian assignment),
-   or start new people (at most ``max_people``).
+   or start new people (at most ``max_people``);
+4. people that overlap are re-identified by motion: each person's position and velocity are kept
+   from the last frame no one else was near it, and on a detection frame the poses of the people
+   who were close (tracked or found again) are assigned to those people by that prediction; where
+   a tracker had slid from one person onto the other (its landmarks followed the person behind),
+   the pose changes identity, and the frames since the overlap began that fit the other person's
+   prediction better are listed in :attr:`MultiPoseTracker.relabels` (``(frame, old id, new id)``,
+   new id 0: a mixed pose to drop) for the caller to move (:func:`mocanet_anim.pose.extract.extract_people`
+   does).
 
 Identities are small integers in order of first appearance.
 """
@@ -57,21 +65,36 @@ class Person:
     last_frame: int = 0
     hips: list[tuple[int, float, float]] = field(default_factory=list)
     size: float = 0.0
+    #: (frame, x, y, vx, vy): position and velocity the last time no one else was near
+    anchor: tuple[int, float, float, float, float] | None = None
+    #: (frame, x, y) of the frames since ``anchor``, while someone else was near
+    trail: list[tuple[int, float, float]] = field(default_factory=list)
 
     @property
     def active(self) -> bool:
         return self.tracker.prev_roi is not None
 
+    def velocity(self) -> tuple[float, float]:
+        f1, x1, y1 = self.hips[-1]
+        f0, x0, y0 = self.hips[max(0, len(self.hips) - 6)]
+        if f1 == f0:
+            return 0.0, 0.0
+        return (x1 - x0) / (f1 - f0), (y1 - y0) / (f1 - f0)
+
+    def predict_isolated(self, frame: int) -> np.ndarray:
+        """Mid-hip position at ``frame`` from the last time the person was alone (constant
+        velocity, capped at 2 s): while people overlap, their own recent tracks can be mixed up."""
+        if self.anchor is None:
+            return self.predict(frame)
+        f, x, y, vx, vy = self.anchor
+        dt = min(frame - f, 60)
+        return np.array([x + vx * dt, y + vy * dt])
+
     def predict(self, frame: int) -> np.ndarray:
         """Mid-hip position (pixels) extrapolated to ``frame`` (constant velocity, capped at 1 s)."""
         f1, x1, y1 = self.hips[-1]
-        if len(self.hips) < 2:
-            return np.array([x1, y1])
-        f0, x0, y0 = self.hips[max(0, len(self.hips) - 6)]
-        if f1 == f0:
-            return np.array([x1, y1])
-        v = np.array([x1 - x0, y1 - y0]) / (f1 - f0)
-        return np.array([x1, y1]) + v * min(frame - f1, 30)
+        vx, vy = self.velocity()
+        return np.array([x1, y1]) + np.array([vx, vy]) * min(frame - f1, 30)
 
 
 def _hip(res: PoseResult, w: int, h: int) -> np.ndarray:
@@ -123,6 +146,7 @@ class MultiPoseTracker:
         self.duplicate = float(duplicate)
         self.match_distance = float(match_distance)
         self.people: list[Person] = []
+        self.relabels: list[tuple[int, int, int]] = []
         self.frame = -1
         self.timestamp_us = 0
         self._next_id = 1
@@ -184,6 +208,7 @@ class MultiPoseTracker:
                 went_dormant = True
         for pid, res in out.items():
             self._record(by_id[pid], res, w, h)
+        self._update_anchors(out, w, h)
 
         # 3. detection: new people and the return of dormant ones
         dormant = [p for p in self.people if not p.active and self.frame - p.last_frame <= self.max_dormant]
@@ -192,6 +217,54 @@ class MultiPoseTracker:
         if need and room:
             self._detect(image, out, dormant)
         return out
+
+    def _update_anchors(self, out: dict[int, PoseResult], w: int, h: int) -> None:
+        """Anchor (position + velocity) of each person alone in this frame; trail of the others."""
+        by_id = {p.id: p for p in self.people}
+        hips = {pid: _hip(r, w, h) for pid, r in out.items()}
+        for pid, hip in hips.items():
+            p = by_id[pid]
+            near = any(np.linalg.norm(hip - o) < 1.0 * max(p.size, 1.0) for q, o in hips.items() if q != pid)
+            near = near or any(
+                np.linalg.norm(hip - d.predict(self.frame)) < 1.0 * max(p.size, 1.0)
+                for d in self.people
+                if not d.active and d.id != pid and self.frame - d.last_frame <= self.max_dormant
+            )
+            if not near:
+                vx, vy = p.velocity()
+                p.anchor = (self.frame, float(hip[0]), float(hip[1]), vx, vy)
+                p.trail = []
+            else:
+                p.trail.append((self.frame, float(hip[0]), float(hip[1])))
+                del p.trail[:-self.max_dormant]
+
+    def _reassign(self, poses: list[tuple[BlazePose, PoseResult, Person | None]], persons: list[Person], w: int, h: int):
+        """Assign poses (tracker, result, current owner) to persons by their isolated prediction.
+
+        Returns ``{pose index: person}``; poses left out are unmatched.
+        """
+        from scipy.optimize import linear_sum_assignment  # noqa: PLC0415
+
+        cost = np.full((len(poses), len(persons)), 1e6)
+        for i, (_, res, _) in enumerate(poses):
+            hip, size = _hip(res, w, h), max(_size(res, w, h), 1.0)
+            for j, p in enumerate(persons):
+                d = np.linalg.norm(hip - p.predict_isolated(self.frame)) / max(size, p.size, 1.0)
+                ratio = max(size, p.size) / max(min(size, p.size), 1.0)
+                if d <= self.match_distance and ratio < 2.0:
+                    cost[i, j] = d + 0.2 * (ratio - 1.0)
+        rows, cols = linear_sum_assignment(cost)
+        best = {int(i): persons[int(j)] for i, j in zip(rows, cols) if cost[i, j] < 1e6}
+        # keep the current labels unless the new assignment is clearly better
+        current = {i: o for i, (_, _, o) in enumerate(poses) if o is not None}
+        if current and all(best.get(i) is o for i, o in current.items()):
+            return best
+        idx = {p.id: j for j, p in enumerate(persons)}
+        cur_cost = sum(cost[i, idx[o.id]] if o.id in idx else 1e6 for i, o in current.items())
+        new_cost = sum(cost[i, idx[best[i].id]] for i in current if i in best)
+        if current and not new_cost < 0.5 * cur_cost:
+            return {i: o for i, o in current.items()} | {i: p for i, p in best.items() if i not in current and p not in current.values()}
+        return best
 
     def _detect(self, image: np.ndarray, out: dict[int, PoseResult], dormant: list[Person]) -> None:
         h, w = image.shape[:2]
@@ -221,35 +294,52 @@ class MultiPoseTracker:
                 found.append((t, res))
         if not found:
             return
-        # match the new poses to dormant people by predicted position (Hungarian assignment)
-        assigned: dict[int, Person] = {}
-        if dormant:
-            from scipy.optimize import linear_sum_assignment  # noqa: PLC0415
-
-            cost = np.full((len(found), len(dormant)), 1e6)
-            for i, (_, res) in enumerate(found):
-                hip, size = _hip(res, w, h), max(_size(res, w, h), 1.0)
-                for j, p in enumerate(dormant):
-                    d = np.linalg.norm(hip - p.predict(self.frame)) / max(size, p.size, 1.0)
-                    ratio = max(size, p.size) / max(min(size, p.size), 1.0)
-                    if d <= self.match_distance and ratio < 2.0:
-                        cost[i, j] = d + 0.2 * (ratio - 1.0)
-            rows, cols = linear_sum_assignment(cost)
-            for i, j in zip(rows, cols):
-                if cost[i, j] < 1e6:
-                    assigned[i] = dormant[j]
-        for i, (t, res) in enumerate(found):
-            if self.max_people is not None and len(out) >= self.max_people:
-                break
-            p = assigned.get(i)
-            if p is None:
-                p = Person(id=self._next_id, tracker=t, first_frame=self.frame)
+        by_id = {p.id: p for p in self.people}
+        # the people who were near someone: their poses may belong to each other or to the dormant
+        close = [by_id[pid] for pid in out if by_id[pid].trail]
+        poses: list[tuple[BlazePose, PoseResult, Person | None]] = [(t, r, None) for t, r in found]
+        poses += [(p.tracker, out[p.id], p) for p in close]
+        persons = dormant + close
+        assigned = self._reassign(poses, persons, w, h) if persons else {}
+        # persons whose pose moved elsewhere
+        for i, (tracker, res, owner) in enumerate(poses):
+            new = assigned.get(i)
+            if owner is not None and new is not owner:
+                del out[owner.id]
+        for i, (tracker, res, owner) in enumerate(poses):
+            new = assigned.get(i)
+            if owner is not None and new is owner:
+                continue
+            if new is None:
+                if owner is not None:  # keeps its own pose (no better owner found)
+                    out[owner.id] = res
+                    continue
+                if self.max_people is not None and len(out) >= self.max_people:
+                    continue
+                new = Person(id=self._next_id, tracker=tracker, first_frame=self.frame)
                 self._next_id += 1
-                self.people.append(p)
-            else:
-                p.tracker = t
-            out[p.id] = res
-            self._record(p, res, w, h)
+                self.people.append(new)
+            elif owner is not None:
+                # a tracker that slid from one person onto another: going back from this frame,
+                # the frames whose pose fits the new person's prediction better than its owner's
+                # (stopping at the first that fits its owner) are given to the new person when they
+                # fit it clearly (twice as well), else dropped (mixed poses of the two)
+                for f, x, y in reversed(owner.trail):
+                    if f >= self.frame:
+                        continue
+                    xy = np.array([x, y])
+                    d_own = np.linalg.norm(xy - owner.predict_isolated(f))
+                    d_new = np.linalg.norm(xy - new.predict_isolated(f))
+                    if d_new >= d_own:
+                        break
+                    self.relabels.append((f, owner.id, new.id if d_new < 0.5 * d_own else 0))
+            new.tracker = tracker
+            out[new.id] = res
+            self._record(new, res, w, h)
+        for p in close:  # an owner left without a pose becomes dormant, with a fresh idle tracker
+            if p.id not in out:
+                p.tracker = self._new_tracker()
+                p.trail = []
 
 
 __all__ = ["MultiPoseTracker", "Person", "NUM_LANDMARKS"]

@@ -16,15 +16,23 @@ FRAMES = 75
 SIZE = (1280, 720)
 
 
-def two_crossing(frames: int = FRAMES, size: tuple[int, int] = SIZE):
-    """A walks left to right in front, B (smaller, waving) right to left behind: they cross mid-clip."""
+#: (depth of A, depth of B, B's stature, B's motion): A walks left to right, B right to left
+CROSSINGS = {
+    "behind": (0.6, -0.6, 0.9, "wave"),  # B smaller, far behind: hidden for a while
+    "squat": (0.0, -1.0, 1.1, "squat"),  # B squats just behind A: A's tracker slides onto B
+}
+
+
+def two_crossing(frames: int = FRAMES, size: tuple[int, int] = SIZE, how: str = "behind"):
+    """Two rendered figures that cross mid-clip (see :data:`CROSSINGS`), and their true joints."""
+    za, zb, stature, kind = CROSSINGS[how]
     a = render.synthetic_motion("walk", frames, 30.0).joints.copy()
-    b = render.synthetic_motion("wave", frames, 30.0, stature=0.9).joints.copy()
+    b = render.synthetic_motion(kind, frames, 30.0, stature=stature).joints.copy()
     s = np.linspace(0.0, 1.0, frames)[:, None]
     a[..., 0] += -1.3 + 2.6 * s
-    a[..., 2] += 0.6
+    a[..., 2] += za
     b[..., 0] += 1.3 - 2.6 * s
-    b[..., 2] -= 0.6
+    b[..., 2] += zb
     cam = render.fit_camera(np.concatenate([a, b]), size[0], size[1], yaw=0.0, fill=0.7)
     style = render.Style()
     bg = render.background(cam, style)
@@ -37,12 +45,16 @@ def two_crossing(frames: int = FRAMES, size: tuple[int, int] = SIZE):
     return images, render.project(a, cam), render.project(b, cam)
 
 
-@pytest.fixture(scope="module")
-def crossing_clip(tmp_path_factory):
-    images, ta, tb = two_crossing()
-    path = tmp_path_factory.mktemp("people") / "two.mp4"
+def _clip(tmp_path_factory, how):
+    images, ta, tb = two_crossing(how=how)
+    path = tmp_path_factory.mktemp("people") / f"two_{how}.mp4"
     write_mp4(path, images, SIZE, 30.0)
     return path, ta, tb
+
+
+@pytest.fixture(scope="module")
+def crossing_clip(tmp_path_factory):
+    return _clip(tmp_path_factory, "behind")
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +62,15 @@ def people(crossing_clip):
     return extract_people(crossing_clip[0], ExtractOptions(smooth_window=0.0))
 
 
-def test_two_people_each_stays_on_its_person(people, crossing_clip):
-    _, ta, tb = crossing_clip
+@pytest.mark.parametrize("how", list(CROSSINGS))
+def test_two_people_each_stays_on_its_person(how, tmp_path_factory, people, crossing_clip):
+    if how == "behind":
+        _, ta, tb = crossing_clip
+    else:
+        path, ta, tb = _clip(tmp_path_factory, how)
+        people = extract_people(path, ExtractOptions(smooth_window=0.0))
     assert len(people) == 2
-    truths = {1: ta, 2: tb}  # A is the larger, first found (left); B second
+    truths = {1: ta, 2: tb}  # A is first found (left, or the larger); B second
     for track, _report in people:
         n = track.meta["person"]
         det = np.asarray(track.meta["detected"], dtype=bool)
