@@ -23,6 +23,70 @@ from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
 from mocanet_anim.errors import InputError
 
 
+class Person(click.ParamType):
+    """``--person``: a person number (1, 2, ...), ``largest`` or ``all``."""
+
+    name = "person"
+
+    def convert(self, value, param, ctx):
+        text = str(value).strip().lower()
+        if text in ("all", "largest"):
+            return text
+        if text.isdigit() and int(text) >= 1:
+            return int(text)
+        self.fail(f"{value}: give a person number (1, 2, ...), 'largest' or 'all'", param, ctx)
+
+
+PERSON = Person()
+
+
+def person_path(path: Path, number: int) -> Path:
+    """``track.npz`` -> ``track.person2.npz``."""
+    return path.with_name(f"{path.stem}.person{number}{path.suffix}")
+
+
+def _extract_people(video: Path, output: Path, preview: Path | None, opts, person: str | int, as_json: bool) -> None:
+    """``extract --person N|largest|all``: every person tracked, the chosen one(s) written."""
+    from mocanet_anim.pose.extract import extract_people, select_people, write_preview  # noqa: PLC0415
+
+    bar = Progress("pose", as_json)
+    people = extract_people(video, opts, progress=bar)
+    bar.finish()
+    written = []
+    for track, report in select_people(people, person):
+        number = int(track.meta["person"])
+        out = person_path(output, number) if person == "all" else output
+        prev = (person_path(preview, number) if person == "all" else preview) if preview is not None else None
+        if prev is not None:
+            pbar = Progress("preview", as_json)
+            write_preview(video, track, prev, opts, progress=pbar)
+            pbar.finish()
+        track.meta["warnings"] = report.warnings()
+        track.save(out)
+        for w in track.meta["warnings"]:
+            warn(f"person {number}: {w}")
+        written.append((number, out, prev, report, track.meta["warnings"]))
+    if as_json:
+        items = [
+            {"person": n, "output": str(o), "preview": str(p) if p else None}
+            | r.to_dict()
+            | {"seconds": round(r.seconds, 3), "warnings": w}
+            for n, o, p, r, w in written
+        ]
+        echo_json({"event": "done", "people_found": len(people), "people": items})
+        return
+    click.echo(f"Found {len(people)} person(s) in {video}.")
+    for number, out, prev, report, _ in written:
+        w, h = report.image_size
+        wrote(
+            out,
+            f"person {number}, {report.frames} frames at {report.fps:g} fps, {w}x{h} px; "
+            f"detected in {report.frames_detected}/{report.frames} frames.",
+        )
+        if prev is not None:
+            wrote(prev, f"preview of person {number}.")
+
+
 def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
     check_output_path(output)
     if preview is not None:
@@ -61,6 +125,14 @@ def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
     show_default=True,
     help="Downscale larger frames to this longer side for detection.",
 )
+@click.option(
+    "--person",
+    type=PERSON,
+    default=None,
+    metavar="N|largest|all",
+    help="Several people: track everyone (ONNX backend) and write person N (1-based, in order of appearance), "
+    "the largest, or all of them (OUTPUT's name + .person1, .person2, ...). Default: one person, as before.",
+)
 @json_option("Print a JSON summary on stdout and JSON progress lines on stderr.")
 def extract_command(
     video: Path,
@@ -71,6 +143,7 @@ def extract_command(
     smooth: float,
     max_gap: float,
     max_side: int,
+    person: str | int | None,
     as_json: bool,
 ) -> None:
     """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
@@ -78,6 +151,9 @@ def extract_command(
 
     _check_paths(video, output, preview)
     opts = ExtractOptions(start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap)
+    if person is not None:
+        _extract_people(video, output, preview, opts, person, as_json)
+        return
     bar = Progress("pose", as_json)
     track, report = extract_track(video, opts, progress=bar)  # the pose layer alone: no torch, no formats
     bar.finish()
