@@ -63,6 +63,10 @@ class TrainConfig:
     knee_margin: float = 0.05  # the prior is zero once knee_bend >= this
     w_elbow: float = 0.0  # elbow-bend prior (not in the paper; docs/method.md): 0 = off
     elbow_margin: float = -0.2  # the prior is zero once an elbow's bend cosine to the arm's front >= this
+    # supervised 3D for samples whose 3D is known (mocap; not in the paper, docs/method.md §4b): 0 = off
+    w_sup3d: float = 0.0  # L1 of r(X, g(v)) against the true camera-frame 3D (learning space)
+    w_sup_cano: float = 0.0  # L1 of X = G(m, s) against the true 3D in the canonical view (body facing +Z)
+    w_sup_view: float = 0.0  # L1 of g(v) against the true view rotation
     triplet_margin: float = 0.2
     triplet_keep: float = 0.5  # share of the hardest triplet terms kept per sample
     use_adv: bool = True  # ablation switch: adversarial loss
@@ -77,6 +81,7 @@ class TrainConfig:
     lr_step: int = 10000  # lr *= lr_gamma every lr_step steps
     lr_gamma: float = 0.5
     seed: int = 123
+    init_model: str = ""  # fine-tune: start from this model file's weights and statistics ("builtin" = the shipped model)
     num_threads: int = 0  # torch CPU threads (0: torch's default)
     # ---- logging, validation, checkpoints
     log_every: int = 20  # CSV row every N steps

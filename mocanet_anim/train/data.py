@@ -308,6 +308,18 @@ def augment_3d(rng: np.random.Generator, joints: np.ndarray, scale: tuple[float,
     return out * s
 
 
+def heading(joints: np.ndarray) -> np.ndarray:
+    """Mean facing yaw of world windows ``(n, T, 15, 3)`` -> ``(n,)`` radians.
+
+    Forward = (left hip - right hip) x up, averaged over the window in the ground plane; the yaw
+    ``h`` is the one for which ``Ry(h)`` takes +Z to it (0 for a body facing +Z).
+    """
+    lat = joints[..., skeleton.JOINT_NAMES.index("l_hip"), :] - joints[..., skeleton.JOINT_NAMES.index("r_hip"), :]
+    fwd = np.stack((-lat[..., 2], np.zeros_like(lat[..., 0]), lat[..., 0]), axis=-1)  # lat x (0, 1, 0)
+    f = fwd.mean(axis=1)  # (n, 3)
+    return np.arctan2(f[:, 0], f[:, 2])
+
+
 def to_camera(joints: np.ndarray, R: np.ndarray) -> np.ndarray:
     """World windows ``(n, T, 15, 3)`` -> camera frame with per-window rotations ``(n, 3, 3)``."""
     return np.einsum("nij,ntkj->ntki", R, joints)
@@ -337,12 +349,24 @@ class BatchSource:
 
     def camera_3d(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``(n, T, 15, 3)`` augmented camera-frame mocap windows."""
+        return self.camera_3d_view(rng, n)[0]
+
+    def camera_3d_view(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Augmented camera-frame mocap windows ``(n, T, 15, 3)`` and their true views ``(n, 3, 3)``.
+
+        The view maps the canonical view (the body facing the camera, +Z, with Y up: the world
+        turned by the window's mean heading, :func:`heading`) to the camera frame.
+        """
         assert self.mocap is not None
         joints = augment_3d(rng, self.mocap.windows(rng, n), tuple(self.cfg.aug_scale), self.cfg.mirror_prob)
-        return to_camera(joints, random_cameras(rng, n, self.cfg.pitch_deg, self.cfg.roll_deg))
+        R_cam = random_cameras(rng, n, self.cfg.pitch_deg, self.cfg.roll_deg)
+        h = heading(joints)
+        R_view = R_cam @ yaw_pitch_roll_np(h, np.zeros_like(h), np.zeros_like(h))
+        return to_camera(joints, R_cam), R_view
 
     def batch(self, step: int, n: int, rank: int = 0, stream: int = 0) -> dict[str, np.ndarray]:
-        """One batch: ``x2d``, ``x2d_s`` ``(n, T, 15, 2)`` and ``x3d`` ``(n_mocap, T, 15, 3)``.
+        """One batch: ``x2d``, ``x2d_s`` ``(n, T, 15, 2)``; for its first ``n_mocap`` samples (mocap) the
+        camera-frame 3D ``x3d``, ``x3d_s`` ``(n_mocap, T, 15, 3)`` and the true view ``R_view`` ``(n_mocap, 3, 3)``.
 
         Mocap and pose-track windows are mixed in proportion to their window counts.
         """
@@ -354,8 +378,9 @@ class BatchSource:
         elif self.mocap is None:
             n_mocap = 0
         parts, x3d = [], np.zeros((0, self.cfg.seq_len, skeleton.NUM_JOINTS, 3))
+        R_view = np.zeros((0, 3, 3))
         if n_mocap:
-            x3d = self.camera_3d(rng, n_mocap)
+            x3d, R_view = self.camera_3d_view(rng, n_mocap)
             parts.append(x3d[..., :2])
         if n - n_mocap:
             assert self.tracks is not None
@@ -363,7 +388,9 @@ class BatchSource:
         x2d = np.concatenate(parts)
         scales = random_limb_scales(rng, n, *self.cfg.limb_scale)
         x2d_s = skeleton.scale_limbs(x2d, scales[:, None, :])
-        return {"x2d": x2d.astype(np.float32), "x2d_s": x2d_s.astype(np.float32), "x3d": x3d.astype(np.float32)}
+        x3d_s = skeleton.scale_limbs(x3d, scales[:n_mocap, None, :])  # the 3D of x2d_s (scaling commutes with o)
+        return {"x2d": x2d.astype(np.float32), "x2d_s": x2d_s.astype(np.float32), "x3d": x3d.astype(np.float32),
+                "x3d_s": x3d_s.astype(np.float32), "R_view": R_view.astype(np.float32)}  # fmt: skip
 
     def stats_sample(self, n: int) -> np.ndarray:
         """``(n, T, 15, 3)`` camera-frame windows for the learning-space statistics.

@@ -21,6 +21,7 @@ import os
 import sys
 import time
 import warnings
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable
 
@@ -30,7 +31,7 @@ import torch.distributed as dist
 
 from mocanet_anim._fsutil import atomic_path, write_text_atomic
 from mocanet_anim.errors import ConfigError, InputError, ModelError
-from mocanet_anim.model.net import Discriminator, MoCaNet, save_model
+from mocanet_anim.model.net import Discriminator, MoCaNet, load_model, save_model
 from mocanet_anim.model import space
 from mocanet_anim.train import checkpoint as ckpt
 from mocanet_anim.train import data as tdata
@@ -38,7 +39,8 @@ from mocanet_anim.train import evaluate
 from mocanet_anim.train.config import TrainConfig, config_to_toml
 from mocanet_anim.train.losses import discriminator_loss, generator_losses
 
-TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee", "elbow")
+TERMS = ("rec", "rec_aux", "adv", "trip", "vc_X", "vc_m", "vc_s", "sc_X", "sc_m", "sc_v", "hand", "limb", "knee", "elbow",
+         "sup3d", "sup_cano", "sup_view")
 COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
     "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
 
@@ -294,6 +296,19 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
                 fh.write(f"step {start}: resumed with {' '.join(changed)}" + (f" (was {' '.join(was)})" if was else "") + "\n")
             write_text_atomic(saved, new_text)
             say(f"config changed from step {start} on: {' '.join(changed)} (see config_history.txt)")
+    elif cfg.init_model:
+        # fine-tuning: the starting model's weights, learning-space statistics and s_cano (the
+        # discriminator and the optimiser start fresh)
+        path = Path(cfg.init_model)
+        if cfg.init_model == "builtin":
+            path = Path(__file__).resolve().parents[1] / "data" / "mocanet_default.safetensors"
+        start_model = load_model(path)
+        if asdict(start_model.cfg) != asdict(model.cfg):
+            raise ConfigError(f"config: init_model '{path}' has another architecture than [model]")
+        model.load_state_dict(start_model.state_dict())
+        say(f"fine-tuning from {path}")
+        if rank == 0:
+            write_text_atomic(run_dir / "config.toml", config_to_toml(cfg))
     else:
         model.set_stats(*space.compute_stats(torch.from_numpy(source.stats_sample(cfg.stats_windows))))
         if rank == 0:
@@ -317,6 +332,9 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
     def to_inputs(b: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
         return model.joints_to_input(torch.from_numpy(b["x2d"])), model.joints_to_input(torch.from_numpy(b["x2d_s"]))
 
+    def known(b: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.from_numpy(b[k]) for k in ("x3d", "x3d_s", "R_view")}
+
     def validate(step: int) -> dict[str, float]:
         out: dict[str, float] = {}
         if val_source is not None:
@@ -328,8 +346,9 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
                 s_cano = model.s_cano.clone(), model.s_cano_count.clone()
                 for i in range(cfg.val_batches):
                     torch.manual_seed(step_seed(cfg.seed, i, 0, stream=5))
-                    x, x_s = to_inputs(val_source.batch(i, local_batch, 0, stream=5))
-                    total, terms, fakes = generator_losses(model, disc, x, x_s, cfg)
+                    vb = val_source.batch(i, local_batch, 0, stream=5)
+                    x, x_s = to_inputs(vb)
+                    total, terms, fakes = generator_losses(model, disc, x, x_s, cfg, known=known(vb))
                     terms = dict(terms, loss_g=total)
                     if disc is not None and fakes is not None:
                         terms["loss_d"] = discriminator_loss(disc, x, fakes)
@@ -382,12 +401,13 @@ def _run(cfg: TrainConfig, run_dir: Path, resume: bool, rank: int, world: int, s
                     for group in opt.param_groups:
                         group["lr"] = lr
             torch.manual_seed(step_seed(cfg.seed, step, rank))
-            x, x_s = to_inputs(source.batch(step, local_batch, rank))
+            b = source.batch(step, local_batch, rank)
+            x, x_s = to_inputs(b)
 
             # autoencoder step (D frozen: its gradients are not needed here)
             if disc is not None:
                 disc.requires_grad_(False)
-            loss_g, terms, fakes = generator_losses(model, disc, x, x_s, cfg, s_mean_fn=s_mean)
+            loss_g, terms, fakes = generator_losses(model, disc, x, x_s, cfg, s_mean_fn=s_mean, known=known(b))
             if not torch.isfinite(loss_g):
                 raise ModelError(_nan_message(step + 1, "autoencoder", last_ckpt, run_dir))
             opt_g.zero_grad(set_to_none=True)

@@ -205,16 +205,52 @@ class LossWeights:
     limb: float = 0.0
     knee: float = 0.0
     elbow: float = 0.0
+    sup3d: float = 0.0
+    sup_cano: float = 0.0
+    sup_view: float = 0.0
 
 
 def weights_from_config(cfg) -> LossWeights:
     return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
                        cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v, cfg.w_hand,
-                       cfg.w_limb, cfg.w_knee, cfg.w_elbow)  # fmt: skip
+                       cfg.w_limb, cfg.w_knee, cfg.w_elbow,
+                       getattr(cfg, "w_sup3d", 0.0), getattr(cfg, "w_sup_cano", 0.0),
+                       getattr(cfg, "w_sup_view", 0.0))  # fmt: skip
+
+
+def supervised_terms(model: MoCaNet, X: torch.Tensor, X_rec: torch.Tensor, R: torch.Tensor,
+                     x3d: torch.Tensor, R_view: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+    """Supervised 3D terms for the first ``n`` samples of a batch, whose 3D is known (mocap).
+
+    Not in the paper (docs/method.md §4b): every mocap training sample is a projection of known 3D,
+    so its depth need not be guessed.
+
+    Args:
+        X: ``(>=n, 45, T)`` the canonical-view decodes ``G(m, s)``.
+        X_rec: ``(>=n, 45, T)`` the same in the input's view, ``r(X, g(v))``.
+        R: ``(>=n, T, 3, 3)`` the predicted views ``g(v)``.
+        x3d: ``(n, T, 15, 3)`` the true camera-frame 3D (metres) of the samples' 2D.
+        R_view: ``(n, 3, 3)`` the true view: camera-frame = ``R_view @`` canonical, where the
+            canonical view is the body facing the camera (+Z), Y up (the window's mean heading).
+
+    Returns:
+        ``sup3d``: L1 of ``X_rec`` against the true 3D in the learning space (depth included);
+        ``sup_cano``: L1 of ``X`` against the true canonical-view 3D ``R_view^T x3d``;
+        ``sup_view``: mean absolute difference of ``g(v)`` and ``R_view`` (every frame).
+        All zero for the true 3D and views; an empty dict when ``n == 0``.
+    """
+    n = x3d.shape[0]
+    if n == 0:
+        return {}
+    target = model.joints_to_input(x3d)  # (n, 45, T)
+    cano = model.joints_to_input(torch.einsum("nji,ntkj->ntki", R_view, x3d))  # R_view^T @ p
+    return {"sup3d": l1(X_rec[:n], target), "sup_cano": l1(X[:n], cano),
+            "sup_view": l1(R[:n], R_view[:, None].expand(-1, R.shape[1], -1, -1))}  # fmt: skip
 
 
 def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
-                     s_mean_fn=None) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:  # fmt: skip
+                     s_mean_fn=None, known: dict[str, torch.Tensor] | None = None,
+                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:  # fmt: skip
     """All autoencoder loss terms for one batch.
 
     Args:
@@ -224,6 +260,10 @@ def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor
         cfg: the training config (weights, K, switches).
         s_mean_fn: maps the batch mean structure code to the one folded into ``s_cano`` (the
             data-parallel loop averages it over processes).
+        known: the 3D of the first ``n`` samples, where it is known (mocap; pose tracks have none):
+            ``x3d``, ``x3d_s`` ``(n, T, 15, 3)`` camera-frame metres of ``x`` and ``x_s``, and
+            ``R_view`` ``(n, 3, 3)``. Used only when a ``w_sup*`` weight is on
+            (:func:`supervised_terms`); the terms of ``x`` and ``x_s`` are averaged.
 
     Returns:
         ``(total, terms, fakes)``: the weighted total, the unweighted terms (detached), and the
@@ -265,6 +305,13 @@ def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor
     if cfg.w_limb > 0:
         terms["limb"] = limb_length_variation(model, dec[: 2 * B])
     X_rec, X_s_rec = rot[:B], rot[B : 2 * B]
+    w_sup = (getattr(cfg, "w_sup3d", 0.0), getattr(cfg, "w_sup_cano", 0.0), getattr(cfg, "w_sup_view", 0.0))
+    if known is not None and any(w > 0 for w in w_sup) and known["x3d"].shape[0] > 0:
+        a = supervised_terms(model, X, X_rec, R, known["x3d"], known["R_view"])
+        b = supervised_terms(model, dec[B : 2 * B], X_s_rec, R_s, known["x3d_s"], known["R_view"])
+        for (k, va), wk in zip(a.items(), w_sup):
+            if wk > 0:
+                terms[k] = 0.5 * (va + b[k])
     terms["rec"] = l1(model.project(X_rec), x)
     rec_aux = [l1(model.project(X_s_rec), x_s)]
 
