@@ -42,6 +42,15 @@ class TrainConfig:
     roll_deg: float = 5.0  # camera roll ~ U(-roll, roll)
     limb_scale: list[float] = field(default_factory=lambda: [0.5, 2.0])  # global and 8 group factors ~ U(range)
     stats_windows: int = 4096  # random windows used for the learning-space statistics
+    # ---- inputs that look like video (mocap samples only; all off = the paper's orthographic 2D)
+    persp_prob: float = 0.0  # share of windows projected through a pinhole camera instead of orthographically
+    persp_dist: list[float] = field(default_factory=lambda: [2.5, 8.0])  # camera distance to the body, metres ~ U(range)
+    persp_offset: float = 0.5  # camera centre off the hips (x, y), metres ~ U(+-offset): camera height, framing
+    noise_std: float = 0.0  # 2D detector noise: per window std ~ U(0, noise_std) metres, per joint and frame
+    gap_prob: float = 0.0  # per window: probability of missed detections (1-3 spans of 2-12 frames, joint or whole
+    #                        frame) filled by linear interpolation, as the pose cleaner fills them
+    swap_prob: float = 0.0  # per window: probability of a left/right swap (arms, legs or both) over 1-8 frames
+    speed: list[float] = field(default_factory=lambda: [1.0, 1.0])  # playback speed factor ~ U(range) (log-uniform)
     # ---- losses (paper weights; rec_aux: the official code's extra reconstructions of x_s and x_r)
     K: int = 3  # random smooth rotations per sample
     rot_knots: int = 4  # knots of each rotation trajectory (linear interpolation between them)
@@ -199,7 +208,12 @@ def validate(cfg: TrainConfig) -> None:
                 "lr_step", "rot_knots"):  # fmt: skip
         if getattr(cfg, key) < (2 if key == "rot_knots" else 1):
             bad(f"{key} must be at least {2 if key == 'rot_knots' else 1}, got {getattr(cfg, key)}")
-    for key in ("aug_scale", "limb_scale", "betas"):
+    for key in ("persp_prob", "gap_prob", "swap_prob"):
+        if not 0.0 <= getattr(cfg, key) <= 1.0:
+            bad(f"{key} must be in [0, 1], got {getattr(cfg, key)}")
+    if cfg.noise_std < 0 or cfg.persp_offset < 0:
+        bad("noise_std and persp_offset must be >= 0")
+    for key in ("aug_scale", "limb_scale", "betas", "persp_dist", "speed"):
         val = getattr(cfg, key)
         if len(val) != 2 or (key != "betas" and not 0 < val[0] <= val[1]):
             bad(f"{key} must be two numbers [low, high] with 0 < low <= high, got {val}")

@@ -282,12 +282,30 @@ class WindowSampler:
         self.offsets = np.concatenate(([0], np.cumsum(counts)))
         self.num_windows = int(self.offsets[-1])
 
-    def windows(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``(n, T, 15, D)`` float64 windows."""
+    def windows(self, rng: np.random.Generator, n: int, speed: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+        """``(n, T, 15, D)`` float64 windows; with a ``speed`` range, each window is played back at a
+        random speed factor (log-uniform; linear resampling in time, limited by the clip's length)."""
+        if speed[0] == speed[1] == 1.0:
+            idx = rng.integers(0, self.num_windows, size=n)
+            ci = np.searchsorted(self.offsets, idx, side="right") - 1
+            starts = idx - self.offsets[ci]
+            return np.stack([self.clips[c].joints[s : s + self.seq_len] for c, s in zip(ci, starts)]).astype(np.float64)
+        f = np.exp(rng.uniform(np.log(speed[0]), np.log(speed[1]), size=n))
         idx = rng.integers(0, self.num_windows, size=n)
+        u = rng.uniform(size=n)
         ci = np.searchsorted(self.offsets, idx, side="right") - 1
-        starts = idx - self.offsets[ci]
-        return np.stack([self.clips[c].joints[s : s + self.seq_len] for c, s in zip(ci, starts)]).astype(np.float64)
+        out = []
+        T = self.seq_len
+        for c, fk, uk in zip(ci, f, u):
+            joints = self.clips[c].joints
+            span = min((T - 1) * fk, joints.shape[0] - 1)  # frames covered by the window
+            start = uk * (joints.shape[0] - 1 - span)
+            t = start + np.linspace(0.0, span, T)
+            i0 = np.clip(np.floor(t).astype(int), 0, joints.shape[0] - 1)
+            i1 = np.minimum(i0 + 1, joints.shape[0] - 1)
+            w = (t - i0)[:, None, None]
+            out.append((1 - w) * joints[i0] + w * joints[i1])
+        return np.stack(out).astype(np.float64)
 
 
 def random_cameras(rng: np.random.Generator, n: int, pitch_deg: float, roll_deg: float) -> np.ndarray:
@@ -318,6 +336,64 @@ def heading(joints: np.ndarray) -> np.ndarray:
     fwd = np.stack((-lat[..., 2], np.zeros_like(lat[..., 0]), lat[..., 0]), axis=-1)  # lat x (0, 1, 0)
     f = fwd.mean(axis=1)  # (n, 3)
     return np.arctan2(f[:, 0], f[:, 2])
+
+
+def perspective(x3d: np.ndarray, dist: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Pinhole projection of camera-frame windows ``(n, T, 15, 3)`` -> ``(n, T, 15, 2)``, metre-scaled.
+
+    The camera looks down -z from ``dist`` ``(n,)`` metres in front of the window's mean hip, its
+    centre moved by ``offset`` ``(n, 2)`` (x, y); image coordinates are scaled by ``dist`` so a point
+    at the hips' depth keeps its orthographic size (nearer parts look larger, as in a video).
+    """
+    root_z = x3d[..., skeleton.ROOT, 2].mean(axis=1)[:, None, None]  # (n, 1, 1)
+    depth = np.maximum(dist[:, None, None] - (x3d[..., 2] - root_z), 0.3)  # (n, T, 15) distance along the view axis
+    o = offset[:, None, None, :]
+    return (x3d[..., :2] + o) * (dist[:, None, None] / depth)[..., None] - o
+
+
+#: left/right joint pairs swapped by a detector: arms, legs
+_ARM_PAIRS = ((2, 5), (3, 6), (4, 7))
+_LEG_PAIRS = ((9, 12), (10, 13), (11, 14))
+
+
+def corrupt_2d(rng: np.random.Generator, xy: np.ndarray, noise_std: float, gap_prob: float, swap_prob: float) -> np.ndarray:
+    """Detector-like errors on 2D windows ``(n, k, T, 15, 2)`` (the k twins of a window share them).
+
+    Left/right swaps (arms, legs or both, 1-8 frames), missed detections (1-3 spans of 2-12 frames
+    of one joint or of the whole body, linearly interpolated between the frames around them, held
+    at the window's ends), then Gaussian noise with a per-window std ~ U(0, ``noise_std``).
+    """
+    out = xy.copy()
+    n, _, T = xy.shape[:3]
+    for i in range(n):
+        if swap_prob > 0 and rng.uniform() < swap_prob:
+            kind = rng.integers(0, 3)
+            pairs = (_ARM_PAIRS, _LEG_PAIRS, _ARM_PAIRS + _LEG_PAIRS)[kind]
+            L = int(rng.integers(1, 9))
+            t0 = int(rng.integers(0, T - L + 1))
+            a = [p[0] for p in pairs]
+            b = [p[1] for p in pairs]
+            seg = out[i, :, t0 : t0 + L].copy()
+            out[i, :, t0 : t0 + L, a] = seg[:, :, b].transpose(2, 0, 1, 3)
+            out[i, :, t0 : t0 + L, b] = seg[:, :, a].transpose(2, 0, 1, 3)
+        if gap_prob > 0 and rng.uniform() < gap_prob:
+            for _ in range(int(rng.integers(1, 4))):
+                L = int(rng.integers(2, 13))
+                t0 = int(rng.integers(0, T - L + 1))
+                joints = list(range(skeleton.NUM_JOINTS)) if rng.uniform() < 0.3 else [int(rng.integers(0, skeleton.NUM_JOINTS))]
+                lo, hi = t0 - 1, t0 + L  # the detected frames around the gap
+                t = np.arange(t0, t0 + L)
+                for j in joints:
+                    if lo < 0 and hi >= T:
+                        continue
+                    a = out[i, :, lo, j] if lo >= 0 else out[i, :, hi, j]
+                    b = out[i, :, hi, j] if hi < T else out[i, :, lo, j]
+                    w = ((t - lo) / (hi - lo))[None, :, None]
+                    out[i, :, t0 : t0 + L, j] = (1 - w) * a[:, None] + w * b[:, None]
+    if noise_std > 0:
+        sigma = rng.uniform(0.0, noise_std, size=(n, 1, 1, 1, 1))
+        out = out + sigma * rng.standard_normal(out.shape[:1] + (1,) + out.shape[2:])  # the same noise on the twins
+    return out
 
 
 def to_camera(joints: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -358,7 +434,8 @@ class BatchSource:
         turned by the window's mean heading, :func:`heading`) to the camera frame.
         """
         assert self.mocap is not None
-        joints = augment_3d(rng, self.mocap.windows(rng, n), tuple(self.cfg.aug_scale), self.cfg.mirror_prob)
+        speed = tuple(getattr(self.cfg, "speed", (1.0, 1.0)))
+        joints = augment_3d(rng, self.mocap.windows(rng, n, speed), tuple(self.cfg.aug_scale), self.cfg.mirror_prob)
         R_cam = random_cameras(rng, n, self.cfg.pitch_deg, self.cfg.roll_deg)
         h = heading(joints)
         R_view = R_cam @ yaw_pitch_roll_np(h, np.zeros_like(h), np.zeros_like(h))
@@ -388,6 +465,19 @@ class BatchSource:
         x2d = np.concatenate(parts)
         scales = random_limb_scales(rng, n, *self.cfg.limb_scale)
         x2d_s = skeleton.scale_limbs(x2d, scales[:, None, :])
+        cfg = self.cfg
+        if n_mocap and getattr(cfg, "persp_prob", 0.0) > 0:  # pinhole cameras for a share of the mocap windows
+            use = rng.uniform(size=n_mocap) < cfg.persp_prob
+            dist = rng.uniform(cfg.persp_dist[0], cfg.persp_dist[1], size=n_mocap)
+            off = rng.uniform(-cfg.persp_offset, cfg.persp_offset, size=(n_mocap, 2))
+            if use.any():
+                x2d[:n_mocap][use] = perspective(x3d[use], dist[use], off[use])
+                x3d_s_use = skeleton.scale_limbs(x3d[use], scales[:n_mocap][use][:, None, :])
+                x2d_s[:n_mocap][use] = perspective(x3d_s_use, dist[use], off[use])
+        if n_mocap and (getattr(cfg, "noise_std", 0.0) > 0 or getattr(cfg, "gap_prob", 0.0) > 0
+                        or getattr(cfg, "swap_prob", 0.0) > 0):  # fmt: skip
+            both = corrupt_2d(rng, np.stack((x2d[:n_mocap], x2d_s[:n_mocap]), axis=1), cfg.noise_std, cfg.gap_prob, cfg.swap_prob)
+            x2d[:n_mocap], x2d_s[:n_mocap] = both[:, 0], both[:, 1]
         x3d_s = skeleton.scale_limbs(x3d, scales[:n_mocap, None, :])  # the 3D of x2d_s (scaling commutes with o)
         return {"x2d": x2d.astype(np.float32), "x2d_s": x2d_s.astype(np.float32), "x3d": x3d.astype(np.float32),
                 "x3d_s": x3d_s.astype(np.float32), "R_view": R_view.astype(np.float32)}  # fmt: skip

@@ -99,7 +99,7 @@ def test_generator_losses_add_the_terms_only_when_weighted_and_known():
     assert {"sup3d", "sup_cano", "sup_view"} <= set(terms1)
     assert all(terms1[k] > 0 for k in ("sup3d", "sup_cano", "sup_view"))
     extra = 10.0 * terms1["sup3d"] + 5.0 * terms1["sup_cano"] + 1.0 * terms1["sup_view"]
-    assert float(total1 - total0) == pytest.approx(float(extra), rel=1e-4)
+    assert float((total1 - total0).detach()) == pytest.approx(float(extra.detach()), rel=1e-4)
 
 
 def test_a_pose_track_batch_without_3d_gives_no_supervised_term():
