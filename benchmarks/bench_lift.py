@@ -1,0 +1,246 @@
+"""Benchmark of the 2D -> 3D lift on motion held out **by performer**, per view bucket.
+
+Motion: the CMU subjects of the shared mocap that no model here trained on. The built-in split
+(the shipped model's) trains on CMU subjects 07, 13, 60 (salsa) and the martial-arts clips; it
+holds out 03, 05 (val) and 06, 10 (test); subject 09 (short runs, 32-41 frames at 30 fps) is in
+no split file and too short for the 64-frame training windows, so no model ever saw it
+(``configs/sup3d_split.json`` lists it as test). The benchmark uses all five unseen subjects,
+03 05 06 09 10 (``--subjects``); Bandai Namco's three actors appear in every split, so it is not
+performer-disjoint and is left out.
+
+Windows: 64 frames (stride 64, at most ``--windows`` per clip); clips shorter than 64 frames give
+one 32-frame window. Views: the camera's yaw relative to the body's mean heading in the window
+(0 = front, 90 = the body's left side, 180 = back), every 45 degrees, and its elevation 0, 15, 30
+degrees (looking down). Inputs, each view:
+
+* ``ortho``: clean orthographic 2D (x, y of the camera-frame 3D);
+* ``persp``: clean pinhole 2D, camera 2.5-6 m away, centre up to 0.3 m off the hips
+  (:func:`mocanet_anim.train.data.perspective`);
+* ``ortho+det`` / ``persp+det``: the same with detector-like errors
+  (:func:`mocanet_anim.train.data.corrupt_2d`: noise with a per-window std ~ U(0, 0.03 m), filled
+  gaps in 30 % of windows, left/right swaps in 10 %). These rates are set by hand (about
+  MediaPipe's size of error on the rendered clips, not fitted to it).
+
+Rows: ``zero depth`` (the 2D with z = 0), the supervised ``lifter`` (``--lifter``), and each
+``--model NAME=PATH`` (raw model output, :func:`mocanet_anim.model.infer.retarget` batched: the
+input's own view and body). Metrics, per window then averaged:
+
+* ``limb``: mean angle (degrees) between predicted and true directions of 8 limbs (upper arms,
+  forearms, thighs, shins) and the spine (hips -> neck), after the one rotation about the true
+  vertical that fits the window best (1-degree grid);
+* ``mpjpe``: mean joint error, hip-aligned per frame, divided by the true height (neck + spine +
+  thigh + shin), no rotation fitted.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_lift.py --quick
+    .venv/bin/python benchmarks/bench_lift.py --model shipped=builtin --model new=/work/runs/sup3d/model.safetensors
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mocanet_anim import skeleton  # noqa: E402
+
+J = skeleton.JOINT_INDEX
+LIMBS = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"),
+         ("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"),
+         ("mid_hip", "neck")]  # fmt: skip
+YAWS = list(range(0, 360, 45))
+ELEVATIONS = [0, 15, 30]
+INPUTS = ["ortho", "persp", "ortho+det", "persp+det"]
+DEFAULT_DATA = ROOT.parent / "shared" / "data" / "mocap"
+if not DEFAULT_DATA.is_dir():
+    DEFAULT_DATA = Path("/work/shared/data/mocap")
+
+
+def load_windows(data: Path, subjects: list[str], max_windows: int) -> list[tuple[str, np.ndarray]]:
+    """``(name, (T, 15, 3) world joints)`` windows of the held-out subjects' clips."""
+    from mocanet_anim.mocap import load_mocap
+
+    out = []
+    for sub in subjects:
+        for path in sorted((data / "cmu" / "przestr_motion-capture" / sub).glob("*.bvh")):
+            j = skeleton.recompute_neck_and_hip(load_mocap(path, fps=30.0).joints.astype(np.float64))
+            T = j.shape[0]
+            if T >= 64:
+                starts = list(range(0, T - 63, 64))[:max_windows]
+                out += [(f"{path.stem}@{s}", j[s : s + 64]) for s in starts]
+            elif T >= 32:
+                out.append((f"{path.stem}@0", j[:32]))
+    return out
+
+
+def camera(heading: float, yaw_deg: float, elev_deg: float) -> np.ndarray:
+    """World -> camera rotation: the body's heading turned to face the camera, then the view's yaw and elevation."""
+    from mocanet_anim.train.data import yaw_pitch_roll_np
+
+    z = np.zeros(1)
+    face = yaw_pitch_roll_np(np.array([-heading]), z, z)[0]  # body facing +Z (the camera)
+    view = yaw_pitch_roll_np(np.array([math.radians(yaw_deg)]), np.array([math.radians(elev_deg)]), z)[0]
+    return view @ face
+
+
+def limb_error(pred: np.ndarray, true: np.ndarray, up: np.ndarray) -> float:
+    """Mean limb-direction angle (degrees) of ``(T, 15, 3)`` after the best rotation about ``up``."""
+    a = np.stack([pred[:, J[c]] - pred[:, J[p]] for p, c in LIMBS], axis=1)  # (T, 9, 3)
+    b = np.stack([true[:, J[c]] - true[:, J[p]] for p, c in LIMBS], axis=1)
+    a = a / (np.linalg.norm(a, axis=-1, keepdims=True) + 1e-9)
+    b = b / (np.linalg.norm(b, axis=-1, keepdims=True) + 1e-9)
+    k = up / np.linalg.norm(up)
+    kxa = np.cross(k, a)
+    ka = (a @ k)[..., None]
+
+    def errors(deg: np.ndarray) -> np.ndarray:  # rotations about up (Rodrigues), mean angle per rotation
+        th = np.radians(deg)[:, None, None, None]
+        rot = a[None] * np.cos(th) + kxa[None] * np.sin(th) + k * ka[None] * (1 - np.cos(th))  # (N, T, 9, 3)
+        return np.degrees(np.arccos(np.clip((rot * b[None]).sum(-1), -1.0, 1.0))).mean(axis=(1, 2))
+
+    coarse = np.arange(0.0, 360.0, 5.0)
+    best = coarse[int(np.argmin(errors(coarse)))]
+    return float(errors(best + np.arange(-5.0, 5.5, 1.0)).min())  # then a 1-degree grid around the best
+
+
+def mpjpe(pred: np.ndarray, true: np.ndarray) -> float:
+    p = pred - pred[:, J["mid_hip"] : J["mid_hip"] + 1]
+    t = true - true[:, J["mid_hip"] : J["mid_hip"] + 1]
+    return float(np.linalg.norm(p - t, axis=-1).mean() / skeleton.height(true))
+
+
+def model_lift(path: str):
+    """A batched lift ``(N, T, 15, 2)`` -> ``(N, T, 15, 3)`` of a MoCaNet model (raw output, own view and body)."""
+    import torch
+
+    from mocanet_anim.model.net import load_model
+
+    if path == "builtin":
+        path = str(ROOT / "mocanet_anim" / "data" / "mocanet_default.safetensors")
+    model = load_model(path).eval()
+
+    @torch.no_grad()
+    def lift(x2d: np.ndarray) -> np.ndarray:
+        out = []
+        for i in range(0, len(x2d), 256):
+            xa = model.joints_to_input(torch.from_numpy(np.ascontiguousarray(x2d[i : i + 256], dtype=np.float32)))
+            X = model.decode(model.encode_motion(xa), model.encode_structure(xa)[0])
+            X = model.rotate(X, model.view_matrices(model.encode_view(xa)))
+            out.append(model.output_to_joints(X).numpy())
+        return np.concatenate(out).astype(np.float64)
+
+    return lift
+
+
+def zero_depth(x2d: np.ndarray) -> np.ndarray:
+    return np.concatenate((x2d, np.zeros_like(x2d[..., :1])), axis=-1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--subjects", default="03,05,06,09,10", help="CMU subjects (none trained on)")
+    ap.add_argument("--model", action="append", default=[], metavar="NAME=PATH",
+                    help="a model row ('builtin' = the shipped model); repeatable [default: shipped=builtin]")
+    ap.add_argument("--lifter", type=Path, default=None, help="the supervised lifter (.safetensors) as a row")
+    ap.add_argument("--windows", type=int, default=4, help="at most this many 64-frame windows per clip")
+    ap.add_argument("--quick", action="store_true", help="1 window per clip, elevations 0 and 30, 2 inputs")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown here")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("BENCH_THREADS", "1")))
+    from mocanet_anim.train.data import corrupt_2d, heading, perspective
+
+    t0 = time.perf_counter()
+    windows = load_windows(args.data, args.subjects.split(","), 1 if args.quick else args.windows)
+    elevs = [0, 30] if args.quick else ELEVATIONS
+    inputs = ["ortho", "persp+det"] if args.quick else INPUTS
+    rows: dict[str, object] = {"zero depth": zero_depth}
+    if args.lifter is not None:
+        from mocanet_anim.eval import lifter as lf
+
+        rows["lifter"] = lf.lift_fn(lf.load_lifter(args.lifter)[0])
+    for spec in args.model or ["shipped=builtin"]:
+        name, _, path = spec.partition("=")
+        rows[name] = model_lift(path or name)
+    rng = np.random.default_rng(args.seed)
+
+    # cases: (window index, yaw, elevation, input) -> 2D, true camera 3D, up
+    by_len: dict[int, list[tuple]] = {}
+    for wi, (_, world) in enumerate(windows):
+        h = float(heading(world[None])[0])
+        for yaw in YAWS:
+            for el in elevs:
+                R = camera(h, yaw, el)
+                cam = world @ R.T
+                cam = cam - cam[:1, J["mid_hip"] : J["mid_hip"] + 1]  # hips of frame 0 at 0
+                up = R @ np.array([0.0, 1.0, 0.0])
+                dist = rng.uniform(2.5, 6.0, size=1)
+                off = rng.uniform(-0.3, 0.3, size=(1, 2))
+                det_rng = np.random.default_rng([args.seed, wi, yaw, el])
+                for inp in inputs:
+                    x2d = perspective(cam[None], dist, off)[0] if inp.startswith("persp") else cam[..., :2].copy()
+                    if inp.endswith("+det"):
+                        x2d = corrupt_2d(det_rng, x2d[None, None], 0.03, 0.3, 0.1)[0, 0]
+                    by_len.setdefault(cam.shape[0], []).append((wi, yaw, el, inp, x2d, cam, up))
+    # results[row][(yaw, el, inp)] -> list of (limb, mpjpe)
+    results: dict[str, dict[tuple, list[tuple[float, float]]]] = {r: {} for r in rows}
+    for T, cases in by_len.items():
+        x2d = np.stack([c[4] for c in cases])
+        for rname, fn in rows.items():
+            pred = fn(x2d)
+            for c, p in zip(cases, pred):
+                results[rname].setdefault((c[1], c[2], c[3]), []).append((limb_error(p, c[5], c[6]), mpjpe(p, c[5])))
+    elapsed = time.perf_counter() - t0
+
+    lines = [f"bench_lift: {len(windows)} windows of CMU subjects {args.subjects} (held out by performer), "
+             f"{len(YAWS)} yaws x elevations {elevs}; {elapsed:.0f} s", ""]  # fmt: skip
+
+    def agg(rname: str, pred) -> tuple[float, float]:
+        vals = [v for key, vs in results[rname].items() if pred(key) for v in vs]
+        return float(np.mean([v[0] for v in vals])), float(np.mean([v[1] for v in vals]))
+
+    for inp in inputs:
+        for metric, idx, fmt in (("limb-direction error after best yaw, degrees", 0, "{:.1f}"), ("MPJPE / height", 1, "{:.3f}")):
+            lines.append(f"### input {inp}: {metric}")
+            lines.append("")
+            head = ["row"] + [f"yaw {y}" for y in YAWS] + [f"elev {e}" for e in elevs] + ["**overall**"]
+            lines.append("| " + " | ".join(head) + " |")
+            lines.append("|" + "---|" * len(head))
+            for rname in rows:
+                cells = [fmt.format(agg(rname, lambda k, y=y: k[0] == y and k[2] == inp)[idx]) for y in YAWS]
+                cells += [fmt.format(agg(rname, lambda k, e=e: k[1] == e and k[2] == inp)[idx]) for e in elevs]
+                cells.append("**" + fmt.format(agg(rname, lambda k: k[2] == inp)[idx]) + "**")
+                lines.append("| " + " | ".join([rname] + cells) + " |")
+            lines.append("")
+    lines.append("### overall (all inputs and views)")
+    lines.append("")
+    lines.append("| row | " + " | ".join(f"{i}: limb deg / MPJPE" for i in inputs) + " |")
+    lines.append("|" + "---|" * (len(inputs) + 1))
+    for rname in rows:
+        cells = []
+        for inp in inputs:
+            a, b = agg(rname, lambda k, i=inp: k[2] == i)
+            cells.append(f"{a:.1f} / {b:.3f}")
+        lines.append("| " + " | ".join([rname] + cells) + " |")
+    text = "\n".join(lines)
+    print(text)
+    if args.md is not None:
+        args.md.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
