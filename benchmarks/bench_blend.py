@@ -1,0 +1,107 @@
+"""The export's accuracy on rendered clips for several models and blend weights, MediaPipe run once.
+
+The protocol of ``bench_export.py --accuracy`` (same test clips, views, rig, IK, facing
+alignment and MPJPE / rig height, read back from the written GLB), but each rendered clip's pose
+track (and MediaPipe's own 3D baseline) is computed once and cached in ``--cache``, then every
+``--model NAME=PATH`` is run at every ``--weights`` value of ``--pose3d-weight`` (0 = the model
+alone, 0.5 = today's default). Prints MPJPE and the median limb-direction error per row.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_blend.py --clips 6 --model shipped=builtin \\
+        --model new=/work/runs/sup3d/model.safetensors --weights 0,0.25,0.5,0.75
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import bench_export as be  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clips", type=int, default=6)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--model", action="append", default=[], metavar="NAME=PATH")
+    ap.add_argument("--weights", default="0,0.5")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_blend_cache"))
+    args = ap.parse_args(argv)
+
+    from mocanet_anim import formats, pipeline, render
+    from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.pose.extract import extract_track
+    from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
+    from mocanet_anim.types import Joints3D, PoseTrack2D
+
+    rig = load_rig("mixamo")
+    views = [(20.0, 8.0), (-60.0, 15.0), (120.0, 5.0)]
+    args.cache.mkdir(parents=True, exist_ok=True)
+    clips = []  # (name, track, gt_rig, baseline)
+    for i, bvh in enumerate(be.test_clips(args.clips)):
+        gt3 = load_mocap(bvh, fps=30.0, end=args.seconds)
+        if gt3.num_frames < 24:
+            continue
+        yaw, pitch = views[i % len(views)]
+        key = args.cache / f"{i}_{bvh.stem}_{args.seconds:g}"
+        if not (key.with_suffix(".track.npz").is_file() and key.with_suffix(".base.npy").is_file()):
+            with tempfile.TemporaryDirectory() as tmp:
+                cam = render.fit_camera(gt3.joints, 384, 384, yaw=yaw, pitch=pitch)
+                clip = Path(tmp) / f"c{i}.mp4"
+                render.render_video(gt3, clip, cam, 30.0)
+                track, _ = extract_track(clip)
+                track.save(key.with_suffix(".track.npz"))
+                mpw = be.mediapipe_world(clip)[: gt3.num_frames]
+                mpw_world, _ = pipeline.camera_to_world(mpw, 30.0, pipeline.rig_ankle_height(rig))
+                base = animation_joints(solve_ik(Joints3D(mpw_world.astype(np.float32), 30.0), rig), rig)
+                np.save(key.with_suffix(".base.npy"), base)
+        track = PoseTrack2D.load(key.with_suffix(".track.npz"))
+        base = np.load(key.with_suffix(".base.npy"))
+        gtj = gt3.joints.astype(np.float64)
+        gtj = gtj @ pipeline._rot_y(pipeline.facing_yaw(gtj, 15)).T
+        gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
+        clips.append((bvh.name, track, gt_rig, base))
+        print(f"  clip {bvh.name} yaw {yaw:.0f}: {gt3.num_frames} frames", flush=True)
+
+    weights = [float(w) for w in args.weights.split(",")]
+    h = rig.height
+    lines = [f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
+             "(median limb-direction error, degrees)", "",
+             "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
+             "|" + "---|" * (len(weights) + 1)]  # fmt: skip
+    base_m = np.mean([be.mpjpe(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in clips])
+    base_a = np.median(np.concatenate([be.bone_angles(c[3][: min(len(c[2]), len(c[3]))], c[2][: min(len(c[2]), len(c[3]))]).ravel() for c in clips]))
+    for spec in args.model or ["shipped=builtin"]:
+        name, _, path = spec.partition("=")
+        model = pipeline.load_export_model(None if path in ("", "builtin") else path)
+        cells = []
+        for w in weights:
+            errs, angs = [], []
+            with tempfile.TemporaryDirectory() as tmp:
+                for cname, track, gt_rig, base in clips:
+                    res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
+                    out = Path(tmp) / "c.glb"
+                    formats.write(res.animation, out, rig=rig)
+                    pred = animation_joints(formats.read(out), rig)
+                    n = min(len(pred), len(gt_rig))
+                    errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
+                    angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
+            cells.append(f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})")
+            print(f"  {name} weight {w:g}: {cells[-1]}", flush=True)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append(f"| MediaPipe world + IK (baseline) | {base_m:.4f} ({base_a:.1f}) |" + " |" * (len(weights) - 1))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
