@@ -96,12 +96,22 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
             sets = h.split(": resumed with ", 1)[1].split(" (was ", 1)[0].split()
             commands.append(f"mocanet-anim train --resume runs/{run.name} --set " + " --set ".join(sets) + f"  # from {h.split(':')[0]}")
     commands.append(f"mocanet-anim train --resume runs/{run.name}  # to step {step}")
+    start = None
+    if config.get("init_model"):  # a fine-tune: name the model it started from
+        prev = PACKAGE_DATA / "mocanet_default.json"
+        start = {"init_model": config["init_model"]}
+        if config["init_model"] == "builtin" and prev.is_file():
+            old = json.loads(prev.read_text())
+            start.update({"sha256": old.get("sha256"), "steps": old.get("steps"),
+                          "total_steps": old.get("total_steps", old.get("steps"))})  # fmt: skip
     return {
         "name": "mocanet-anim default model",
         "file": "mocanet_default.safetensors",
         "sha256": file_sha256(weights),
         "method": "MoCaNet (Zhu, Yang et al., AAAI 2022), implemented as docs/method.md describes",
         "steps": step,
+        "fine_tuned_from": start,
+        "total_steps": step + int((start or {}).get("total_steps") or 0),
         "seed": config.get("seed"),
         "batch_size": config.get("batch_size"),
         "seq_len": config.get("seq_len"),
@@ -144,6 +154,12 @@ def card_markdown(card: dict[str, Any]) -> str:
         f"* File: `mocanet_anim/data/{card['file']}`, SHA-256 `{card['sha256']}`.",
         f"* Trained for {card['steps']:,} steps, batch {card['batch_size']}, windows of {card['seq_len']} frames "
         f"at {card['fps']:g} fps, seed {card['seed']}.",
+    ]
+    ft = card.get("fine_tuned_from")
+    if ft:
+        lines.append(f"* Fine-tuned from `{ft['init_model']}`" + (f" (the previous default model, SHA-256 `{ft['sha256']}`, "
+                     f"{ft['total_steps']:,} steps)" if ft.get("sha256") else "") + f": {card['total_steps']:,} steps in all.")  # fmt: skip
+    lines += [
         f"* Split: {card['split']}.",
         "",
         "## Data",
