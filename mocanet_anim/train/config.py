@@ -42,6 +42,17 @@ class TrainConfig:
     roll_deg: float = 5.0  # camera roll ~ U(-roll, roll)
     limb_scale: list[float] = field(default_factory=lambda: [0.5, 2.0])  # global and 8 group factors ~ U(range)
     stats_windows: int = 4096  # random windows used for the learning-space statistics
+    # ---- inputs that look like video (mocap samples only; all off = the paper's orthographic 2D)
+    persp_prob: float = 0.0  # share of windows projected through a pinhole camera instead of orthographically
+    persp_dist: list[float] = field(
+        default_factory=lambda: [2.5, 8.0]
+    )  # camera distance to the body, metres ~ U(range)
+    persp_offset: float = 0.5  # camera centre off the hips (x, y), metres ~ U(+-offset): camera height, framing
+    noise_std: float = 0.0  # 2D detector noise: per window std ~ U(0, noise_std) metres, per joint and frame
+    gap_prob: float = 0.0  # per window: probability of missed detections (1-3 spans of 2-12 frames, joint or whole
+    #                        frame) filled by linear interpolation, as the pose cleaner fills them
+    swap_prob: float = 0.0  # per window: probability of a left/right swap (arms, legs or both) over 1-8 frames
+    speed: list[float] = field(default_factory=lambda: [1.0, 1.0])  # playback speed factor ~ U(range) (log-uniform)
     # ---- losses (paper weights; rec_aux: the official code's extra reconstructions of x_s and x_r)
     K: int = 3  # random smooth rotations per sample
     rot_knots: int = 4  # knots of each rotation trajectory (linear interpolation between them)
@@ -63,6 +74,10 @@ class TrainConfig:
     knee_margin: float = 0.05  # the prior is zero once knee_bend >= this
     w_elbow: float = 0.0  # elbow-bend prior (not in the paper; docs/method.md): 0 = off
     elbow_margin: float = -0.2  # the prior is zero once an elbow's bend cosine to the arm's front >= this
+    # supervised 3D for samples whose 3D is known (mocap; not in the paper, docs/method.md §4b): 0 = off
+    w_sup3d: float = 0.0  # L1 of r(X, g(v)) against the true camera-frame 3D (learning space)
+    w_sup_cano: float = 0.0  # L1 of X = G(m, s) against the true 3D in the canonical view (body facing +Z)
+    w_sup_view: float = 0.0  # L1 of g(v) against the true view rotation
     triplet_margin: float = 0.2
     triplet_keep: float = 0.5  # share of the hardest triplet terms kept per sample
     use_adv: bool = True  # ablation switch: adversarial loss
@@ -77,6 +92,9 @@ class TrainConfig:
     lr_step: int = 10000  # lr *= lr_gamma every lr_step steps
     lr_gamma: float = 0.5
     seed: int = 123
+    init_model: str = (
+        ""  # fine-tune: start from this model file's weights and statistics ("builtin" = the shipped model)
+    )
     num_threads: int = 0  # torch CPU threads (0: torch's default)
     # ---- logging, validation, checkpoints
     log_every: int = 20  # CSV row every N steps
@@ -204,7 +222,12 @@ def validate(cfg: TrainConfig) -> None:
     ):
         if getattr(cfg, key) < (2 if key == "rot_knots" else 1):
             bad(f"{key} must be at least {2 if key == 'rot_knots' else 1}, got {getattr(cfg, key)}")
-    for key in ("aug_scale", "limb_scale", "betas"):
+    for key in ("persp_prob", "gap_prob", "swap_prob"):
+        if not 0.0 <= getattr(cfg, key) <= 1.0:
+            bad(f"{key} must be in [0, 1], got {getattr(cfg, key)}")
+    if cfg.noise_std < 0 or cfg.persp_offset < 0:
+        bad("noise_std and persp_offset must be >= 0")
+    for key in ("aug_scale", "limb_scale", "betas", "persp_dist", "speed"):
         val = getattr(cfg, key)
         if len(val) != 2 or (key != "betas" and not 0 < val[0] <= val[1]):
             bad(f"{key} must be two numbers [low, high] with 0 < low <= high, got {val}")

@@ -22,6 +22,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,7 @@ import torch.distributed as dist
 from mocanet_anim._fsutil import atomic_path, write_text_atomic
 from mocanet_anim.errors import ConfigError, InputError, ModelError
 from mocanet_anim.model import space
-from mocanet_anim.model.net import Discriminator, MoCaNet, save_model
+from mocanet_anim.model.net import Discriminator, MoCaNet, load_model, save_model
 from mocanet_anim.train import checkpoint as ckpt
 from mocanet_anim.train import data as tdata
 from mocanet_anim.train import evaluate
@@ -54,12 +55,12 @@ TERMS = (
     "limb",
     "knee",
     "elbow",
+    "sup3d",
+    "sup_cano",
+    "sup_view",
 )
-COLUMNS = (
-    ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d")
-    + TERMS
-    + ("mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")
-)
+COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
+    "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
 
 
 def step_seed(seed: int, step: int, rank: int, stream: int = 0) -> int:
@@ -352,6 +353,19 @@ def _run(
                 )
             write_text_atomic(saved, new_text)
             say(f"config changed from step {start} on: {' '.join(changed)} (see config_history.txt)")
+    elif cfg.init_model:
+        # fine-tuning: the starting model's weights, learning-space statistics and s_cano (the
+        # discriminator and the optimiser start fresh)
+        path = Path(cfg.init_model)
+        if cfg.init_model == "builtin":
+            path = Path(__file__).resolve().parents[1] / "data" / "mocanet_default.safetensors"
+        start_model = load_model(path)
+        if asdict(start_model.cfg) != asdict(model.cfg):
+            raise ConfigError(f"config: init_model '{path}' has another architecture than [model]")
+        model.load_state_dict(start_model.state_dict())
+        say(f"fine-tuning from {path}")
+        if rank == 0:
+            write_text_atomic(run_dir / "config.toml", config_to_toml(cfg))
     else:
         model.set_stats(*space.compute_stats(torch.from_numpy(source.stats_sample(cfg.stats_windows))))
         if rank == 0:
@@ -375,6 +389,9 @@ def _run(
     def to_inputs(b: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
         return model.joints_to_input(torch.from_numpy(b["x2d"])), model.joints_to_input(torch.from_numpy(b["x2d_s"]))
 
+    def known(b: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.from_numpy(b[k]) for k in ("x3d", "x3d_s", "R_view")}
+
     def validate(step: int) -> dict[str, float]:
         out: dict[str, float] = {}
         if val_source is not None:
@@ -386,8 +403,9 @@ def _run(
                 s_cano = model.s_cano.clone(), model.s_cano_count.clone()
                 for i in range(cfg.val_batches):
                     torch.manual_seed(step_seed(cfg.seed, i, 0, stream=5))
-                    x, x_s = to_inputs(val_source.batch(i, local_batch, 0, stream=5))
-                    total, terms, fakes = generator_losses(model, disc, x, x_s, cfg)
+                    vb = val_source.batch(i, local_batch, 0, stream=5)
+                    x, x_s = to_inputs(vb)
+                    total, terms, fakes = generator_losses(model, disc, x, x_s, cfg, known=known(vb))
                     terms = dict(terms, loss_g=total)
                     if disc is not None and fakes is not None:
                         terms["loss_d"] = discriminator_loss(disc, x, fakes)
@@ -445,12 +463,13 @@ def _run(
                     for group in opt.param_groups:
                         group["lr"] = lr
             torch.manual_seed(step_seed(cfg.seed, step, rank))
-            x, x_s = to_inputs(source.batch(step, local_batch, rank))
+            b = source.batch(step, local_batch, rank)
+            x, x_s = to_inputs(b)
 
             # autoencoder step (D frozen: its gradients are not needed here)
             if disc is not None:
                 disc.requires_grad_(False)
-            loss_g, terms, fakes = generator_losses(model, disc, x, x_s, cfg, s_mean_fn=s_mean)
+            loss_g, terms, fakes = generator_losses(model, disc, x, x_s, cfg, s_mean_fn=s_mean, known=known(b))
             if not torch.isfinite(loss_g):
                 raise ModelError(_nan_message(step + 1, "autoencoder", last_ckpt, run_dir))
             opt_g.zero_grad(set_to_none=True)
