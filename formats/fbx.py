@@ -330,7 +330,7 @@ def write_fbx(
         na = objects.add("NodeAttribute", attr, name_class(name, "NodeAttribute"), "LimbNode")
         _props70(na, [_p("Size", "double", "Number", "", max(height * 0.01, 1e-6))])
         na.add("TypeFlags", "Skeleton")
-        t = anim.root_translation[0] if b == 0 else anim.rest_translations[b]
+        t = anim.rest_translations[b]  # the rest pose (the root moves by its curves)
         _model(objects, model_ids[b], name, "LimbNode", t, rest_euler[b])
         oo(attr, model_ids[b])
         oo(model_ids[b], I64(0) if parents[b] < 0 else model_ids[parents[b]])
