@@ -91,7 +91,11 @@ def test_convert_onto_blender_fbx_character_plays_in_blender(tmp_path, bpy_modul
     got = _imported_fbx_joints(bpy_module, out, rig, 24)
     err = bone_direction_errors(got, joints)[:, 1:]  # the nose is a point on the head, not a joint
     assert np.median(err) < 5.0, np.median(err, axis=0)
-    assert np.percentile(err, 90) < 10.0, np.percentile(err, 90, axis=0)
+    # every limb bone within 5° (median over the clip); the neck-to-shoulder segments are the
+    # character's own clavicles, which the canonical skeleton does not pose (about 4.7° here)
+    limbs = err[:, [1, 2, 4, 5, 8, 9, 11, 12]]  # arm, forearm, thigh, shin on both sides
+    assert np.median(limbs, axis=0).max() < 2.0, np.median(limbs, axis=0)
+    assert np.median(err, axis=0).max() < 5.0, np.median(err, axis=0)
     assert re.sub(r"\W", "", rig.bone_names[0])  # the character's own bone names are kept
 
 
@@ -118,6 +122,8 @@ def test_embed_writes_an_fbx_on_the_characters_own_skeleton_and_mesh(tmp_path, b
     assert {g.name for g in meshes[0].vertex_groups} == set(rename.values())
     err = bone_direction_errors(got, joints)[:, 1:]
     assert np.median(err) < 5.0, np.median(err, axis=0)
+    limbs = err[:, [1, 2, 4, 5, 8, 9, 11, 12]]  # arm, forearm, thigh, shin on both sides
+    assert np.median(limbs, axis=0).max() < 2.0, np.median(limbs, axis=0)
     # a glTF output is refused with a one-line message, nothing written
     res = invoke(cli_runner, ["convert", src, "--rig", char, "--embed", "-o", tmp_path / "x.glb"], exit_code=1)
     assert "give a .fbx output" in res.stderr and not (tmp_path / "x.glb").exists()
