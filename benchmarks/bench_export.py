@@ -1,4 +1,12 @@
-"""Benchmark of ``export``: end-to-end speed per stage, and accuracy against ground truth.
+"""Benchmark of ``export``: whole processes as a user runs them, per stage, and accuracy against ground truth.
+
+**Whole processes** (default): ``mocanet-anim export CLIP --rig mixamo -o out.glb --json`` in a
+new process each time, on a 4 s and a 60 s 720p 30 fps clip (rendered; the long one the short one
+looped) and, with ``--real``, real footage from the shared data looped to 60 s; wall time, time to
+the first posed frame, per-stage seconds from the ``--json`` events, start-up + everything after
+pose as a share of wall time, peak RSS (main process, and with its pose workers), next to bare
+sequential decode + MediaPipe on the same frames. ``--rss``: peak RSS on a 1080p clip and one 4x
+longer (flat in length).
 
 **Speed** (default): a 720p 30 fps clip of the cartoon person is rendered, then timed in one run:
 
@@ -21,8 +29,11 @@ way (the first half second turned to +Z).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_export.py                      # speed, 150 frames of 720p
-    .venv/bin/python benchmarks/bench_export.py --frames 300 --rss   # + peak memory
+    .venv/bin/python benchmarks/bench_export.py                      # whole processes, 4 s and 60 s
+    .venv/bin/python benchmarks/bench_export.py --short --workers 1 2 # the 4 s clip, 1 and 2 workers
+    .venv/bin/python benchmarks/bench_export.py --real               # + real footage
+    .venv/bin/python benchmarks/bench_export.py --rss                # peak memory, 10 s and 40 s 1080p
+    .venv/bin/python benchmarks/bench_export.py --in-process         # the old in-process stage timing
     .venv/bin/python benchmarks/bench_export.py --accuracy --model M.safetensors [--clips 6]
 """
 
@@ -117,52 +128,195 @@ def load_model_or_fixture(path: str | None):
     return MoCaNet().eval()
 
 
-def rss(args) -> None:
-    """Peak RSS of the export command in a child process, short and 4x longer clip."""
-    model = args.model
+# ---------------------------------------------------------------------------------------------- whole processes
+
+
+def ffmpeg() -> str:
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def loop_clip(src: Path, out: Path, seconds: float, size: tuple[int, int] | None = None, fps: float = 30.0) -> Path:
+    """``src`` looped to ``seconds`` (and scaled to ``size``, resampled to ``fps``), h264."""
+    vf = [f"fps={fps:g}"] + ([f"scale={size[0]}:{size[1]}"] if size else [])
+    cmd = [ffmpeg(), "-y", "-v", "error", "-stream_loop", "-1", "-i", str(src), "-t", f"{seconds:g}"]
+    cmd += ["-vf", ",".join(vf), "-c:v", "libx264", "-preset", "veryfast", "-crf", "20", "-pix_fmt", "yuv420p"]
+    subprocess.run([*cmd, str(out)], check=True)
+    return out
+
+
+def _tree_rss_kb(pid: int) -> int:
+    """Memory of a process and all its descendants (kB): the sum of their PSS (shared pages counted
+    once, split between the processes sharing them), from /proc."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/smaps_rollup") as fh:
+                total += next((int(line.split()[1]) for line in fh if line.startswith("Pss:")), 0)
+            with open(f"/proc/{p}/task/{p}/children") as fh:
+                todo += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def run_export(clip: Path, out: Path, extra: list[str] | None = None) -> dict:
+    """``mocanet-anim export CLIP --rig mixamo -o OUT --json`` as a user runs it: wall, stages, RSS."""
+    import threading
+
+    exe = Path(sys.executable).with_name("mocanet-anim")
+    cmd = [str(exe), "export", str(clip), "--rig", "mixamo", "-o", str(out), "--json", *(extra or [])]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak = [0]
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], _tree_rss_kb(proc.pid))
+            stop.wait(0.05)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    first_frame = None
+    stages: dict[str, float] = {}
+    err_tail: list[str] = []
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        try:
+            ev = json.loads(line)
+        except ValueError:
+            err_tail.append(line)
+            continue
+        if ev.get("event") == "progress" and ev.get("stage") == "pose" and first_frame is None:
+            first_frame = time.perf_counter() - t0
+        elif ev.get("event") == "stage":
+            stages[ev["stage"]] = float(ev["seconds"])
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    stop.set()
+    sampler.join()
+    done = json.loads(proc.stdout.read().strip().splitlines()[-1]) if proc.returncode == 0 else {}
+    if proc.returncode != 0:
+        raise SystemExit(f"export of {clip} failed: {''.join(err_tail[-5:])}")
+    return {
+        "wall": wall,
+        "first_frame": first_frame,
+        "stages": stages,
+        "frames": done.get("frames"),
+        "cpu": usage.ru_utime + usage.ru_stime,  # the process and every child it waited for (workers, ffmpeg)
+        "rss_main_mb": usage.ru_maxrss / 1024,
+        "rss_tree_mb": peak[0] / 1024,
+    }
+
+
+BARE = r"""
+import sys, time, resource
+import imageio.v2 as iio
+import mediapipe as mp
+def cpu():
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+t0, c0 = time.perf_counter(), cpu()
+n = 0
+with mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=False) as pose:
+    for frame in iio.get_reader(sys.argv[1]):
+        pose.process(frame)
+        n += 1
+print(n, time.perf_counter() - t0, cpu() - c0)
+"""
+
+
+def run_bare(clip: Path) -> tuple[int, float, float]:
+    """Bare sequential decode + MediaPipe (imageio reader) in a child: frames, loop seconds, loop CPU seconds."""
+    out = subprocess.run([sys.executable, "-c", BARE, str(clip)], capture_output=True, text=True, check=True)
+    n, secs, cpu = out.stdout.split()
+    return int(n), float(secs), float(cpu)
+
+
+def processes(args) -> None:
+    """The whole-process table: 4 s and 60 s 720p 30 fps clips (and real footage), next to bare MediaPipe."""
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        if not model:
-            from mocanet_anim.model import MoCaNet, save_model
+        t = Path(tmp)
+        c4 = make_clip(t / "walk4s_720p.mp4", (1280, 720), 120)
+        clips = [("4 s 720p 30 fps (rendered)", c4)]
+        if not args.short:
+            clips.append(("60 s 720p 30 fps (rendered, looped)", loop_clip(c4, t / "walk60s_720p.mp4", 60.0)))
+        real = SHARED / "video" / "mmhuman3d_single_person" / "single_person_demo.mp4"
+        if args.real and real.is_file():
+            secs = 60.0 if not args.short else 10.0
+            clips.append(
+                (
+                    f"{secs:g} s 720x1280 30 fps (real footage, looped)",
+                    loop_clip(real, t / "real.mp4", secs, (720, 1280)),
+                )
+            )
+        for name, clip in clips:
+            n_bare, bare_loop, bare_cpu = run_bare(clip)  # the same frames, in the same run
+            for w in args.workers:
+                r = run_export(clip, t / "out.glb", ["--workers", str(w)])
+                rows.append((name, w, r, n_bare, bare_loop, bare_cpu))
+                print(f"  done: {name}, --workers {w}: {r['wall']:.2f} s", file=sys.stderr, flush=True)
+    print(machine_line())
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} (other processes share the cores)")
+    print(
+        "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json --workers N  (a new process each time; "
+        "stages from its --json events)"
+    )
+    hdr = (
+        f"{'clip':<44}{'N':>3}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
+        f"{'start+after %':>14}{'RSS MB':>8}{'tree MB':>8}{'bare fr/s':>10}{'ours/bare':>10}"
+        f"{'CPU s':>7}{'bare CPU s':>11}"
+    )
+    print(hdr)
+    for name, w, r, n_bare, bare_loop, bare_cpu in rows:
+        st = r["stages"]
+        pose = st.get("pose", 0.0)
+        model = st.get("model", 0.0)
+        rest = sum(v for k, v in st.items() if k not in ("pose", "model"))
+        start_after = r["wall"] - pose  # start-up (imports, model load, probe, exit) + everything after pose
+        n = r["frames"] or 0
+        fps = n / r["wall"]
+        bare_fps = n_bare / bare_loop
+        dur = n / 30.0
+        print(
+            f"{name:<44}{w:>3}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
+            f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
+            f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
+            f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}"
+        )
+    print(
+        "N: --workers; x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
+        "rest: world + feet + IK + write; start+after: wall - pose; RSS: peak of the main process, tree: peak PSS sum "
+        "of it, its pose workers and ffmpeg (sampled every 50 ms); bare: imageio decode + mp.solutions.pose on every frame, one process, loop only "
+        "(no start-up); CPU s: user + sys of the whole process tree (this machine is shared: wall times "
+        "grow with the load average, CPU seconds much less)"
+    )
 
-            model = str(Path(tmp) / "m.safetensors")
-            save_model(model, MoCaNet())
+
+def rss_flat(args) -> None:
+    """Peak RSS of export (main + workers) on a short and a 4x longer 1080p clip: flat in length."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        c = make_clip(t / "w.mp4", (1920, 1080), 60)
         rows = []
-        for n in (args.frames, 4 * args.frames):
-            clip = make_clip(Path(tmp) / f"c{n}.mp4", (1280, 720), n)
-            code = (
-                "import resource,sys; from mocanet_anim.cli import main\n"
-                "try:\n main(sys.argv[1:])\nexcept SystemExit: pass\n"
-                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)"
-            )
-            proc = subprocess.run(
-                [
-                    sys.executable,
-                    "-c",
-                    code,
-                    "export",
-                    str(clip),
-                    "--rig",
-                    "mixamo",
-                    "-o",
-                    str(Path(tmp) / "o.glb"),
-                    "--model",
-                    model,
-                ],
-                capture_output=True,
-                text=True,
-            )
-            kb = int(proc.stderr.strip().splitlines()[-1])
-            from mocanet_anim import formats
-
-            out = Path(tmp) / "o.glb"
-            if not out.exists() or formats.read(out).num_frames != n:
-                raise SystemExit(f"the export of the {n}-frame clip failed: {proc.stderr.strip().splitlines()[-2:]}")
-            out.unlink()
-            rows.append((n, kb / 1024))
-        print("peak RSS of 'mocanet-anim export' (child process):")
-        for n, mb in rows:
-            print(f"  {n:>6} frames: {mb:8.1f} MB")
-        print(f"  ratio long/short: {rows[1][1] / rows[0][1]:.2f} (flat = about 1)")
+        for secs in (args.rss_seconds, 4 * args.rss_seconds):
+            clip = loop_clip(c, t / f"w{secs:g}.mp4", secs, (1920, 1080))
+            r = run_export(clip, t / "o.glb")
+            rows.append((secs, r))
+    print(
+        "peak memory of 'mocanet-anim export' on 1080p 30 fps clips (main process RSS / PSS sum of the process "
+        "tree: main, pose workers, ffmpeg):"
+    )
+    for secs, r in rows:
+        print(
+            f"  {secs:>6g} s ({r['frames']} frames): {r['rss_main_mb']:7.0f} MB / {r['rss_tree_mb']:7.0f} MB, wall {r['wall']:.1f} s"
+        )
+    print(f"  ratio long/short (tree): {rows[1][1]['rss_tree_mb'] / rows[0][1]['rss_tree_mb']:.2f} (flat = about 1)")
 
 
 def test_clips(n: int) -> list[Path]:
@@ -308,22 +462,29 @@ def accuracy(args) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=150, help="frames of the 720p speed clip")
-    ap.add_argument("--model", default=None, help="a .safetensors model (speed: a random-init model when omitted)")
+    ap.add_argument("--frames", type=int, default=150, help="frames of the 720p in-process speed clip")
+    ap.add_argument("--model", default=None, help="a .safetensors model (in-process speed: random-init when omitted)")
+    ap.add_argument("--in-process", action="store_true", help="the old in-process per-stage timing")
+    ap.add_argument("--short", action="store_true", help="whole processes: the 4 s clip only")
+    ap.add_argument("--real", action="store_true", help="whole processes: also real footage (shared data), looped")
+    ap.add_argument("--workers", type=int, nargs="+", default=[2], help="--workers values to run (e.g. 1 2)")
     ap.add_argument("--accuracy", action="store_true", help="measure MPJPE on rendered test-split mocap clips")
     ap.add_argument("--clips", type=int, default=6, help="test clips for --accuracy")
     ap.add_argument("--seconds", type=float, default=4.0, help="seconds of each accuracy clip")
-    ap.add_argument("--rss", action="store_true", help="also measure peak RSS on a short and a 4x longer clip")
-    ap.add_argument("--rss-only", action="store_true", help="only the peak-RSS measurement")
+    ap.add_argument("--rss", action="store_true", help="peak RSS on a 1080p clip and one 4x longer")
+    ap.add_argument("--rss-seconds", type=float, default=10.0, help="seconds of the shorter --rss clip")
     ap.add_argument("--json", action="store_true", help="print the accuracy rows as JSON too")
     args = ap.parse_args()
     if args.accuracy:
         accuracy(args)
         return
-    if not args.rss_only:
+    if args.rss:
+        rss_flat(args)
+        return
+    if args.in_process:
         speed(args)
-    if args.rss or args.rss_only:
-        rss(args)
+        return
+    processes(args)
 
 
 if __name__ == "__main__":

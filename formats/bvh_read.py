@@ -20,6 +20,14 @@ from mocanet_anim.types import Animation
 
 PathLike = str | os.PathLike[str]
 
+#: Bounds of what a BVH file may hold (each refused with the line at fault): OFFSETs and motion
+#: values (any unit, degrees included) within +-MAX_VALUE, joints nested at most MAX_DEPTH levels,
+#: at most MAX_JOINTS joints, at most MAX_FPS frames a second.
+MAX_VALUE = 1e6
+MAX_DEPTH = 256
+MAX_JOINTS = 10_000
+MAX_FPS = 1000.0
+
 
 class _Tokens:
     """Whitespace tokens of the HIERARCHY part, each with its 1-based line number."""
@@ -62,6 +70,10 @@ class _Tokens:
             raise InputError(f"{self.where}: line {line}: {what} must be a number, found '{_short(tok)}'") from None
         if not np.isfinite(value):
             raise InputError(f"{self.where}: line {line}: {what} is not finite ('{_short(tok)}')")
+        if abs(value) > MAX_VALUE:
+            raise InputError(
+                f"{self.where}: line {line}: {what} is {_short(tok)}, beyond the supported +-{MAX_VALUE:g}"
+            )
         return value
 
 
@@ -84,34 +96,52 @@ def _parse_hierarchy(tok: _Tokens) -> tuple[list, list, list, list, list, list]:
         return [tok.number("OFFSET x"), tok.number("OFFSET y"), tok.number("OFFSET z")]
 
     def joint(parent: int) -> None:
-        name, line = tok.next("a joint name")
-        if name in ("{", "}"):
-            raise InputError(f"{where}: line {line}: expected a joint name, found '{name}'")
-        if name in names:
-            raise InputError(f"{where}: line {line}: joint '{_short(name)}' appears twice")
-        open_line = tok.expect("{")
-        me = len(names)
-        names.append(name)
-        parents.append(parent)
-        offsets.append(offset())
-        chans: tuple[str, ...] = ()
-        if tok.peek() == "CHANNELS":
-            tok.next("CHANNELS")
-            count_tok, cl = tok.next("a channel count")
-            if not count_tok.isdigit():
-                raise InputError(f"{where}: line {cl}: CHANNELS needs a count, found '{_short(count_tok)}'")
-            got = []
-            for _ in range(int(count_tok)):
-                ch, chl = tok.next(f"{count_tok} channel names")
-                if ch not in CHANNEL_NAMES:
+        """One ROOT/JOINT block and everything inside it, with an explicit stack (no recursion)."""
+        stack: list[tuple[int, str, int]] = []  # (index, name, line of its '{') of the open joints
+
+        def open_joint(parent: int) -> None:
+            name, line = tok.next("a joint name")
+            if name in ("{", "}"):
+                raise InputError(f"{where}: line {line}: expected a joint name, found '{name}'")
+            if name in seen:
+                raise InputError(f"{where}: line {line}: joint '{_short(name)}' appears twice")
+            if len(stack) >= MAX_DEPTH:
+                raise InputError(
+                    f"{where}: line {line}: joint '{_short(name)}' is nested more than {MAX_DEPTH} levels deep"
+                )
+            if len(names) >= MAX_JOINTS:
+                raise InputError(f"{where}: line {line}: more than {MAX_JOINTS} joints")
+            open_line = tok.expect("{")
+            me = len(names)
+            names.append(name)
+            seen.add(name)
+            parents.append(parent)
+            offsets.append(offset())
+            chans: tuple[str, ...] = ()
+            if tok.peek() == "CHANNELS":
+                tok.next("CHANNELS")
+                count_tok, cl = tok.next("a channel count")
+                if not count_tok.isdigit() or int(count_tok) > len(CHANNEL_NAMES):
                     raise InputError(
-                        f"{where}: line {chl}: unknown channel '{_short(ch)}' of joint '{name}' "
-                        f"(expected {int(count_tok)} of {', '.join(CHANNEL_NAMES)})"
+                        f"{where}: line {cl}: CHANNELS needs a count of 0 to {len(CHANNEL_NAMES)}, "
+                        f"found '{_short(count_tok)}'"
                     )
-                got.append(ch)
-            chans = tuple(got)
-        channels.append(chans)
-        while True:
+                got = []
+                for _ in range(int(count_tok)):
+                    ch, chl = tok.next(f"{count_tok} channel names")
+                    if ch not in CHANNEL_NAMES:
+                        raise InputError(
+                            f"{where}: line {chl}: unknown channel '{_short(ch)}' of joint '{name}' "
+                            f"(expected {int(count_tok)} of {', '.join(CHANNEL_NAMES)})"
+                        )
+                    got.append(ch)
+                chans = tuple(got)
+            channels.append(chans)
+            stack.append((me, name, open_line))
+
+        open_joint(parent)
+        while stack:
+            me, name, open_line = stack[-1]
             word = tok.peek()
             if word is None:
                 raise InputError(
@@ -120,10 +150,10 @@ def _parse_hierarchy(tok: _Tokens) -> tuple[list, list, list, list, list, list]:
                 )
             if word == "}":
                 tok.next("}")
-                return
-            if word == "JOINT":
+                stack.pop()
+            elif word == "JOINT":
                 tok.next("JOINT")
-                joint(me)
+                open_joint(me)
             elif word == "End":
                 tok.next("End")
                 tok.expect("Site")
@@ -137,6 +167,7 @@ def _parse_hierarchy(tok: _Tokens) -> tuple[list, list, list, list, list, list]:
                     f"{where}: line {wl}: expected JOINT, End Site or '}}' in joint '{name}', found '{_short(w)}'"
                 )
 
+    seen: set[str] = set()
     tok.expect("HIERARCHY")
     while tok.peek() == "ROOT":
         tok.next("ROOT")
@@ -178,6 +209,8 @@ def _parse_motion(lines: list[str], first: int, n_channels: int, where: str) -> 
         frame_time = float("nan")
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise InputError(f"{where}: line {k + 1}: 'Frame Time:' must be a positive number, found '{_short(time_tok)}'")
+    if frame_time < (1.0 - 1e-6) / MAX_FPS:
+        raise InputError(f"{where}: line {k + 1}: 'Frame Time: {_short(time_tok)}' is over {MAX_FPS:g} frames a second")
     start = k + 1  # 0-based index of the first motion line
     body = lines[start:]
     while body and not body[-1].strip():
@@ -218,7 +251,12 @@ def _parse_motion(lines: list[str], first: int, n_channels: int, where: str) -> 
         raise  # pragma: no cover - numpy refused a value that float() accepts
     if not np.all(np.isfinite(motion)):
         i, c = (int(x) for x in np.argwhere(~np.isfinite(motion))[0])
-        raise InputError(f"{where}: line {start + i + 1}: value {c + 1} is not finite ('{rows[i][c]}')")
+        raise InputError(f"{where}: line {start + i + 1}: value {c + 1} is not finite ('{_short(rows[i][c])}')")
+    if np.any(np.abs(motion) > MAX_VALUE):
+        i, c = (int(x) for x in np.argwhere(np.abs(motion) > MAX_VALUE)[0])
+        raise InputError(
+            f"{where}: line {start + i + 1}: value {c + 1} is {_short(rows[i][c])}, beyond the supported +-{MAX_VALUE:g}"
+        )
     return motion, frame_time
 
 

@@ -20,7 +20,10 @@ from __future__ import annotations
 
 import base64
 import json
+import re
+import stat
 import struct
+import urllib.parse
 import warnings
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -251,6 +254,58 @@ def write_gltf(
 # reader
 
 
+#: The largest buffer a glTF file may declare (and an external buffer file may be), in bytes.
+MAX_BUFFER_BYTES = 1 << 30
+
+
+def _inside(base_dir: Path, uri: str, where: str, what: str) -> Path:
+    """The file an external ``uri`` names, checked to lie inside ``base_dir`` (the glTF's folder).
+
+    Refused: a URI with a scheme (``file:``, ``http:``), an absolute path, a ``..`` that leaves the
+    folder, a symbolic link pointing out of it.
+    """
+    text = urllib.parse.unquote(uri)
+    rel = PurePosixPath(text.replace("\\", "/"))
+    scheme = re.match(r"^[A-Za-z][A-Za-z0-9+.-]*:", text)
+    if scheme or rel.is_absolute() or ".." in rel.parts or "\0" in text:
+        raise FormatError(
+            f"{where}: {what} refers to '{_short(uri)}', outside the file's folder; "
+            "external files must sit beside the .gltf (a relative name, no '..')"
+        )
+    file = base_dir / Path(*rel.parts)
+    try:
+        real, folder = file.resolve(), base_dir.resolve()
+    except (OSError, RuntimeError):
+        raise FormatError(f"{where}: {what} refers to '{_short(uri)}', which cannot be resolved") from None
+    if not real.is_relative_to(folder):
+        raise FormatError(f"{where}: {what} refers to '{_short(uri)}', a link out of the file's folder")
+    return file
+
+
+def _short(text: str, n: int = 60) -> str:
+    text = text.encode("ascii", "backslashreplace").decode("ascii")
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _read_external(base_dir: Path, uri: str, byte_length: int | None, where: str, what: str) -> bytes:
+    """The first ``byte_length`` bytes of an external buffer file (regular file inside the folder)."""
+    file = _inside(base_dir, uri, where, what)
+    try:
+        st = file.stat()
+    except OSError:
+        raise FormatError(f"{where}: its {what} file '{_short(uri)}' is missing; keep it beside the .gltf") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise FormatError(f"{where}: its {what} file '{_short(uri)}' is not a regular file")
+    want = int(byte_length or 0)
+    if st.st_size < want:
+        raise FormatError(f"{where}: {what} is shorter than declared ({st.st_size} < {want} bytes)")
+    try:
+        with open(file, "rb") as fh:
+            return fh.read(want)
+    except OSError as exc:
+        raise FormatError(f"{where}: its {what} file '{_short(uri)}' cannot be read ({exc.strerror or exc})") from None
+
+
 def _load(data: bytes, base_dir: Path | None, where: str) -> tuple[g.GLTF2, list[bytes]]:
     """Parse glTF JSON or GLB bytes; return the document and the bytes of each buffer."""
     blob = None
@@ -292,8 +347,21 @@ def _load(data: bytes, base_dir: Path | None, where: str) -> tuple[g.GLTF2, list
             gltf = g.GLTF2.from_dict(doc)
     except Exception as exc:  # noqa: BLE001 - pygltflib raises many kinds on bad documents
         raise FormatError(f"{where}: malformed glTF document ({type(exc).__name__}: {exc})") from None
+    for what, items in (("buffer", gltf.buffers or []), ("image", gltf.images or [])):
+        for i, item in enumerate(items):
+            if getattr(item, "uri", None) is not None and not isinstance(item.uri, str):
+                raise FormatError(f"{where}: {what} {i} has a 'uri' that is not a string")
+    for i, img in enumerate(gltf.images or []):
+        if img.uri and not img.uri.startswith("data:"):
+            _inside(base_dir or Path("."), img.uri, where, f"image {i}")
     buffers = []
     for i, buf in enumerate(gltf.buffers):
+        if buf.byteLength is not None and (
+            not isinstance(buf.byteLength, int) or not (0 <= buf.byteLength <= MAX_BUFFER_BYTES)
+        ):
+            raise FormatError(
+                f"{where}: buffer {i} declares {buf.byteLength} bytes, outside 0..{MAX_BUFFER_BYTES} (1 GiB)"
+            )
         if buf.uri is None:
             if blob is None:
                 raise FormatError(f"{where}: buffer {i} has no data (GLB binary chunk missing)")
@@ -306,14 +374,7 @@ def _load(data: bytes, base_dir: Path | None, where: str) -> tuple[g.GLTF2, list
         else:
             if base_dir is None:
                 raise FormatError(f"{where}: buffer {i} refers to external file '{buf.uri}' but no folder is known")
-            rel = PurePosixPath(buf.uri)
-            file = base_dir / Path(*rel.parts)
-            try:
-                buffers.append(file.read_bytes())
-            except OSError:
-                raise FormatError(
-                    f"{where}: its buffer file '{buf.uri}' is missing; keep it beside the .gltf"
-                ) from None
+            buffers.append(_read_external(base_dir, buf.uri, buf.byteLength, where, f"buffer {i}"))
         if len(buffers[-1]) < (buf.byteLength or 0):
             raise FormatError(
                 f"{where}: buffer {i} is shorter than declared ({len(buffers[-1])} < {buf.byteLength} bytes)"
@@ -357,7 +418,23 @@ def _accessor(gltf: g.GLTF2, buffers: list[bytes], index: int, where: str) -> np
     return out
 
 
+#: Node translations, rotations, scales and matrix entries must lie within +-MAX_VALUE.
+MAX_VALUE = 1e6
+
+
 def _node_trs(node: g.Node) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    for what, values in (
+        ("matrix", node.matrix),
+        ("translation", node.translation),
+        ("rotation", node.rotation),
+        ("scale", node.scale),
+    ):
+        if values is not None:
+            arr = np.asarray(values, dtype=np.float64)
+            if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_VALUE):
+                raise FormatError(
+                    f"node '{node.name}': its {what} holds a value that is not finite or beyond +-{MAX_VALUE:g}"
+                )
     if node.matrix is not None:
         m = np.asarray(node.matrix, dtype=np.float64).reshape(4, 4).T  # column-major in the file
         return decompose(m)
@@ -403,7 +480,9 @@ def read_gltf(data: bytes, *, base_dir: str | Path | None = None, where: str = "
     gltf, buffers = _load(data, Path(base_dir) if base_dir is not None else None, where)
     try:
         return _to_animation(gltf, buffers, where)
-    except FormatError:
+    except FormatError as exc:
+        if not str(exc).startswith(where):
+            raise FormatError(f"{where}: {exc}") from None
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise FormatError(f"{where}: malformed glTF document ({type(exc).__name__}: {exc})") from None

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from mocanet_anim._fsutil import check_output_path
+from mocanet_anim._fsutil import check_output_path, unstaged
 from mocanet_anim.errors import FormatError, InputError, MocanetError
 from mocanet_anim.formats import bvh, gltf, usd
 from mocanet_anim.formats._commit import commit, write_files
@@ -114,7 +114,7 @@ def _write_bvh(anim: Animation, path: Path, **opts: Any) -> dict[Path, bytes]:
 def _write_npz(data: Animation | Joints3D, path: Path, **_: Any) -> dict[Path, bytes]:
     # the .npz layout is the data type's own (``save``); it is serialised in a private folder and
     # reaches ``path`` through the one commit like every other format
-    with tempfile.TemporaryDirectory(prefix="mocanet-npz-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="mocanet-npz-") as tmp, unstaged():
         return {path: data.save(Path(tmp) / "data.npz").read_bytes()}
 
 
@@ -316,6 +316,8 @@ def _check_input(path: PathLike) -> Path:
         raise InputError(f"{path}: file not found")
     if path.is_dir():
         raise InputError(f"{path}: is a folder; give an animation file")
+    if not path.is_file():
+        raise InputError(f"{path}: is not a regular file (a device, pipe or socket); give an animation file")
     return path
 
 
@@ -330,7 +332,14 @@ def read(path: PathLike) -> Animation:
     spec = format_for(path, for_writing=False)
     path = _check_input(path)
     assert spec.reader is not None
-    return spec.reader(path)
+    # numbers out of range in a file (1e308 rotations, overflowing products) are the file's fault:
+    # one FormatError, never a numpy RuntimeWarning on the user's terminal
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            anim = spec.reader(path)
+    except FloatingPointError as exc:
+        raise FormatError(f"{path}: holds numbers out of range ({exc}); re-export the file") from None
+    return anim
 
 
 def inspect(path: PathLike) -> dict[str, Any]:

@@ -274,6 +274,49 @@ def _fixed_zip_times(data: bytes) -> bytes:
 # reader
 
 
+#: At most this many layers (sublayers, references, payloads) a USD file may pull in.
+MAX_USD_LAYERS = 256
+
+
+def _check_asset_paths(path: Path, where: str, Sdf, Tf) -> None:
+    """Every layer a USD file composes (sublayers, references, payloads, followed transitively)
+    must be a regular file inside the file's own folder: no absolute path, no scheme, no ``..``
+    out of the folder. Each layer's text is read only after its path was checked."""
+    import re  # noqa: PLC0415
+
+    folder = path.resolve().parent
+    todo, seen = [path.resolve()], set()
+    while todo:
+        layer_path = todo.pop()
+        if layer_path in seen:
+            continue
+        seen.add(layer_path)
+        if len(seen) > MAX_USD_LAYERS:
+            raise FormatError(f"{where}: composes more than {MAX_USD_LAYERS} layers")
+        try:
+            layer = Sdf.Layer.OpenAsAnonymous(str(layer_path))
+        except Tf.ErrorException:
+            layer = None
+        if layer is None:
+            if layer_path == path.resolve():
+                return  # unreadable: Stage.Open below gives the message
+            raise FormatError(f"{where}: the layer '{layer_path.name}' it composes cannot be read")
+        for asset in layer.GetCompositionAssetDependencies():
+            text = str(asset)
+            if not text:
+                continue
+            bad = re.match(r"^[A-Za-z][A-Za-z0-9+.-]*:", text) or text.startswith(("/", "\\")) or "\0" in text
+            dep = (layer_path.parent / text).resolve() if not bad else None
+            if bad or dep is None or not dep.is_relative_to(folder):
+                raise FormatError(
+                    f"{where}: refers to the asset '{text[:80]}', outside the file's folder; "
+                    "composed layers must sit in its folder (relative paths, no '..')"
+                )
+            if not dep.is_file():
+                raise FormatError(f"{where}: the layer '{text[:80]}' it composes is missing or not a regular file")
+            todo.append(dep)
+
+
 def _open_stage(path: Path, where: str):
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     from pxr import Tf
@@ -286,6 +329,8 @@ def _open_stage(path: Path, where: str):
         raise FormatError(f"{where}: not a usdz package (not a zip archive)")
     if ext == ".usda" and not head.startswith(b"#usda"):
         raise FormatError(f"{where}: not a USD text file (no '#usda' header)")
+    if ext != ".usdz":
+        _check_asset_paths(path, where, Sdf, Tf)
     try:
         forget_cached_layer(path)
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)

@@ -57,6 +57,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from mocanet_anim._fsutil import staged_path
 from mocanet_anim.errors import FormatError, InputError
 from mocanet_anim.formats._commit import commit
 from mocanet_anim.formats._usd_common import LAYER_EXTENSIONS, exported_layer_bytes, forget_cached_layer
@@ -399,7 +400,7 @@ def add_animation_layer(
     # the layer is complete: save it before the stage is touched
     if out is not None:
         _save_layer(new, out)
-        saved = Sdf.Layer.FindOrOpen(str(out))
+        saved = Sdf.Layer.FindOrOpen(str(staged_path(out)))  # where it is until the run's commit
         if saved is None:
             raise FormatError(f"{out}: the animation layer was written but cannot be opened again")
         new = saved

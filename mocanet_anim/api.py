@@ -40,19 +40,21 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 import numpy.typing as npt
 
-from mocanet_anim import formats, skeleton
+from mocanet_anim import formats
 from mocanet_anim.errors import ConfigError, InputError, ModelError
 from mocanet_anim.formats.usd_author import add_animation_layer, author
 from mocanet_anim.mocap import load_mocap as _load_mocap
-from mocanet_anim.model.infer import load_export_model, pad_to_model_length, track_to_model_space
+from mocanet_anim.model.infer import canonical_form, load_export_model, track_to_model_space
 from mocanet_anim.model.infer import retarget as _retarget
+from mocanet_anim.model.onnx import OnnxModel
 from mocanet_anim.pipeline import PipelineOptions, PipelineResult, run_pipeline
 from mocanet_anim.pose import ExtractOptions, extract_track
 from mocanet_anim.rigs import load_rig as _load_rig
@@ -149,24 +151,27 @@ def load_model(path: PathLike | None = None) -> MoCaNet:
     """
     from mocanet_anim.model.net import MoCaNet  # noqa: PLC0415 - imports torch
 
-    model = load_export_model(path)
+    model = load_export_model(path, backend="torch")
     if not isinstance(model, MoCaNet):  # pragma: no cover - load_export_model always gives one
         raise ModelError(f"'{path}' did not load as a MoCaNet model")
     return model
 
 
-def _model(model: MoCaNet | PathLike | None) -> MoCaNet:
-    from mocanet_anim.model.net import MoCaNet  # noqa: PLC0415 - imports torch
-
-    if isinstance(model, MoCaNet):
-        model.eval()
+def _model(model: MoCaNet | OnnxModel | PathLike | None) -> MoCaNet | OnnxModel:
+    """A loaded model as it is; a path (or None: the packaged default) through
+    :func:`~mocanet_anim.model.infer.load_export_model` (onnxruntime when possible, no torch)."""
+    if isinstance(model, OnnxModel):
         return model
-    return load_model(model)
+    net = sys.modules.get("mocanet_anim.model.net")  # a MoCaNet exists only once torch is imported
+    if net is not None and isinstance(model, net.MoCaNet):
+        model.eval()
+        return cast("MoCaNet", model)
+    return load_export_model(cast("PathLike | None", model))
 
 
 def lift(
     track: PoseTrack2D,
-    model: MoCaNet | PathLike | None = None,
+    model: MoCaNet | OnnxModel | PathLike | None = None,
     target: Rig | str | PoseTrack2D | None = None,
     **options: Any,
 ) -> Joints3D:
@@ -219,7 +224,7 @@ def lift(
 def animate(
     track: PoseTrack2D,
     rig: Rig | str,
-    model: MoCaNet | PathLike | None = None,
+    model: MoCaNet | OnnxModel | PathLike | None = None,
     target: PoseTrack2D | None = None,
     ik: bool = True,
     stage: Callable[[str, float], None] | None = None,
@@ -271,7 +276,7 @@ def _model_input(joints2d: PoseTrack2D | ArrayIn, what: str) -> FloatArray:
 def canonicalize(
     joints2d: PoseTrack2D | ArrayIn,
     mode: CanonicalMode = "view",
-    model: MoCaNet | PathLike | None = None,
+    model: MoCaNet | OnnxModel | PathLike | None = None,
 ) -> FloatArray:
     """The model's canonical 3D forms of a 2D sequence.
 
@@ -300,26 +305,16 @@ def canonicalize(
         raise ConfigError(f"canonicalize: unknown mode '{mode}'; use view, structure or dual")
     src = _model_input(joints2d, "canonicalize")
     net = _model(model)
-    import torch  # noqa: PLC0415
-
     num_frames = src.shape[0]
     if num_frames < 2:
         raise InputError(f"canonicalize: a sequence of {num_frames} frame(s) is too short; give at least 2 frames")
-    seq = pad_to_model_length(src)
-    with torch.no_grad():
-        x = net.joints_to_input(torch.from_numpy(seq)[None])
-        form = {"view": net.view_canonical, "structure": net.structure_canonical, "dual": net.dual_canonical}[mode]
-        out = form(x)
-        start = torch.zeros(1, 3)
-        start[0, :2] = torch.from_numpy(src[0, skeleton.ROOT])
-        joints = net.output_to_joints(out, start=start)[0, :num_frames]
-    return np.asarray(joints.numpy(), dtype=np.float32)
+    return canonical_form(net, src, mode)
 
 
 def retarget(
     source: PoseTrack2D | ArrayIn,
     target: PoseTrack2D | ArrayIn | None = None,
-    model: MoCaNet | PathLike | None = None,
+    model: MoCaNet | OnnxModel | PathLike | None = None,
     *,
     canonical_view: bool = False,
     canonical_structure: bool = False,

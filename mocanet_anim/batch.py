@@ -87,14 +87,16 @@ class JobSpec:
     mesh: bool = True
     embed: bool = False
     preset: str | None = None
+    #: "onnx" or "torch": the runtime the driver's model loaded with (the bytes depend on it)
+    backend: str | None = None
 
     def build(self) -> ExportJob:
-        from mocanet_anim import api  # noqa: PLC0415
         from mocanet_anim.characters import resolve_rig  # noqa: PLC0415
+        from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
         from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415
 
         rig = resolve_rig(self.rig, None if self.map_file is None else Path(self.map_file))
-        model = api.load_model(None if self.model_path is None else Path(self.model_path))
+        model = load_export_model(None if self.model_path is None else Path(self.model_path), backend=self.backend)
         return ExportJob(model=model, rig=rig, options=PipelineOptions(**self.options), target=self.target, start=self.start,
                          end=self.end, fps=self.fps, mesh=self.mesh, embed=self.embed, preset=self.preset)  # fmt: skip
 
@@ -126,6 +128,7 @@ def options_doc(spec: JobSpec, fmt: str) -> dict[str, Any]:
         "schema": SCHEMA,
         "mocanet_anim": __version__,
         "model_sha256": file_sha256(model) if model.is_file() else None,
+        "backend": spec.backend,
         "rig": spec.rig if not rig_file.is_file() else rig_file.name,
         "rig_sha256": file_sha256(rig_file) if rig_file.is_file() else None,
         "map_sha256": None if spec.map_file is None else file_sha256(spec.map_file),
@@ -196,19 +199,53 @@ def _worker_job(spec: JobSpec) -> ExportJob:
     return _WORKER_JOBS[key]
 
 
-def _pool_init(spec: JobSpec, threads: int) -> None:
-    import torch  # noqa: PLC0415
+_INIT_ERROR: list[str] = []
 
-    torch.set_num_threads(threads)
-    _worker_job(spec)
+
+def _limit_threads(threads: int) -> Any:
+    """BLAS (and torch) threads of this process capped at ``threads``: with ``jobs`` processes on
+    the machine, OpenBLAS's spinning threads would otherwise fight over the cores (3x slower
+    measured on 2 cores). Returns the limiter (``restore_original_limits()``) or None."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(threads)
+    try:
+        from threadpoolctl import threadpool_limits  # noqa: PLC0415 - scikit-learn's dependency
+    except ImportError:  # pragma: no cover
+        return None
+    return threadpool_limits(limits=threads)
+
+
+def _pool_init(spec: JobSpec, threads: int) -> None:
+    _limit_threads(threads)
+    try:
+        _worker_job(spec)
+    except Exception as exc:  # noqa: BLE001 - reported by _pool_ready; the driver does the work then
+        _INIT_ERROR.append(f"{type(exc).__name__}: {exc}")
+
+
+def _pool_ready() -> str | None:
+    """``None`` once the worker holds the job; else why it could not build it."""
+    return _INIT_ERROR[0] if _INIT_ERROR else None
 
 
 def _pool_task(spec: JobSpec, item: Planned) -> dict[str, Any]:
     return _recorded_run(item, _worker_job(spec))
 
 
-def ray_task(spec: JobSpec, item: Planned) -> dict[str, Any]:
-    """The Ray task of one input (the job is built once per worker process)."""
+def ray_task(spec: JobSpec, item: Planned, cwd: str) -> dict[str, Any]:
+    """The Ray task of one input (the job is built once per worker process).
+
+    Paths are used as the driver gave them, from the driver's working folder (the same path on
+    every node: shared storage), so an output is byte for byte the one a local export writes.
+    """
+    if os.getcwd() != cwd:
+        try:
+            os.chdir(cwd)
+        except OSError:
+            msg = (f"{item.source}: the driver's working folder {cwd} is not on node {socket.gethostname()}: "
+                   "inputs and outputs must be on storage every node sees, at the same path")  # fmt: skip
+            return {"event": "failed", "input": str(item.source), "error": msg, "_worker": socket.gethostname()}
     return _recorded_run(item, _worker_job(spec))
 
 
@@ -224,47 +261,140 @@ def _serial(
                        progress=None if progress is None else progress(item))  # fmt: skip
 
 
-def _pool(items: list[Planned], spec: JobSpec, jobs: int) -> Iterator[dict[str, Any]]:
+def _pool(items: list[Planned], spec: JobSpec, jobs: int, job: ExportJob | None) -> Iterator[dict[str, Any]]:
+    """``jobs`` at a time: this process (its model is loaded already) and ``jobs - 1`` worker processes.
+
+    Each takes the next input when it is free, so the workers' start-up (forkserver: torch is
+    imported once, then each worker loads the model once) delays nothing; a worker that dies is
+    replaced and its input tried again (:data:`POOL_MAX_TRIES` times in all).
+    """
     import multiprocessing as mp  # noqa: PLC0415
-    from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait  # noqa: PLC0415
     from concurrent.futures.process import BrokenProcessPool  # noqa: PLC0415
 
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["torch", "mocanet_anim.batch", "mocanet_anim.pipeline", "mocanet_anim.formats"])
     threads = max(1, (os.cpu_count() or 1) // jobs)
-    tries = [0] * len(items)
     results: dict[int, dict[str, Any]] = {}
-    nxt = 0
-    while nxt < len(items):
-        pool = ProcessPoolExecutor(max_workers=min(jobs, len(items) - nxt), mp_context=ctx, initializer=_pool_init,
-                                   initargs=(spec, threads))  # fmt: skip
-        broken = False
-        try:
-            futures = {i: pool.submit(_pool_task, spec, items[i]) for i in range(nxt, len(items)) if i not in results}
-            for i in sorted(futures):
-                try:
-                    results[i] = futures[i].result()
-                except BrokenProcessPool:
-                    broken = True  # a worker died: a new pool takes the rest
-                    break
-                while nxt in results:
-                    yield results.pop(nxt)
-                    nxt += 1
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        if broken:
-            for i, f in futures.items():
-                if i not in results and f.done() and not f.cancelled() and f.exception() is None:
-                    results[i] = f.result()
-            # the inputs that were in flight are tried again, up to POOL_MAX_TRIES times
-            for i in [i for i in range(nxt, len(items)) if i not in results][:jobs]:
-                tries[i] += 1
-                if tries[i] >= POOL_MAX_TRIES:
-                    results[i] = {"event": "failed", "input": str(items[i].source),
-                                  "error": f"{items[i].source}: the worker process died {tries[i]} times while exporting it"}  # fmt: skip
-            while nxt in results:
-                yield results.pop(nxt)
-                nxt += 1
+    cond = threading.Condition()
+    state = {"next": 0, "stop": False}
+    tries = [0] * len(items)
+
+    def take() -> int | None:
+        with cond:
+            if state["stop"] or state["next"] >= len(items):
+                return None
+            i = state["next"]
+            state["next"] += 1
+            return i
+
+    def put(i: int, res: dict[str, Any]) -> None:
+        with cond:
+            results[i] = res
+            cond.notify_all()
+
+    def local() -> None:
+        here = job if job is not None else spec.build()
+        while (i := take()) is not None:
+            put(i, _recorded_run(items[i], here))
+
+    def workers() -> None:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(
+            ["mocanet_anim.batch", "mocanet_anim.pipeline", "mocanet_anim.formats", "onnxruntime"]
+        )
+        retry: list[int] = []
+        while not state["stop"]:
+            pool = ProcessPoolExecutor(jobs - 1, mp_context=ctx, initializer=_pool_init, initargs=(spec, threads))
+            running: dict[Any, int] = {}
+            # no input waits for a worker's start-up: the workers take inputs once they hold the job
+            ready = [pool.submit(_pool_ready) for _ in range(jobs - 1)]
+            while not all(f.done() for f in ready):
+                wait(ready, timeout=0.1)
+                with cond:
+                    left = state["next"] < len(items) and not state["stop"]
+                if not left and not retry:
+                    _terminate(pool)
+                    return
+            if any(f.exception() is not None or f.result() is not None for f in ready):
+                _terminate(pool)
+                if not retry:
+                    return  # the workers cannot build the job: this process does the rest
+                for i in retry:
+                    put(i, _recorded_run(items[i], job if job is not None else spec.build()))
+                return
+            try:
+                while True:
+                    while len(running) < jobs - 1:
+                        i = retry.pop(0) if retry else take()
+                        if i is None:
+                            break
+                        running[pool.submit(_pool_task, spec, items[i])] = i
+                    if not running:
+                        return
+                    done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                    broken = False
+                    for f in done:
+                        i = running.pop(f)
+                        try:
+                            put(i, f.result())
+                        except BrokenProcessPool:
+                            broken = True
+                            tries[i] += 1
+                            if tries[i] >= POOL_MAX_TRIES:
+                                msg = f"{items[i].source}: the worker process died {tries[i]} times while exporting it"
+                                put(i, {"event": "failed", "input": str(items[i].source), "error": msg})
+                            else:
+                                retry.append(i)
+                    if broken:  # the other inputs in flight on the broken pool go again as well
+                        retry.extend(running.values())
+                        break
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+    def _terminate(pool: Any) -> None:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(Exception):
+                proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    torch = sys.modules.get("torch")
+    saved_threads = torch.get_num_threads() if torch is not None else None
+    limiter = _limit_threads(threads)
+    errors: list[BaseException] = []
+
+    def guard(fn: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            try:
+                fn()
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+                with cond:
+                    errors.append(exc)
+                    state["stop"] = True
+                    cond.notify_all()
+
+        return run
+
+    runners = [threading.Thread(target=guard(local), daemon=True), threading.Thread(target=guard(workers), daemon=True)]
+    for t in runners:
+        t.start()
+    try:
+        for i in range(len(items)):
+            with cond:
+                while i not in results and not errors:
+                    cond.wait()
+                if errors:
+                    raise errors[0]
+                res = results.pop(i)
+            yield res
+    finally:
+        with cond:
+            state["stop"] = True
+        for t in runners:
+            t.join()
+        if torch is not None and saved_threads is not None:
+            torch.set_num_threads(saved_threads)
+        if limiter is not None:
+            limiter.restore_original_limits()
 
 
 def parse_cluster(address: str) -> tuple[str, tuple[str, int] | None]:
@@ -335,7 +465,8 @@ def _quiet_stderr() -> Iterator[None]:
 def _ray(items: list[Planned], spec: JobSpec, ray: Any) -> Iterator[dict[str, Any]]:
     remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False)(ray_task)
     spec_ref = ray.put(spec)
-    refs = [remote.remote(spec_ref, item) for item in items]
+    cwd = os.getcwd()
+    refs = [remote.remote(spec_ref, item, cwd) for item in items]
     for item, ref in zip(items, refs):
         try:
             yield ray.get(ref)
@@ -571,7 +702,7 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
         elif ray is not None:
             results = _ray(todo, spec, ray)
         elif jobs > 1 and len(todo) > 1:
-            results = _pool(todo, spec, jobs)
+            results = _pool(todo, spec, jobs, job)
         else:
             results = _serial(todo, job if job is not None else spec.build(), stage, progress)
         replay = ray is not None or (jobs > 1 and len(todo) > 1)
@@ -579,13 +710,14 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
             base = {"kind": "input", "input": str(item.source), "input_sha256": input_sha, "options_sha256": opts_sha,
                     "output": str(item.output)}  # fmt: skip
             if reason is not None:
-                assert rec is not None
-                manifest.append({**base, "status": "skipped", "reason": reason, "was": rec.get("status"),
-                                 "files_sha256": rec.get("files_sha256"), "preview": rec.get("preview"), "report": rec.get("report"),
-                                 "quality": rec.get("quality"), "error": rec.get("error"), "seconds": 0.0,
-                                 "time": _now()})  # fmt: skip
+                rec = rec or {}
+                was = rec.get("was") if rec.get("status") == "skipped" else rec.get("status")
+                keep = {k: rec.get(k) for k in ("files_sha256", "preview", "report", "quality", "error")}
+                manifest.append(
+                    {**base, "status": "skipped", "reason": reason, "was": was, **keep, "seconds": 0.0, "time": _now()}
+                )
                 yield {"event": "skipped", "input": str(item.source), "output": str(item.output), "reason": reason,
-                       "status": rec.get("status"), "error": rec.get("error")}  # fmt: skip
+                       "status": was, "error": rec.get("error")}  # fmt: skip
                 continue
             res = next(results)
             events, worker = res.pop("_events", []), res.pop("_worker", None)

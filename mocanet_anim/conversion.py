@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 from mocanet_anim import formats
-from mocanet_anim._fsutil import check_output_path
+from mocanet_anim._fsutil import check_output_path, check_outputs_not_inputs, staged_outputs
 from mocanet_anim.errors import FormatError, InputError
+from mocanet_anim.timeseries import check_frames, grid_frames
 from mocanet_anim.types import Animation, Joints3D, load_any
 
 
@@ -40,8 +41,8 @@ def resample_joints(joints: Joints3D, fps: float) -> Joints3D:
         raise InputError(f"--fps must be a positive number, got {fps}")
     if abs(fps - joints.fps) < 1e-9 or joints.num_frames == 1:
         return Joints3D(joints.joints, fps, meta=dict(joints.meta))
-    duration = (joints.num_frames - 1) / joints.fps
-    n_out = int(np.floor(duration * fps + 1e-9)) + 1
+    n_out = grid_frames(joints.num_frames, joints.fps, fps)
+    check_frames(n_out, fps)
     t_in = np.arange(joints.num_frames) / joints.fps
     t_out = np.arange(n_out) / fps
     flat = joints.joints.reshape(joints.num_frames, -1).astype(np.float64)
@@ -138,6 +139,8 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
 
     check_output_path(out)
     ext = output_extension(out)
+    rig_file = Path(opts.rig) if opts.rig is not None and Path(opts.rig).suffix else None
+    check_outputs_not_inputs([("-o", out)], [("input", src), ("--rig file", rig_file), ("--map file", opts.map_file)])
     if opts.map_file is not None and opts.rig is None:
         raise OptionMisuse("--map needs --rig with a character file")
     rig = resolve_rig(opts.rig, opts.map_file) if opts.rig is not None else None
@@ -165,11 +168,12 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
         anim, popts = apply_preset(anim, opts.preset, out, keep_skeleton=opts.embed)
         units = units or popts.get("units")
         up_axis = up_axis or popts.get("up_axis")
-    if opts.embed:
-        assert rig is not None
-        write_embedded(rig, anim, out)
-    else:
-        formats.write(anim, out, rig=rig, units=units, up_axis=up_axis, mesh=opts.mesh)
+    with staged_outputs():  # the file and its .bin: one commit
+        if opts.embed:
+            assert rig is not None
+            write_embedded(rig, anim, out)
+        else:
+            formats.write(anim, out, rig=rig, units=units, up_axis=up_axis, mesh=opts.mesh)
     return {
         "output": str(out),
         "kind": "animation",

@@ -20,13 +20,16 @@ from typing import Any
 import numpy as np
 
 from mocanet_anim import skeleton
-from mocanet_anim._fsutil import check_output_path, write_text_atomic
+from mocanet_anim._fsutil import check_output_path, check_outputs_not_inputs, staged_outputs, write_text_atomic
 from mocanet_anim.errors import InputError, MocanetError
 from mocanet_anim.types import Joints3D, PoseTrack2D
 
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv")
 TRACK_EXTENSION = ".npz"
 MIN_OUTPUT_FPS = 24.0  # slower videos are animated at the model's rate unless --fps says otherwise
+#: How far under MIN_OUTPUT_FPS a rate still counts as film rate: 23.976 (24000/1001, the "24p" of
+#: most cameras) keeps its rate.
+FILM_RATE_TOLERANCE = 0.05
 
 #: ``stage(name, seconds)``: called after each stage of one input.
 StageCallback = Callable[[str, float], None]
@@ -66,6 +69,7 @@ def load_track(
     *,
     progress: ProgressCallback | None = None,
     stage: StageCallback | None = None,
+    **extract_options: Any,
 ) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:
     """A pose track from a video (extracted) or a pose-track ``.npz``; with the extraction report and warnings."""
     if not path.exists():
@@ -83,7 +87,7 @@ def load_track(
     from mocanet_anim import api  # noqa: PLC0415
 
     t0 = time.perf_counter()
-    track = api.extract(path, progress=progress, start=start, end=end)
+    track = api.extract(path, progress=progress, start=start, end=end, **extract_options)
     if stage is not None:
         stage("pose", time.perf_counter() - t0)
     return track, dict(track.meta["report"]), list(track.meta["warnings"])
@@ -91,7 +95,8 @@ def load_track(
 
 def output_fps(track_fps: float, model, fps: float | None) -> float | None:
     """The rate the animation is written at: ``fps`` if given, the model's rate (30) for sources
-    slower than :data:`MIN_OUTPUT_FPS`, else ``None`` (the input's own rate).
+    slower than film rate (:data:`MIN_OUTPUT_FPS` less :data:`FILM_RATE_TOLERANCE`: 23.976 fps
+    keeps its rate), else ``None`` (the input's own rate).
 
     Keys of a 5 fps video are 0.2 s apart: a limb turns tens of degrees between two of them, and an
     engine interpolates each rotation linearly over that gap. The model runs at its own rate anyway
@@ -99,7 +104,7 @@ def output_fps(track_fps: float, model, fps: float | None) -> float | None:
     """
     if fps is not None:
         return fps
-    if track_fps < MIN_OUTPUT_FPS:
+    if track_fps < MIN_OUTPUT_FPS - FILM_RATE_TOLERANCE:
         return float(getattr(model, "fps", 30.0))
     return None
 
@@ -144,6 +149,8 @@ class ExportJob:
     mesh: bool = True
     embed: bool = False
     preset: str | None = None
+    #: processes posing a video side by side (None: the usable cores)
+    workers: int | None = None
 
 
 def _single_plan(source: Path, out: Path, preview: Path | None, report: Path | None) -> Planned:
@@ -202,17 +209,28 @@ def plan_exports(
     else:
         plan = _folder_plan(sources, out, fmt, preview, report)
     for p in plan:
-        if p.source.exists() and p.output.exists() and p.source.resolve() == p.output.resolve():
-            raise InputError(f"-o {p.output} is the input {p.source}; choose another output path")
         if p.preview is not None:
-            check_output_path(p.preview)
+            check_output_path(p.preview, "--preview")
             if p.preview.suffix.lower() != ".mp4":
                 raise InputError(f"--preview {p.preview}: the preview is an mp4 video; give a file name ending in .mp4")
         if p.report is not None:
-            check_output_path(p.report)
+            check_output_path(p.report, "--report")
             if p.report.suffix.lower() != ".json":
                 raise InputError(f"--report {p.report}: the report is JSON; give a file name ending in .json")
+        check_outputs_not_inputs(
+            [("-o", p.output), ("--preview", p.preview), ("--report", p.report)], [("input", p.source)]
+        )
     return plan
+
+
+def check_run_inputs(plan: list[Planned], inputs: list[tuple[str, Path | None]]) -> None:
+    """Refuse a run whose outputs (any input's output, preview or report) name one of ``inputs``:
+    the model, the ``--rig``/``--map`` file, the ``--target-video``, or another input of the run."""
+    sources = [("input", p.source) for p in plan]
+    for p in plan:
+        check_outputs_not_inputs(
+            [("-o", p.output), ("--preview", p.preview), ("--report", p.report)], list(inputs) + sources
+        )
 
 
 def _write_animation(result, job: ExportJob, src: Path, out: Path) -> tuple[list[Path], Any]:
@@ -273,7 +291,12 @@ def export_one(
 
     src, out = item.source, item.output
     t_all = time.perf_counter()
-    track, ext_report, warnings = load_track(src, job.start, job.end, progress=progress, stage=on_stage)
+    # a video is posed at the model's rate at most (a 60 fps clip: every other frame) and its track
+    # interpolated back to the video's rate; the model resamples to its rate anyway
+    model_fps = float(getattr(job.model, "fps", 30.0))
+    track, ext_report, warnings = load_track(
+        src, job.start, job.end, progress=progress, stage=on_stage, workers=job.workers, pose_fps=model_fps
+    )
     source_fps = float(track.fps)
     fps = output_fps(source_fps, job.model, job.fps)
     if fps is not None:
@@ -290,29 +313,32 @@ def export_one(
         stage=on_stage,
         **dataclasses.asdict(job.options),
     )
-    t0 = time.perf_counter()
-    written, written_anim = _write_animation(result, job, src, out)
-    on_stage("write", time.perf_counter() - t0)
-    quality = _quality(result, job, track, out, written_anim, ext_report, warnings)
-    if item.preview is not None:
+    # one commit: the output (and its .bin), the preview and the report are staged beside their
+    # targets and renamed into place together only when every one of them was written
+    with staged_outputs() as staging:
         t0 = time.perf_counter()
-        write_preview(item.preview, src, track, result, start=job.start)
-        on_stage("preview", time.perf_counter() - t0)
-    if item.report is not None:
-        opts = job.options
-        doc = {
-            "input": str(src),
-            "output": str(out),
-            "rig": job.rig.name,
-            "root_motion": opts.root_motion,
-            "foot_lock": opts.foot_lock,
-            "fps": result.fps,
-            "source_fps": source_fps,
-            "pose3d_weight": result.world.get("pose3d_weight", 0.0),
-            "quality": quality,
-            "seconds": seconds,
-        }
-        write_text_atomic(item.report, json.dumps(doc, indent=2, default=json_default) + "\n")
+        written, written_anim = _write_animation(result, job, src, out)
+        on_stage("write", time.perf_counter() - t0)
+        quality = _quality(result, job, track, staging.path(out), written_anim, ext_report, warnings)
+        if item.preview is not None:
+            t0 = time.perf_counter()
+            write_preview(item.preview, src, track, result, start=job.start)
+            on_stage("preview", time.perf_counter() - t0)
+        if item.report is not None:
+            opts = job.options
+            doc = {
+                "input": str(src),
+                "output": str(out),
+                "rig": job.rig.name,
+                "root_motion": opts.root_motion,
+                "foot_lock": opts.foot_lock,
+                "fps": result.fps,
+                "source_fps": source_fps,
+                "pose3d_weight": result.world.get("pose3d_weight", 0.0),
+                "quality": quality,
+                "seconds": seconds,
+            }
+            write_text_atomic(item.report, json.dumps(doc, indent=2, default=json_default) + "\n")
     return {
         "event": "done",
         "input": str(src),
@@ -349,6 +375,8 @@ def export_many(
     """Export every planned input, ``jobs`` at a time; yields each summary in plan order.
 
     A bad input fails alone: its summary is ``{"event": "failed", "input": ..., "error": ...}``.
+    Threads in this process, no record kept: ``export FOLDER -o OUT`` runs
+    :func:`mocanet_anim.batch.run_batch` instead (a manifest, resume, worker processes or Ray).
     """
 
     def guarded(item: Planned) -> dict[str, Any]:
@@ -369,22 +397,21 @@ def export_many(
         yield from pool.map(guarded, plan)
 
 
-def check_joints_output(out: Path, preview: Path | None, inputs: list[Path]) -> None:
+def check_joints_output(
+    out: Path, preview: Path | None, inputs: list[Path], extra_inputs: tuple[tuple[str, Path | None], ...] = ()
+) -> None:
     """Check the paths of a command that writes a 3D-joints ``.npz`` (and a preview) from ``inputs``."""
     if out.suffix.lower() != TRACK_EXTENSION:
         raise InputError(f"-o {out}: the output is a 3D-joints .npz; give a file name ending in .npz")
     check_output_path(out)
     if preview is not None:
-        check_output_path(preview)
+        check_output_path(preview, "--preview")
         if preview.suffix.lower() != ".mp4":
             raise InputError(f"--preview {preview}: the preview is an mp4 video; give a file name ending in .mp4")
-        if preview.resolve() == out.resolve():
-            raise InputError("--preview and -o name the same file; give two different paths")
     for p in inputs:
         if not p.exists():
             raise InputError(f"{p}: file not found")
-        if out.exists() and p.resolve() == out.resolve():
-            raise InputError(f"-o {out} is an input; choose another output path")
+    check_outputs_not_inputs([("-o", out), ("--preview", preview)], [("input", p) for p in inputs] + list(extra_inputs))
 
 
 def write_world_joints(
@@ -397,13 +424,20 @@ def write_world_joints(
     what: str,
 ) -> Joints3D:
     """The model's camera-frame joints in the world frame, written as a 3D-joints ``.npz`` (and a preview)."""
-    from mocanet_anim import formats  # noqa: PLC0415
     from mocanet_anim.motion.world import camera_to_world  # noqa: PLC0415
-    from mocanet_anim.pipeline import PipelineResult  # noqa: PLC0415
-    from mocanet_anim.preview import write_preview  # noqa: PLC0415
 
     world, facts = camera_to_world(camera_joints.astype(np.float64), track.fps)
     joints = Joints3D(world.astype(np.float32), track.fps, meta={"source": str(source), "operation": what})
+    with staged_outputs():  # the joints and the preview: one commit
+        _write_world_files(out, joints, world, camera_joints, facts, source, track, preview, start)
+    return joints
+
+
+def _write_world_files(out, joints, world, camera_joints, facts, source, track, preview, start) -> None:
+    from mocanet_anim import formats  # noqa: PLC0415
+    from mocanet_anim.pipeline import PipelineResult  # noqa: PLC0415
+    from mocanet_anim.preview import write_preview  # noqa: PLC0415
+
     if preview is not None:
         result = PipelineResult(
             joints=world,
@@ -415,4 +449,3 @@ def write_world_joints(
         )
         write_preview(preview, source, track, result, start=start)
     formats.write(joints, out)
-    return joints

@@ -40,6 +40,7 @@ import numpy as np
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.formats.bvh import BvhData, read_bvh
+from mocanet_anim.timeseries import check_frames
 from mocanet_anim.types import Joints3D
 
 if sys.version_info >= (3, 11):
@@ -232,6 +233,7 @@ def _sample_times(n: int, src_fps: float, fps: float, start: float, end: float) 
     eps = 1e-9
     k0 = math.ceil(start * fps - eps)
     k1 = math.floor(min(last, end) * fps + eps)
+    check_frames(k1 - k0 + 1, fps)
     ks = np.arange(k0, k1 + 1)
     t = ks / fps
     t = t[(t >= start - eps) & (t <= end + eps) & (t <= last + eps)]

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mocanet_anim import skeleton
-from mocanet_anim.pose.video import iter_frames, probe
+from mocanet_anim.pose.video import iter_frames, output_size, probe
 from mocanet_anim.types import PoseTrack2D
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -73,24 +73,36 @@ def write_preview(
     ones = np.ones(skeleton.NUM_JOINTS)
     src = Path(source)
     is_video = src.suffix.lower() != ".npz"
+    info = probe(src) if is_video else None
+    if info is not None:
+        # decode straight at the panel's size (ffmpeg scales in its own process)
+        dec_w, dec_h = output_size(info, max(pw, panel, 64))
+        if dec_h == panel:
+            pw = dec_w
 
     def inputs():
         if is_video:
             import cv2  # noqa: PLC0415
 
-            info = probe(src)
-            decoded = iter_frames(info, start, None, max(panel * 4, 64))
+            assert info is not None
+            # ffmpeg scales to the panel while it decodes (in its own process): no full-size frames here
+            decoded = iter_frames(info, start, None, max(pw, panel, 64))
             img, index = np.full((panel, pw, 3), 40, np.uint8), -1
             for want in preview_source_frames(T, info.fps, track.fps):
                 while index < want:
                     fr = next(decoded, None)
                     if fr is None:
                         break
-                    img, index = cv2.resize(fr.image, (pw, panel), interpolation=cv2.INTER_AREA), index + 1
+                    img, index = fr.image, index + 1
+                    if img.shape[:2] != (panel, pw):
+                        img = cv2.resize(img, (pw, panel), interpolation=cv2.INTER_LINEAR)
                 yield img
         else:
             while True:
                 yield np.full((panel, pw, 3), 40, np.uint8)
+
+    mid_bg = np.full((panel, panel, 3), 235, np.uint8)
+    side_bg = np.full((panel, panel, 3), 215, np.uint8)
 
     def frames():
         for t, img in zip(range(T), inputs()):
@@ -101,8 +113,8 @@ def write_preview(
                 True,
                 f"input  frame {t}",
             )
-            mid = draw_skeleton(np.full((panel, panel, 3), 235, np.uint8), cam_view[t], ones, True, "3D, camera view")
-            side = draw_skeleton(np.full((panel, panel, 3), 215, np.uint8), side_view[t], ones, True, "3D, side view")
+            mid = draw_skeleton(mid_bg, cam_view[t], ones, True, "3D, camera view")  # draws on a copy
+            side = draw_skeleton(side_bg, side_view[t], ones, True, "3D, side view")
             yield np.concatenate((left, mid, side), axis=1)
 
     return write_mp4(path, frames(), (pw + 2 * panel, panel), result.fps)

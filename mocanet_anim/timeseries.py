@@ -14,6 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocanet_anim.errors import InputError
+
+#: The highest frame rate accepted anywhere (``--fps``, a file's own rate), in frames per second.
+MAX_FPS = 1000.0
+#: The most frames a sequence may have after resampling (about 9 h at 30 fps, 17 min at 1000 fps);
+#: more is refused before anything is allocated.
+MAX_FRAMES = 1_000_000
+
 #: 2D figure height (neck + spine + thigh + shin) that pose tracks are scaled to, in metres; the
 #: median 3D height of the shared mocap training clips.
 REFERENCE_HEIGHT = 1.37
@@ -51,6 +59,7 @@ def resample(seq: np.ndarray, src_fps: float, fps: float) -> np.ndarray:
     if abs(src_fps - fps) < 1e-6:
         return seq
     n = seq.shape[0]
+    check_frames(grid_frames(n, src_fps, fps), fps)
     t = np.arange(0.0, (n - 1) / src_fps + 1e-9, 1.0 / fps) * src_fps
     return sample_frames(seq, t)
 
@@ -67,7 +76,26 @@ def interp_times(t_out: np.ndarray, t_in: np.ndarray, values: np.ndarray) -> np.
 def grid_frames(num_frames: int, src_fps: float, fps: float) -> int:
     """Frames of the ``fps`` grid ``k / fps`` inside a ``num_frames`` clip at ``src_fps``."""
     duration = (num_frames - 1) / src_fps
-    return int(np.floor(duration * fps + 1e-9)) + 1
+    n = duration * fps + 1e-9
+    if not np.isfinite(n) or n > 4 * MAX_FRAMES:
+        check_frames(MAX_FRAMES + 1, fps)
+    return int(np.floor(n)) + 1
+
+
+def check_frames(frames: int | float, fps: float, where: str = "") -> None:
+    """Refuse a frame rate above :data:`MAX_FPS` or a sequence of more than :data:`MAX_FRAMES` frames.
+
+    Raises:
+        InputError: one line naming the bound.
+    """
+    head = f"{where}: " if where else ""
+    if not np.isfinite(fps) or fps > MAX_FPS:
+        raise InputError(f"{head}{fps:g} fps is above the highest supported rate, {MAX_FPS:g} fps")
+    if not np.isfinite(frames) or frames > MAX_FRAMES:
+        raise InputError(
+            f"{head}at {fps:g} fps the clip would have {frames:.0f} frames, more than the {MAX_FRAMES} supported; "
+            "choose a lower --fps or a shorter --start/--end range"
+        )
 
 
 def _savgol_matrix(window: int, order: int) -> np.ndarray:

@@ -80,17 +80,47 @@ def _check_fps(where: str, fps: float) -> float:
     return fps
 
 
+def _article(kind: str) -> str:
+    return ("an " if kind[:1].lower() in "aeiou" else "a ") + kind
+
+
+def _looks_text(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+        head.decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return b"\0" not in head
+
+
 def _read_npz(path: PathLike, kind: str, required: tuple[str, ...]) -> dict[str, Array]:
     path = Path(path)
     where = f"{path}"
     if not path.exists():
         raise InputError(f"{where}: file not found")
     if path.is_dir():
-        raise InputError(f"{where}: is a folder, expected a {kind} .npz file")
+        raise InputError(f"{where}: is a folder, expected {_article(kind)} .npz file")
+    if not path.is_file():
+        raise InputError(
+            f"{where}: is not a regular file (a device, pipe or socket); expected {_article(kind)} .npz file"
+        )
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except OSError as exc:
+        raise InputError(f"{where}: cannot be read ({exc.strerror or exc})") from None
+    if magic == b"\x93NUMPY":
+        raise InputError(f"{where}: is a single .npy array, not an npz archive; expected {_article(kind)} .npz file")
+    if magic[:4] not in (b"PK\x03\x04", b"PK\x05\x06"):
+        what = "empty" if not magic else "a text file" if _looks_text(path) else "another kind of file"
+        raise InputError(f"{where}: is not an npz archive ({what}); expected {_article(kind)} .npz file")
     try:
         with np.load(path, allow_pickle=False) as data:
             if not isinstance(data, np.lib.npyio.NpzFile):
-                raise InputError(f"{where}: not an .npz archive (a single .npy array?); expected a {kind} .npz file")
+                raise InputError(
+                    f"{where}: not an .npz archive (a single .npy array?); expected {_article(kind)} .npz file"
+                )
             files = set(data.files)
             missing = [k for k in required if k not in files]
             if missing:

@@ -468,7 +468,17 @@ def _basis(up: str, forward: str) -> np.ndarray | None:
     return np.stack([left, u, f], axis=0)
 
 
+#: The largest rig TOML file read, in bytes.
+MAX_RIG_FILE_BYTES = 16 << 20
+
+
 def _load_file(path: Path) -> Rig:
+    if path.exists() and not path.is_file():
+        raise RigError(f"rig file '{path}' is not a regular file (a folder, device or pipe)")
+    if path.is_file() and path.stat().st_size > MAX_RIG_FILE_BYTES:
+        raise RigError(
+            f"rig file '{path}' is larger than {MAX_RIG_FILE_BYTES >> 20} MiB; a rig file is short TOML text"
+        )
     try:
         raw = path.read_bytes()
     except OSError as exc:

@@ -197,6 +197,10 @@ def read_mapping_toml(path: str | Path) -> dict[str, str]:
             value that is not a string.
     """
     p = Path(path)
+    if p.exists() and not p.is_file():
+        raise RigError(f"mapping file '{p}' is not a regular file (a folder, device or pipe)")
+    if p.is_file() and p.stat().st_size > 1 << 20:
+        raise RigError(f"mapping file '{p}' is larger than 1 MiB; a mapping file is a short TOML table")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

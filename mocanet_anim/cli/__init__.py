@@ -8,14 +8,20 @@ stderr.
 
 Exit codes: 0 success; 1 a problem with the input (a one-line message on stderr); 2 misuse of the
 command line (click's usage errors); 123 an internal error (a bug: the traceback is shown with
-``--verbose``).
+``--verbose``); 130, 143 and 129 after SIGINT (Ctrl-C), SIGTERM and SIGHUP: the run stops, its
+staged files are removed and every existing file is left as it was (128 + the signal's number).
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 import traceback
+from collections.abc import Iterator
 from typing import Any
 
 import click
@@ -40,6 +46,57 @@ LAZY_COMMANDS: dict[str, str] = {
     "retarget": "mocanet_anim.cli.retarget:retarget_command",
     "canonicalize": "mocanet_anim.cli.canonicalize:canonicalize_command",
 }
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised like Ctrl-C's KeyboardInterrupt so every cleanup runs."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_STOP_WORDS = {signal.SIGINT: "Interrupted.", signal.SIGTERM: "Terminated.", signal.SIGHUP: "Hung up."}
+
+
+_HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _raise_interrupted(signum: int, _frame: object) -> None:
+    # the first signal stops the run; later ones must not cut its cleanup short
+    for s in _HANDLED:
+        signal.signal(s, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+def _exit_now(signum: int, _frame: object) -> None:
+    # before a command runs (and after it), nothing is being written: stop at once
+    os._exit(128 + int(signum))
+
+
+if threading.current_thread() is threading.main_thread() and os.path.basename(sys.argv[0]) == "mocanet-anim":
+    # the console script: a signal during start-up ends it with 128 + the signal's number, not a traceback
+    for _s in _HANDLED:
+        with contextlib.suppress(ValueError, OSError):
+            signal.signal(_s, _exit_now)
+
+
+@contextlib.contextmanager
+def _signals_as_interrupts() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread while a command runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    for s in _HANDLED:
+        with contextlib.suppress(ValueError, OSError):
+            old[s] = signal.signal(s, _raise_interrupted)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            if h is not None:
+                signal.signal(s, h)
 
 
 class InputProblem(click.ClickException):
@@ -75,16 +132,18 @@ class LazyGroup(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         verbose = "--verbose" in sys.argv or bool(ctx.params.get("verbose"))
         try:
-            return super().invoke(ctx)
+            with _signals_as_interrupts():
+                return super().invoke(ctx)
         except (click.exceptions.Exit, click.ClickException, click.exceptions.Abort):
             raise
         except MocanetError as exc:
             if verbose:
                 traceback.print_exc()
             raise InputProblem(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-        except KeyboardInterrupt:
-            click.echo("Interrupted.", err=True)
-            raise click.exceptions.Exit(130) from None
+        except KeyboardInterrupt as exc:
+            signum = getattr(exc, "signum", signal.SIGINT)
+            click.echo(_STOP_WORDS.get(signum, "Interrupted."), err=True)
+            raise click.exceptions.Exit(128 + int(signum)) from None
         except Exception as exc:  # noqa: BLE001 - the last line of defence
             if verbose:
                 traceback.print_exc()

@@ -41,9 +41,10 @@ class Seconds(click.ParamType):
 class Positive(click.ParamType):
     """A positive, finite number (float or int)."""
 
-    def __init__(self, kind: type = float, what: str = "number") -> None:
+    def __init__(self, kind: type = float, what: str = "number", maximum: float | None = None) -> None:
         self.kind = kind
         self.name = what
+        self.maximum = maximum
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
         try:
@@ -52,11 +53,13 @@ class Positive(click.ParamType):
             self.fail(f"'{value}' is not a {self.name}", param, ctx)
         if not math.isfinite(x) or x <= 0:
             self.fail(f"must be a positive {self.name}, got {value}", param, ctx)
+        if self.maximum is not None and x > self.maximum:
+            self.fail(f"must be at most {self.maximum:g}, got {value}", param, ctx)
         return x
 
 
 SECONDS = Seconds()
-FPS = Positive(float, "frame rate")
+FPS = Positive(float, "frame rate", maximum=1000.0)  # mocanet_anim.timeseries.MAX_FPS
 COUNT = Positive(int, "whole number")
 PATH = click.Path(path_type=Path)
 
@@ -133,3 +136,13 @@ def check_span(start: float | None, end: float | None) -> None:
     """``--end`` after ``--start`` (a usage error otherwise)."""
     if start is not None and end is not None and end <= start:
         raise click.BadParameter(f"--end ({end:g} s) must be after --start ({start:g} s)", param_hint="'--end'")
+
+
+def workers_option() -> Callable[[F], F]:
+    """``--workers N``: processes that decode and pose chunks of a video side by side."""
+    return click.option(
+        "--workers",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Processes that decode and pose chunks of the video side by side [default: the usable cores].",
+    )

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from mocanet_anim._fsutil import check_output_path
+from mocanet_anim._fsutil import check_output_path, staged_outputs
 from mocanet_anim._version import __version__
 from mocanet_anim.addon_package import build_zip
 from mocanet_anim.cli._options import PATH
@@ -38,5 +38,6 @@ def build_command(out: Path) -> None:
     if out.suffix.lower() != ".zip":
         raise InputError(f"-o {out}: the extension is a .zip file; give a name ending in .zip")
     check_output_path(out)
-    names = build_zip(out)
+    with staged_outputs():  # one commit, like every command's files
+        names = build_zip(out)
     wrote(out, f"Blender extension 'Motion from Video' {__version__} ({len(names)} files).")

@@ -41,12 +41,13 @@ def canonicalize_command(
 ) -> None:
     """The canonical forms of SOURCE (a video or a pose track): --view, --structure or --both."""
     from mocanet_anim import api  # noqa: PLC0415
+    from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
 
     if mode is None:
         raise click.UsageError("choose what to canonicalize: --view, --structure or --both")
     check_span(start, end)
-    check_joints_output(out, preview, [source])
-    model = api.load_model(model_path)
+    check_joints_output(out, preview, [source], (("--model file", model_path),))
+    model = load_export_model(model_path)  # onnxruntime: no torch
     src = read_track(source, start, end)
     cam = api.canonicalize(src, mode, model=model)  # type: ignore[arg-type]
     write_joints(out, cam, source, src, preview, start, LABELS[mode])

@@ -42,10 +42,19 @@ from mocanet_anim.cli._options import (
     model_option,
     rig_options,
     span_options,
+    workers_option,
 )
 from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
 from mocanet_anim.errors import InputError
-from mocanet_anim.export_job import ExportJob, Planned, expand_inputs, export_one, load_track, plan_exports
+from mocanet_anim.export_job import (
+    ExportJob,
+    Planned,
+    check_run_inputs,
+    expand_inputs,
+    export_one,
+    load_track,
+    plan_exports,
+)
 
 
 class _Display:
@@ -140,14 +149,14 @@ def _job(
     **settings,
 ) -> tuple[JobSpec, ExportJob]:
     """The job as plain values (what a worker process receives), and built here (checks the rig and model)."""
-    from mocanet_anim import api  # noqa: PLC0415
     from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
+    from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
 
     rig = resolve_rig(rig_name, map_file)
     if embed:
         for p in plan:
             check_embed(rig, p.output)
-    model = api.load_model(model_path)
+    model = load_export_model(model_path)  # onnxruntime: no torch
     target = None
     if target_video is not None:
         bar = Progress("pose", as_json)
@@ -160,9 +169,25 @@ def _job(
         options=dataclasses.asdict(options),
         target=target,
         embed=embed,
+        backend="onnx" if type(model).__name__ == "OnnxModel" else "torch",
         **settings,
     )
     return spec, ExportJob(model=model, rig=rig, target=target, embed=embed, options=options, **settings)
+
+
+def _prefetch_pose(video: Path, job_options: dict[str, Any], workers: int | None) -> None:
+    """Start posing one input video in worker processes now, so the model, the rig and the formats
+    load while they work (:func:`mocanet_anim.pose.extract.prefetch`); ``export_one`` collects them."""
+    from mocanet_anim.model import onnx as monnx  # noqa: PLC0415
+    from mocanet_anim.model.infer import DEFAULT_MODEL  # noqa: PLC0415
+    from mocanet_anim.pose.extract import ExtractOptions, prefetch  # noqa: PLC0415
+
+    try:  # the rate the model runs at (export poses at most at it), from the file's header
+        model_fps = monnx.train_fps(monnx.safetensors_metadata(job_options["model_path"] or DEFAULT_MODEL))
+    except Exception:  # noqa: BLE001 - the model's own error comes when it is loaded
+        return
+    opts = ExtractOptions(start=job_options["start"], end=job_options["end"], workers=workers, pose_fps=model_fps)
+    prefetch(video, opts)
 
 
 @click.command("export")
@@ -217,7 +242,7 @@ def _job(
     "--fps",
     type=FPS,
     default=None,
-    help="Frame rate of the animation (default: the input's; inputs under 24 fps are animated at the model's 30 fps).",
+    help="Frame rate of the animation (default: the input's; inputs under film rate, 23.976 fps, are animated at the model's 30 fps; at most 1000).",
 )
 @click.option("--format", "fmt", default=None, help="Output format when -o is a folder (default glb).")
 @file_options()
@@ -238,6 +263,7 @@ def _job(
 )
 @click.option("--retry-failed", is_flag=True, help="Rerun only the inputs whose last try failed (OUT/manifest.jsonl).")
 @click.option("--force", is_flag=True, help="Export every input again, even those the manifest records as done.")
+@workers_option()
 @json_option()
 def export_command(
     inputs: tuple[Path, ...],
@@ -254,6 +280,7 @@ def export_command(
     cluster: str | None,
     retry_failed: bool,
     force: bool,
+    workers: int | None,
     as_json: bool,
     **job_options,
 ) -> None:
@@ -283,7 +310,20 @@ def export_command(
     if not out.is_dir() and (cluster is not None or retry_failed or force):
         what = "--cluster" if cluster is not None else ("--retry-failed" if retry_failed else "--force")
         raise InputError(f"{what} needs -o to be a folder (the batch's manifest.jsonl is kept there)")
+    rig_file = Path(job_options["rig_name"])
+    check_run_inputs(
+        plan,
+        [
+            ("--model file", job_options["model_path"]),
+            ("--rig file", rig_file if rig_file.suffix else None),
+            ("--map file", job_options["map_file"]),
+            ("--target-video", job_options["target_video"]),
+        ],
+    )
+    if not out.is_dir() and plan[0].source.suffix.lower() != ".npz":
+        _prefetch_pose(plan[0].source, job_options, workers)
     spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
+    job = dataclasses.replace(job, workers=workers)
     shown = _Display(as_json)
     if not out.is_dir():
         item = plan[0]

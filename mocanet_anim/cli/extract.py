@@ -17,22 +17,21 @@ from pathlib import Path
 
 import click
 
-from mocanet_anim._fsutil import check_output_path
-from mocanet_anim.cli._options import PATH, SECONDS, json_option, span_options
+from mocanet_anim._fsutil import check_output_path, check_outputs_not_inputs, staged_outputs
+from mocanet_anim.cli._options import PATH, SECONDS, json_option, span_options, workers_option
 from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
 from mocanet_anim.errors import InputError
 
 
 def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
+    if output.suffix.lower() != ".npz":
+        raise InputError(f"-o {output}: extract writes a pose track (.npz); give a file name ending in .npz")
     check_output_path(output)
     if preview is not None:
-        check_output_path(preview)
+        check_output_path(preview, "--preview")
         if preview.suffix.lower() != ".mp4":
             raise InputError(f"--preview {preview}: the preview is an mp4 video; give a file name ending in .mp4")
-        if preview.resolve() == output.resolve():
-            raise InputError("--preview and -o name the same file; give two different paths")
-    if video.exists() and output.exists() and video.resolve() == output.resolve():
-        raise InputError(f"-o {output} is the input video; choose another output path")
+    check_outputs_not_inputs([("-o", output), ("--preview", preview)], [("input video", video)])
 
 
 @click.command("extract")
@@ -61,6 +60,7 @@ def _check_paths(video: Path, output: Path, preview: Path | None) -> None:
     show_default=True,
     help="Downscale larger frames to this longer side for detection.",
 )
+@workers_option()
 @json_option("Print a JSON summary on stdout and JSON progress lines on stderr.")
 def extract_command(
     video: Path,
@@ -71,21 +71,25 @@ def extract_command(
     smooth: float,
     max_gap: float,
     max_side: int,
+    workers: int | None,
     as_json: bool,
 ) -> None:
     """Extract the 2D pose track (15 joints, pixels) of the person in VIDEO."""
     from mocanet_anim.pose.extract import ExtractOptions, extract_track, write_preview  # noqa: PLC0415
 
     _check_paths(video, output, preview)
-    opts = ExtractOptions(start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap)
+    opts = ExtractOptions(
+        start=start, end=end, max_side=max_side, smooth_window=smooth, max_gap=max_gap, workers=workers
+    )
     bar = Progress("pose", as_json)
     track, report = extract_track(video, opts, progress=bar)  # the pose layer alone: no torch, no formats
     bar.finish()
-    if preview is not None:
-        pbar = Progress("preview", as_json)
-        write_preview(video, track, preview, opts, progress=pbar)
-        pbar.finish()
-    track.save(output)
+    with staged_outputs():  # the track and the preview: one commit
+        if preview is not None:
+            pbar = Progress("preview", as_json)
+            write_preview(video, track, preview, opts, progress=pbar)
+            pbar.finish()
+        track.save(output)
     warnings = report.warnings()
     for w in warnings:
         warn(w)

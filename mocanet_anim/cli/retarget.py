@@ -39,10 +39,11 @@ def retarget_command(
     The motion and per-frame view come from SOURCE, the body structure from TARGET (any length).
     """
     from mocanet_anim import api  # noqa: PLC0415
+    from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
 
     check_span(start, end)
-    check_joints_output(out, preview, [source, target])
-    model = api.load_model(model_path)
+    check_joints_output(out, preview, [source, target], (("--model file", model_path),))
+    model = load_export_model(model_path)  # onnxruntime: no torch
     src = read_track(source, start, end)
     tgt = read_track(target, None, None)
     cam = api.retarget(src, tgt, model=model)

@@ -4,6 +4,11 @@
 learning-space representation (root-relative joints + root velocity, z-scored) and ``infer``
 model loading for ``export`` and inference on whole clips of any length (windowed).
 
+``onnx`` is the same model without torch: its ONNX export (made at packaging time,
+``python -m mocanet_anim.model.onnx MODEL.safetensors``) run by onnxruntime, which is what
+``export``, ``extract``, ``retarget`` and ``canonicalize`` use
+(:func:`~mocanet_anim.model.infer.load_export_model`).
+
 The names below are loaded on first use (PEP 562), so ``import mocanet_anim.model.infer`` does not
 import torch; ``from mocanet_anim.model import MoCaNet`` does.
 """

@@ -22,7 +22,9 @@ output is cut back (:func:`pad_to_model_length`).
 * :func:`retarget` -- one whole sequence at once (camera-frame 2D joints ``(T, 15, 2)`` in metres,
   y up -> ``(T, 15, 3)``), with canonical view or structure if asked.
 
-Importing this module is light (numpy); torch is imported by the functions that run the networks.
+Every function that runs the networks takes a torch :class:`~mocanet_anim.model.MoCaNet` or an
+:class:`~mocanet_anim.model.onnx.OnnxModel` (onnxruntime, no torch; what :func:`load_export_model`
+gives by default). Importing this module is light (numpy); torch is imported only for a torch model.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError, ModelError
+from mocanet_anim.model.onnx import OnnxModel
 from mocanet_anim.timeseries import REFERENCE_HEIGHT, resample, sample_frames
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -62,8 +65,15 @@ def pad_to_model_length(seq: np.ndarray) -> np.ndarray:
     return np.concatenate((seq, np.repeat(seq[-1:], n - T, axis=0))) if n > T else seq
 
 
-def load_export_model(path: PathLike | None) -> MoCaNet:
+def load_export_model(path: PathLike | None, backend: str | None = None) -> MoCaNet | OnnxModel:
     """Load the model for ``export``: ``path``, or the packaged default when ``path`` is None.
+
+    With ``backend="auto"`` (the default; the environment variable ``MOCANET_MODEL_BACKEND``
+    overrides it) the model runs through onnxruntime, without torch: the ``.onnx`` beside the file
+    (made at packaging time, :mod:`mocanet_anim.model.onnx`) or in the cache folder, converted once
+    with torch when missing or stale; where that is impossible (no onnxruntime, or no ONNX and no
+    way to convert) the torch model is loaded. ``"onnx"`` insists on onnxruntime, ``"torch"`` loads
+    the :class:`~mocanet_anim.model.MoCaNet`.
 
     Pickle-based files (``torch.save`` zip archives, raw pickles) are refused by their first bytes,
     before anything is parsed, and everything else goes through safetensors, which cannot execute
@@ -72,6 +82,9 @@ def load_export_model(path: PathLike | None) -> MoCaNet:
     Raises:
         ModelError: no default model is installed, or the file is missing, pickle-based or corrupt.
     """
+    backend = (backend or os.environ.get("MOCANET_MODEL_BACKEND") or "auto").lower()
+    if backend not in ("auto", "onnx", "torch"):
+        raise ModelError(f"unknown model backend {backend!r}: use auto, onnx or torch")
     if path is None:
         if not DEFAULT_MODEL.is_file():
             raise ModelError(
@@ -89,9 +102,44 @@ def load_export_model(path: PathLike | None) -> MoCaNet:
             f"'{path}' is a pickle/torch.save file; mocanet-anim loads only .safetensors models "
             "(pickle can run code), so it was not opened: use a model saved by 'mocanet-anim train'"
         )
-    from mocanet_anim.model.net import load_model  # noqa: PLC0415 - torch is imported only here
+    if backend != "torch":
+        from mocanet_anim.model.onnx import load_onnx_for, safetensors_metadata  # noqa: PLC0415
 
+        meta = safetensors_metadata(path)  # a corrupt file fails here, as it would in torch
+        if meta.get("format") != "mocanet-anim model":
+            raise ModelError(f"'{path}' is not a mocanet-anim model file (no model metadata)")
+        onnx_model = load_onnx_for(path)
+        if onnx_model is not None:
+            return onnx_model
+        if backend == "onnx":
+            raise ModelError(
+                f"'{path}' cannot run without torch: install onnxruntime, and torch once to convert it "
+                "(python -m mocanet_anim.model.onnx MODEL.safetensors)"
+            )
+    try:
+        from mocanet_anim.model.net import load_model  # noqa: PLC0415 - torch is imported only here
+    except ImportError:
+        raise ModelError(
+            f"'{path}' has no ONNX version and torch is not installed to run or convert it: "
+            "install onnxruntime and torch (pip install 'mocanet-anim[train]')"
+        ) from None
     return load_model(path)
+
+
+def is_onnx(model: object) -> bool:
+    """True for a model run by onnxruntime (:class:`~mocanet_anim.model.onnx.OnnxModel`)."""
+    return isinstance(model, OnnxModel)
+
+
+def _globalize(slots: np.ndarray, start_xy: np.ndarray) -> np.ndarray:
+    """Slots ``(T, 15, 3)`` -> joints ``(T, 15, 3)`` (numpy :func:`mocanet_anim.model.space.globalize`)."""
+    vel = skeleton.NUM_JOINTS - 1
+    root = np.cumsum(slots[:, vel : vel + 1], axis=0)  # (T, 1, 3)
+    start = np.zeros(3, slots.dtype)
+    start[:2] = start_xy
+    root = root + start
+    rel = slots[:, :vel] + root
+    return np.concatenate((rel[:, : skeleton.ROOT], root, rel[:, skeleton.ROOT :]), axis=1)
 
 
 def track_to_model_space(keypoints: np.ndarray) -> tuple[np.ndarray, float]:
@@ -188,18 +236,24 @@ class _OneThread:
         torch.set_num_threads(self._n)
 
 
-def structure_code(model: MoCaNet, target2d: np.ndarray, window: int = 64, batch: int = 32):
-    """Pooled structure code ``(256,)`` of a target 2D sequence ``(T, 15, 2)``, averaged over windows."""
-    import torch  # noqa: PLC0415
+def structure_code(model: MoCaNet | OnnxModel, target2d: np.ndarray, window: int = 64, batch: int = 32):
+    """Pooled structure code ``(256,)`` of a target 2D sequence ``(T, 15, 2)``, averaged over windows.
 
+    A numpy array for an ONNX model, a torch tensor for a torch one.
+    """
     W, starts = window_layout(target2d.shape[0], window, window // 2)
     wins = windows(np.asarray(target2d, dtype=np.float32), W, starts)
-    codes = []
+    if is_onnx(model):
+        codes = [model.structure_codes(wins[i : i + batch]) for i in range(0, len(wins), batch)]
+        return np.concatenate(codes).mean(axis=0, dtype=np.float32)
+    import torch  # noqa: PLC0415
+
+    tcodes = []
     with torch.no_grad(), _OneThread():
         for i in range(0, len(wins), batch):
             x = model.joints_to_input(torch.from_numpy(wins[i : i + batch]))
-            codes.append(model.encode_structure(x)[0])
-    return torch.cat(codes).mean(dim=0)
+            tcodes.append(model.encode_structure(x)[0])
+    return torch.cat(tcodes).mean(dim=0)
 
 
 def at_model_rate(seq: np.ndarray, fps: float, model_fps: float) -> np.ndarray:
@@ -217,8 +271,33 @@ def from_model_rate(seq: np.ndarray, model_fps: float, fps: float, frames: int) 
     return sample_frames(seq, np.arange(frames) / fps * model_fps, clamp=True)  # positions on the model-rate grid
 
 
+_VELOCITY_SLOT = skeleton.NUM_JOINTS - 1
+
+
+def _window_slots(model: MoCaNet | OnnxModel, wins: np.ndarray, s_target, batch: int):
+    """``(start index, (B, W, 15, 3) float64 slots)`` per batch of windows: cross-decoded, the source's view."""
+    if is_onnx(model):
+        s = np.asarray(s_target, dtype=np.float32)[None]
+        for i in range(0, len(wins), batch):
+            yield i, model.slots(wins[i : i + batch], s).astype(np.float64)
+        return
+    import torch  # noqa: PLC0415
+
+    from mocanet_anim.model import space  # noqa: PLC0415 - imports torch
+
+    s_t = torch.as_tensor(s_target)
+    model.eval()
+    with torch.no_grad(), _OneThread():
+        for i in range(0, len(wins), batch):
+            xa = model.joints_to_input(torch.from_numpy(wins[i : i + batch]))  # (B, 30, W)
+            m = model.encode_motion(xa)
+            X = model.decode(m, s_t[None].expand(xa.shape[0], -1))
+            X = model.rotate(X, model.view_matrices(model.encode_view(xa)))  # (B, 45, W)
+            yield i, space.denormalize(space.from_channels(X, 3), model.mean, model.std).double().numpy()
+
+
 def retarget_windows(
-    model: MoCaNet, source2d: np.ndarray, s_target, window: int = 64, overlap: int = 32, batch: int = 16
+    model: MoCaNet | OnnxModel, source2d: np.ndarray, s_target, window: int = 64, overlap: int = 32, batch: int = 16
 ) -> np.ndarray:
     """``cross3d(src, tgt, src)`` over a clip of any length, in overlapping windows.
 
@@ -227,19 +306,15 @@ def retarget_windows(
     are blended with :func:`blend_weights` and the root path is integrated once at the end.
 
     Args:
-        model: a :class:`~mocanet_anim.model.MoCaNet`.
+        model: a :class:`~mocanet_anim.model.MoCaNet` or an :class:`~mocanet_anim.model.onnx.OnnxModel`.
         source2d: ``(T, 15, 2)`` model 2D (y up).
-        s_target: ``(256,)`` torch structure code.
+        s_target: ``(256,)`` structure code (:func:`structure_code`).
         window: window length (multiple of 8, >= 24). overlap: frames shared by neighbours.
 
     Returns:
         ``(T, 15, 3)`` float64 camera-frame joints, model units; the root starts at the source's
         frame-0 root (depth 0).
     """
-    import torch  # noqa: PLC0415
-
-    from mocanet_anim.model import space  # noqa: PLC0415 - imports torch
-
     src = np.asarray(source2d, dtype=np.float32)
     T = src.shape[0]
     W, starts = window_layout(T, window, overlap)
@@ -247,28 +322,21 @@ def retarget_windows(
     w = blend_weights(W, overlap if len(starts) > 1 else 0)
     acc = np.zeros((T, skeleton.NUM_JOINTS, 3))
     wsum = np.zeros(T)
-    model.eval()
-    with torch.no_grad(), _OneThread():
-        for i in range(0, len(wins), batch):
-            xa = model.joints_to_input(torch.from_numpy(wins[i : i + batch]))  # (B, 30, W)
-            m = model.encode_motion(xa)
-            X = model.decode(m, s_target[None].expand(xa.shape[0], -1))
-            X = model.rotate(X, model.view_matrices(model.encode_view(xa)))  # (B, 45, W)
-            slots = space.denormalize(space.from_channels(X, 3), model.mean, model.std).double().numpy()
-            for b, s in enumerate(starts[i : i + batch]):
-                n = min(W, T - s)
-                sl = slots[b, :n]  # (n, 15, 3)
-                ww = w[:n].copy()
-                if s > 0:
-                    ww[0] = 1e-6  # a window's first velocity has no previous frame: trust its neighbour
-                acc[s : s + n] += sl * ww[:, None, None]
-                wsum[s : s + n] += ww
+    for i, slots in _window_slots(model, wins, s_target, batch):
+        for b, s in enumerate(starts[i : i + batch]):
+            n = min(W, T - s)
+            sl = slots[b, :n]  # (n, 15, 3)
+            ww = w[:n].copy()
+            if s > 0:
+                ww[0] = 1e-6  # a window's first velocity has no previous frame: trust its neighbour
+            acc[s : s + n] += sl * ww[:, None, None]
+            wsum[s : s + n] += ww
     slots = acc / wsum[:, None, None]
-    vel = slots[:, space.VELOCITY_SLOT].copy()
+    vel = slots[:, _VELOCITY_SLOT].copy()
     vel[0] = 0.0
     root = np.cumsum(vel, axis=0)
     root[:, :2] += src[0, skeleton.ROOT]
-    rel = slots[:, : space.VELOCITY_SLOT] + root[:, None]
+    rel = slots[:, :_VELOCITY_SLOT] + root[:, None]
     out = np.concatenate((rel[:, : skeleton.ROOT], root[:, None], rel[:, skeleton.ROOT :]), axis=1)
     if not np.all(np.isfinite(out)):
         raise ModelError("the model produced NaN or infinite joints; the model file is damaged or untrained")
@@ -276,7 +344,7 @@ def retarget_windows(
 
 
 def retarget(
-    model: MoCaNet,
+    model: MoCaNet | OnnxModel,
     source: np.ndarray,
     target: np.ndarray | None = None,
     canonical_view: bool = False,
@@ -294,9 +362,6 @@ def retarget(
     Returns:
         ``(T, 15, 3)`` float32 joints in metres, camera frame (x right, y up, z toward the viewer).
     """
-    import torch  # noqa: PLC0415
-
-    model.eval()
     src = np.asarray(source, dtype=np.float32)
     if src.ndim != 3 or src.shape[1:] != (15, 2):
         raise InputError(f"source joints have shape {src.shape}, expected (T, 15, 2)")
@@ -304,6 +369,14 @@ def retarget(
     if tgt.ndim != 3 or tgt.shape[1:] != (15, 2):
         raise InputError(f"target joints have shape {tgt.shape}, expected (T, 15, 2)")
     T = src.shape[0]
+    if is_onnx(model):
+        xa = pad_to_model_length(src)[None]
+        s = model.s_cano[None] if canonical_structure else model.structure_codes(pad_to_model_length(tgt)[None])
+        slots = model.slots(xa, s, view=not canonical_view)[0]
+        return _globalize(slots, src[0, skeleton.ROOT])[:T].astype(np.float32)
+    import torch  # noqa: PLC0415
+
+    model.eval()
     with torch.no_grad():
         xa = model.joints_to_input(torch.from_numpy(pad_to_model_length(src))[None])
         xb = model.joints_to_input(torch.from_numpy(pad_to_model_length(tgt))[None])
@@ -315,3 +388,30 @@ def retarget(
         start = torch.zeros(1, 3)
         start[0, :2] = torch.from_numpy(src[0, 8])  # the root (mid-hip) of frame 0
         return model.output_to_joints(X, start=start)[0, :T].numpy().astype(np.float32)
+
+
+def canonical_form(model: MoCaNet | OnnxModel, source: np.ndarray, mode: str) -> np.ndarray:
+    """A canonical 3D form of ``source`` ``(T, 15, 2)`` (model units, y up) -> ``(T, 15, 3)`` float32.
+
+    ``view``: ``G(E_m(x), E_s(x))``; ``structure``: ``r(G(E_m(x), s_cano), g(E_v(x)))``; ``dual``:
+    ``G(E_m(x), s_cano)``. The root starts at the source's frame-0 root (depth 0).
+    """
+    src = np.asarray(source, dtype=np.float32)
+    T = src.shape[0]
+    seq = pad_to_model_length(src)
+    if is_onnx(model):
+        x = seq[None]
+        s = model.structure_codes(x) if mode == "view" else model.s_cano[None]
+        slots = model.slots(x, s, view=mode == "structure")[0]
+        return _globalize(slots, src[0, skeleton.ROOT])[:T].astype(np.float32)
+    import torch  # noqa: PLC0415
+
+    model.eval()
+    with torch.no_grad():
+        x = model.joints_to_input(torch.from_numpy(seq)[None])
+        form = {"view": model.view_canonical, "structure": model.structure_canonical, "dual": model.dual_canonical}
+        out = form[mode](x)
+        start = torch.zeros(1, 3)
+        start[0, :2] = torch.from_numpy(src[0, skeleton.ROOT])
+        joints = model.output_to_joints(out, start=start)[0, :T]
+    return np.asarray(joints.numpy(), dtype=np.float32)

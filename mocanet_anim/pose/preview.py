@@ -8,8 +8,13 @@ written to a temporary file beside the target and renamed into place.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
+import tempfile
 from collections.abc import Iterable
+from fractions import Fraction
 from pathlib import Path
 
 import cv2
@@ -18,6 +23,7 @@ import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim._fsutil import atomic_path
+from mocanet_anim.errors import FormatError, MocanetError
 
 
 def confidence_colour(c: float) -> tuple[int, int, int]:
@@ -26,6 +32,15 @@ def confidence_colour(c: float) -> tuple[int, int, int]:
     if c < 0.5:
         return (255, int(510 * c), 0)
     return (int(510 * (1.0 - c)), 255, 0)
+
+
+def confidence_colours(conf: np.ndarray) -> list[tuple[int, int, int]]:
+    """:func:`confidence_colour` of every entry of ``conf`` at once (vectorised)."""
+    c = np.clip(np.asarray(conf, dtype=np.float64), 0.0, 1.0)
+    low = c < 0.5
+    r = np.where(low, 255, (510 * (1.0 - c)).astype(np.int64))
+    g = np.where(low, (510 * c).astype(np.int64), 255)
+    return [(int(a), int(b), 0) for a, b in zip(r, g)]
 
 
 def draw_skeleton(
@@ -47,14 +62,16 @@ def draw_skeleton(
     h, w = out.shape[:2]
     scale = max(1, int(round(max(h, w) / 400)))
     pts = np.rint(points).astype(np.int32)
+    colours = confidence_colours(conf)
     for a, b in skeleton.DRAW_BONES:
-        colour = confidence_colour(min(conf[a], conf[b])) if detected else (160, 160, 160)
+        colour = colours[a] if conf[a] <= conf[b] else colours[b]
+        colour = colour if detected else (160, 160, 160)
         cv2.line(
             out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), (0, 0, 0), 3 * scale + 2, cv2.LINE_AA
         )
         cv2.line(out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), colour, 2 * scale, cv2.LINE_AA)
     for j in range(skeleton.NUM_JOINTS):
-        colour = confidence_colour(conf[j]) if detected else (160, 160, 160)
+        colour = colours[j] if detected else (160, 160, 160)
         centre = tuple(int(v) for v in pts[j])
         cv2.circle(out, centre, 3 * scale + 1, (0, 0, 0), -1, cv2.LINE_AA)
         cv2.circle(out, centre, 3 * scale, colour, -1, cv2.LINE_AA)
@@ -80,37 +97,144 @@ def pad_even(image: np.ndarray) -> np.ndarray:
     return np.pad(image, ((0, h % 2), (0, w % 2), (0, 0)))
 
 
+MAX_PREVIEW_SIDE = 8192  # pixels: a wider or taller preview is refused before encoding
+
+
+def _ffmpeg_reason(log: str) -> str:
+    """The one line of ffmpeg's log that says what went wrong (the last meaningful one)."""
+    lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
+    for ln in reversed(lines):
+        low = ln.lower()
+        if "no space left" in low:
+            return "no space left on the device"
+        if "file too large" in low:
+            return "the file grew past the allowed size"
+    return lines[-1][:200] if lines else "the encoder stopped"
+
+
+def _signal_reason(signum: int) -> str:
+    if signum == getattr(signal, "SIGXFSZ", -1):
+        return "the file size limit was reached"
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"signal {signum}"
+    return f"the encoder was stopped by {name}"
+
+
+def _encode_failed(path: Path, why: str) -> MocanetError:
+    return FormatError(f"--preview {path}: the preview could not be written ({why}); nothing was written")
+
+
+def check_mp4(path: str | os.PathLike[str], frames: int, shown_as: Path | None = None) -> None:
+    """Check that the mp4 at ``path`` opens and holds ``frames`` frames.
+
+    Raises:
+        FormatError: it does not open, or it holds another number of frames.
+    """
+    shown = shown_as or Path(path)
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise _encode_failed(shown, "the written video does not open")
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        ok, _ = cap.read()
+    finally:
+        cap.release()
+    if not ok or n != frames:
+        raise _encode_failed(shown, f"the written video holds {n} of its {frames} frames")
+
+
 def write_mp4(
     path: str | os.PathLike[str], frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, quality: int = 6
 ) -> Path:
     """Stream RGB frames into an H.264 mp4, atomically (nothing is left behind on failure).
+
+    The encoder (ffmpeg) runs in its own process group, its log is kept out of the terminal, and
+    the written file is opened and its frames counted before it is renamed into place.
 
     Args:
         path: target ``.mp4``.
         frames: ``(H, W, 3)`` uint8 RGB frames of ``size = (W, H)``.
         size: frame size in pixels (padded to even numbers when odd).
         fps: frames per second written into the file.
-        quality: imageio-ffmpeg quality 0–10 (higher is better, bigger).
+        quality: quality 0–10 (higher is better, bigger), as imageio-ffmpeg's.
 
     Returns:
         The written path.
+
+    Raises:
+        FormatError: the encoder failed (disk full, unwritable file, killed...) or the written
+            video does not open or lacks frames; one line, ffmpeg's own words reduced to its cause.
     """
     w, h = even_size(*size)
+    if max(w, h) > MAX_PREVIEW_SIDE or min(w, h) < 2:
+        raise FormatError(f"--preview {path}: a {w}x{h} preview is outside 2..{MAX_PREVIEW_SIDE} pixels a side")
+    target = Path(path)
+    crf = int((1 - quality / 10.0) * 51)
+    rate = Fraction(float(fps)).limit_denominator(100000)
     with atomic_path(path, suffix=".mp4") as tmp:
-        writer = imageio_ffmpeg.write_frames(
+        cmd = [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-y",
+            "-nostdin",
+            "-v",
+            "error",
+            "-f",
+            "rawvideo",
+            "-vcodec",
+            "rawvideo",
+            "-s",
+            f"{w}x{h}",
+            "-pix_fmt",
+            "rgb24",
+            "-r",
+            str(rate),
+            "-i",
+            "-",
+            "-vcodec",
+            "libx264",
+            "-preset",
+            "ultrafast",  # a preview: several times less encoder time than the default (medium), a bigger file
+            "-pix_fmt",
+            "yuv420p",
+            "-crf",
+            str(crf),
+            "-movflags",
+            "+faststart",
+            "-f",
+            "mp4",
             str(tmp),
-            (w, h),
-            fps=float(fps),
-            codec="libx264",
-            quality=quality,
-            macro_block_size=1,
-            ffmpeg_log_level="error",
-            output_params=["-movflags", "+faststart"],
-        )
-        writer.send(None)
-        try:
-            for frame in frames:
-                writer.send(np.ascontiguousarray(pad_even(frame)))
-        finally:
-            writer.close()
-    return Path(path)
+        ]
+        with tempfile.TemporaryFile() as log:
+            proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.DEVNULL,
+                stderr=log,
+                start_new_session=True,  # a terminal's Ctrl-C reaches us, and we stop the encoder
+            )
+            sent = 0
+            try:
+                assert proc.stdin is not None
+                for frame in frames:
+                    try:
+                        proc.stdin.write(np.ascontiguousarray(pad_even(frame), dtype=np.uint8).tobytes())
+                    except (BrokenPipeError, OSError):
+                        break  # the encoder died: its log says why
+                    sent += 1
+                with contextlib.suppress(OSError):
+                    proc.stdin.close()
+                rc = proc.wait()
+            except BaseException:
+                proc.kill()
+                proc.wait()
+                raise
+            if rc != 0:
+                log.seek(0)
+                why = _ffmpeg_reason(log.read().decode("utf-8", "replace"))
+                raise _encode_failed(target, why if rc > 0 else _signal_reason(-rc))
+        if sent == 0:
+            raise _encode_failed(target, "no frames to write")
+        check_mp4(tmp, sent, target)
+    return target

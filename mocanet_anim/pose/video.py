@@ -31,7 +31,10 @@ PathLike = str | os.PathLike[str]
 
 _DURATION = re.compile(r"Duration:\s*(\d+):(\d+):(\d+(?:\.\d+)?)")
 _STREAM = re.compile(r"Stream #\d+:\d+.*?: Video: (.*)")
-_SIZE = re.compile(r"\b(\d{2,5})x(\d{2,5})\b")
+_SIZE = re.compile(r"(?:^|[\s,])(\d{1,6})x(\d{1,6})(?=[\s,\[]|$)")
+#: Frames smaller than this on a side hold no detectable person; larger than MAX_SIDE are refused.
+MIN_SIDE = 16
+MAX_SIDE = 16384
 _FPS = re.compile(r"([\d.]+)(k?) (fps|tbr)\b")
 _ROTATION = re.compile(r"rotation of (-?[\d.]+) degrees")
 _ROTATE_TAG = re.compile(r"^\s*rotate\s*:\s*(-?\d+)", re.MULTILINE)
@@ -100,6 +103,8 @@ class Frame:
     index: int
     time: float
     image: np.ndarray
+    #: ffmpeg's own presentation time (s from the seek point ``start``, not from the first frame)
+    pts: float = float("nan")
 
 
 def ffmpeg_exe() -> str:
@@ -165,6 +170,15 @@ def probe(path: PathLike) -> VideoInfo:
     if size_m is None:
         raise InputError(f"{path}: the video stream has no frame size; the file is damaged")
     coded = (int(size_m.group(1)), int(size_m.group(2)))
+    if min(coded) < MIN_SIDE:
+        raise InputError(
+            f"{path}: the video is {coded[0]}x{coded[1]} pixels, too small to find a person in "
+            f"(at least {MIN_SIDE}x{MIN_SIDE})"
+        )
+    if max(coded) > MAX_SIDE:
+        raise InputError(
+            f"{path}: the video is {coded[0]}x{coded[1]} pixels, larger than the {MAX_SIDE} supported a side"
+        )
     rates = {m.group(3): float(m.group(1)) * (1000.0 if m.group(2) else 1.0) for m in _FPS.finditer(stream)}
     avg, tbr = rates.get("fps", 0.0), rates.get("tbr", 0.0)
     # variable frame rate: the average rate is below the base rate the timestamps are on; the track
@@ -212,6 +226,7 @@ def iter_frames(
     end: float | None = None,
     max_side: int | None = None,
     stats: DecodeStats | None = None,
+    fps: float | None = None,
 ) -> Iterator[Frame]:
     """Decode frames one at a time.
 
@@ -221,6 +236,8 @@ def iter_frames(
         end: second to stop at (None: to the end).
         max_side: downscale (aspect kept) so the longer side is at most this many pixels.
         stats: filled in as frames are decoded (count, last time, truncation).
+        fps: keep only the frames nearest a regular grid at this rate (ffmpeg's ``fps`` filter):
+            a 60 fps video is decoded at 30 when that is all the caller needs.
 
     Yields:
         :class:`Frame` objects in presentation order.
@@ -236,6 +253,8 @@ def iter_frames(
     vf = ["showinfo=checksum=0"]
     if (width, height) != info.size:
         vf.insert(0, f"scale={width}:{height}:flags=area")
+    if fps is not None:
+        vf.insert(0, f"fps={fps:.6f}")
     cmd += ["-map", "0:v:0", "-an", "-sn", "-vf", ",".join(vf), "-fps_mode", "passthrough"]
     cmd += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
     nbytes = width * height * 3
@@ -304,7 +323,7 @@ def iter_frames(
             image = np.frombuffer(buf, dtype=np.uint8).reshape(height, width, 3)
             stats.frames = index + 1
             stats.last_time = ts - t0
-            yield Frame(index=index, time=ts - t0, image=image)
+            yield Frame(index=index, time=ts - t0, image=image, pts=ts)
             index += 1
     finally:
         stop.set()

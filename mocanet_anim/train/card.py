@@ -2,7 +2,8 @@
 
 ``python -m mocanet_anim.train.card RUN_DIR`` copies ``RUN_DIR/model.safetensors`` to
 ``mocanet_anim/data/mocanet_default.safetensors`` and writes ``mocanet_default.json`` beside it and
-``docs/model_card.md`` (generated from the JSON; do not edit by hand). Everything in the card is
+``docs/model_card.md`` (generated from the JSON; do not edit by hand), and converts the weights to
+``mocanet_default.onnx`` (the torch-free model ``export`` runs, :mod:`mocanet_anim.model.onnx`). Everything in the card is
 read from the run folder: the config, the history of settings changed on resume, the split file,
 the validation rows of ``log.csv`` and the checkpoint step.
 """
@@ -216,8 +217,14 @@ def package(
     docs: Path | None = DOCS,
     first_command: str | None = None,
     weights: Path | None = None,
+    onnx: bool = True,
 ) -> dict[str, Any]:
-    """Copy the run's model into ``data_dir`` and write its card (JSON there, Markdown to ``docs``)."""
+    """Copy the run's model into ``data_dir`` and write its card (JSON there, Markdown to ``docs``).
+
+    With ``onnx`` the model is also converted to ONNX beside it (``mocanet_default.onnx``, what
+    ``export`` runs without torch; needs the ``onnx`` package), as
+    ``python -m mocanet_anim.model.onnx mocanet_anim/data/mocanet_default.safetensors`` does.
+    """
     weights = weights or run / "model.safetensors"
     card = build_card(run, first_command, weights)
     tmp = data_dir / (card["file"] + ".tmp")
@@ -226,6 +233,10 @@ def package(
         tmp.unlink()
         raise InputError(f"'{weights}' changed while it was copied; run the command again")
     tmp.replace(data_dir / card["file"])
+    if onnx:  # the torch-free copy export runs (mocanet_anim.model.onnx): mocanet_default.onnx beside it
+        from mocanet_anim.model.onnx import build_onnx  # noqa: PLC0415
+
+        build_onnx(data_dir / card["file"])
     write_text_atomic(data_dir / "mocanet_default.json", json.dumps(card, indent=1) + "\n")
     if docs is not None:
         write_text_atomic(docs, card_markdown(card))

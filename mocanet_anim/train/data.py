@@ -133,6 +133,20 @@ def read_split(path: str | Path) -> dict:
     return split
 
 
+def _skip_reason(path: Path, exc: MocanetError) -> tuple[str, str]:
+    """Why a BVH file was skipped: ``("corrupt", ...)`` when it does not read as BVH, else
+    ``("unmappable", ...)`` (its skeleton matches no mocap profile); with the error's first line."""
+    from mocanet_anim.formats.bvh import read_bvh  # noqa: PLC0415
+
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    msg = msg.removeprefix(f"{path}: ")
+    try:
+        read_bvh(path)
+    except MocanetError:
+        return "corrupt", msg
+    return "unmappable", msg
+
+
 def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Clip]:
     """Load every BVH file under ``folders`` as canonical joints at ``fps``.
 
@@ -146,6 +160,8 @@ def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
 
     clips: list[Clip] = []
     skipped: list[str] = []
+    corrupt: list[str] = []  # the file cannot be read as BVH
+    unmappable: list[str] = []  # a readable BVH whose skeleton matches no mocap profile
     short: list[str] = []
     n_files = 0
     for folder in folders:
@@ -158,8 +174,10 @@ def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
             try:
                 j = load_mocap(path, fps=fps)
             except MocanetError as exc:
+                reason = _skip_reason(path, exc)
+                (corrupt if reason[0] == "corrupt" else unmappable).append(f"{rel} ({reason[1]})")
                 skipped.append(rel)
-                warnings.warn(f"skipped {path}: {str(exc).splitlines()[0]}", stacklevel=2)
+                warnings.warn(f"skipped {path} ({reason[0]}): {reason[1]}", stacklevel=2)
                 continue
             if j.joints.shape[0] < min_frames:
                 short.append(rel)
@@ -177,9 +195,13 @@ def load_mocap_clips(folders: list[str], fps: float, min_frames: int) -> list[Cl
         where = ", ".join(folders) or "(none)"
         if n_files == 0:
             raise InputError(f"no .bvh files found in {where}: point 'data' at a folder of BVH files")
-        raise InputError(
-            f"none of the {n_files} BVH files in {where} could be used ({len(skipped)} unmappable); see the warnings above"
-        )
+        parts = []
+        for what, items in (("corrupt", corrupt), ("unmappable", unmappable)):
+            if items:
+                parts.append(f"{len(items)} {what}: " + "; ".join(items[:3]) + ("; ..." if len(items) > 3 else ""))
+        if short:
+            parts.append(f"{len(short)} shorter than {min_frames} frames at {fps:g} fps: " + ", ".join(short[:3]))
+        raise InputError(f"none of the {n_files} BVH files in {where} could be used: " + " | ".join(parts))
     return clips
 
 

@@ -123,7 +123,7 @@ def test_several_inputs_one_bad(tmp_path, cli_runner, model_file, walk_track, jo
         ["export", folder, "--rig", "mixamo", "-o", outdir, "--model", model_file, "--format", "bvh", "--jobs", jobs],
         exit_code=1,
     )
-    assert _files(outdir) == {"good.bvh"}
+    assert _files(outdir) == {"good.bvh", "manifest.jsonl"}  # the batch's record (mocanet_anim.batch)
     assert formats.read(outdir / "good.bvh").num_frames == 70
     err = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert any(ln.startswith("Error:") and "broken.mp4" in ln for ln in err)

@@ -95,7 +95,7 @@ def test_bad_input(tmp_path, cli_runner, model_file, walk_track):
             ],
             "ending in .mp4",
         ),
-        (["retarget", walk_track, "--target", walk_track, "-o", walk_track, "--model", model_file], "is an input"),
+        (["retarget", walk_track, "--target", walk_track, "-o", walk_track, "--model", model_file], "is the input"),
     ]
     for args, fragment in cases:
         assert_clean_error(invoke(cli_runner, args, exit_code=1), fragment)

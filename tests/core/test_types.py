@@ -127,7 +127,7 @@ def test_animation_rejects_non_unit_quaternions_and_bad_root():
 def test_garbage_npz(tmp_path, content):
     path = tmp_path / "g.npz"
     path.write_bytes(content)
-    with pytest.raises(InputError, match="not a readable .npz"):
+    with pytest.raises(InputError, match="not a readable .npz|is not an npz archive"):
         Joints3D.load(path)
 
 
