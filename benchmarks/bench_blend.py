@@ -74,10 +74,13 @@ def main(argv: list[str] | None = None) -> int:
 
     weights = [float(w) for w in args.weights.split(",")]
     h = rig.height
-    lines = [f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
-             "(median limb-direction error, degrees)", "",
-             "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
-             "|" + "---|" * (len(weights) + 1)]  # fmt: skip
+    lines = [
+        f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
+        "(median limb-direction error, degrees)",
+        "",
+        "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
+        "|" + "---|" * (len(weights) + 1),
+    ]
     base_m = np.mean([be.mpjpe(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in clips])
     base_a = np.median(
         np.concatenate(

@@ -54,9 +54,17 @@ sys.path.insert(0, str(ROOT))
 from mocanet_anim import skeleton  # noqa: E402
 
 J = skeleton.JOINT_INDEX
-LIMBS = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"),
-         ("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"),
-         ("mid_hip", "neck")]  # fmt: skip
+LIMBS = [
+    ("r_shoulder", "r_elbow"),
+    ("r_elbow", "r_wrist"),
+    ("l_shoulder", "l_elbow"),
+    ("l_elbow", "l_wrist"),
+    ("r_hip", "r_knee"),
+    ("r_knee", "r_ankle"),
+    ("l_hip", "l_knee"),
+    ("l_knee", "l_ankle"),
+    ("mid_hip", "neck"),
+]
 YAWS = list(range(0, 360, 45))
 ELEVATIONS = [0, 15, 30]
 INPUTS = ["ortho", "persp", "ortho+det", "persp+det"]
@@ -210,8 +218,11 @@ def main(argv: list[str] | None = None) -> int:
                 results[rname].setdefault((c[1], c[2], c[3]), []).append((limb_error(p, c[5], c[6]), mpjpe(p, c[5])))
     elapsed = time.perf_counter() - t0
 
-    lines = [f"bench_lift: {len(windows)} windows of CMU subjects {args.subjects} (held out by performer), "
-             f"{len(YAWS)} yaws x elevations {elevs}; {elapsed:.0f} s", ""]  # fmt: skip
+    lines = [
+        f"bench_lift: {len(windows)} windows of CMU subjects {args.subjects} (held out by performer), "
+        f"{len(YAWS)} yaws x elevations {elevs}; {elapsed:.0f} s",
+        "",
+    ]
 
     def agg(rname: str, pred) -> tuple[float, float]:
         vals = [v for key, vs in results[rname].items() if pred(key) for v in vs]

@@ -64,8 +64,22 @@ _Y_TO_Z_QUAT = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
 #: (axis, sign) of (up, front, coord) per up axis, as FBX's GlobalSettings spell them
 _AXES = {"Y": ((1, 1), (2, 1), (0, 1)), "Z": ((2, 1), (1, -1), (0, 1))}
 #: FBX TimeMode enum values of the standard frame rates (14 = custom, given by CustomFrameRate)
-_TIME_MODES = ((120.0, 1), (100.0, 2), (60.0, 3), (50.0, 4), (48.0, 5), (30.0, 6), (30.0 / 1.001, 9), (25.0, 10),
-               (24.0, 11), (24.0 / 1.001, 13), (96.0, 15), (72.0, 16), (60.0 / 1.001, 17), (120.0 / 1.001, 18))  # fmt: skip
+_TIME_MODES = (
+    (120.0, 1),
+    (100.0, 2),
+    (60.0, 3),
+    (50.0, 4),
+    (48.0, 5),
+    (30.0, 6),
+    (30.0 / 1.001, 9),
+    (25.0, 10),
+    (24.0, 11),
+    (24.0 / 1.001, 13),
+    (96.0, 15),
+    (72.0, 16),
+    (60.0 / 1.001, 17),
+    (120.0 / 1.001, 18),
+)
 #: key attribute flags and data of linear keys (the values Blender's exporter writes)
 _KEY_FLAGS = np.array([(1 << 2) | (1 << 8) | (1 << 13) | (1 << 14)], dtype=np.int32)
 _KEY_DATA = np.array([0.0, 0.0, 9.419963346924634e-30, 0.0], dtype=np.float32)
@@ -130,20 +144,30 @@ def _global_settings(units: str, up_axis: str, fps: float, stop: int) -> Node:
     mode = next((m for f, m in _TIME_MODES if abs(f - fps) < 1e-6), 14)
     gs = Node("GlobalSettings")
     gs.add("Version", 1000)
-    _props70(gs, [
-        _p("UpAxis", "int", "Integer", "", up), _p("UpAxisSign", "int", "Integer", "", up_s),
-        _p("FrontAxis", "int", "Integer", "", front), _p("FrontAxisSign", "int", "Integer", "", front_s),
-        _p("CoordAxis", "int", "Integer", "", coord), _p("CoordAxisSign", "int", "Integer", "", coord_s),
-        _p("OriginalUpAxis", "int", "Integer", "", up), _p("OriginalUpAxisSign", "int", "Integer", "", up_s),
-        _p("UnitScaleFactor", "double", "Number", "", scale), _p("OriginalUnitScaleFactor", "double", "Number", "", scale),
-        _p("AmbientColor", "ColorRGB", "Color", "", 0.0, 0.0, 0.0),
-        _p("DefaultCamera", "KString", "", "", "Producer Perspective"),
-        _p("TimeMode", "enum", "", "", mode), _p("TimeProtocol", "enum", "", "", 2),
-        _p("SnapOnFrameMode", "enum", "", "", 0),
-        _p("TimeSpanStart", "KTime", "Time", "", I64(0)), _p("TimeSpanStop", "KTime", "Time", "", I64(stop)),
-        _p("CustomFrameRate", "double", "Number", "", float(fps)),
-        _p("CurrentTimeMarker", "int", "Integer", "", -1),
-    ])  # fmt: skip
+    _props70(
+        gs,
+        [
+            _p("UpAxis", "int", "Integer", "", up),
+            _p("UpAxisSign", "int", "Integer", "", up_s),
+            _p("FrontAxis", "int", "Integer", "", front),
+            _p("FrontAxisSign", "int", "Integer", "", front_s),
+            _p("CoordAxis", "int", "Integer", "", coord),
+            _p("CoordAxisSign", "int", "Integer", "", coord_s),
+            _p("OriginalUpAxis", "int", "Integer", "", up),
+            _p("OriginalUpAxisSign", "int", "Integer", "", up_s),
+            _p("UnitScaleFactor", "double", "Number", "", scale),
+            _p("OriginalUnitScaleFactor", "double", "Number", "", scale),
+            _p("AmbientColor", "ColorRGB", "Color", "", 0.0, 0.0, 0.0),
+            _p("DefaultCamera", "KString", "", "", "Producer Perspective"),
+            _p("TimeMode", "enum", "", "", mode),
+            _p("TimeProtocol", "enum", "", "", 2),
+            _p("SnapOnFrameMode", "enum", "", "", 0),
+            _p("TimeSpanStart", "KTime", "Time", "", I64(0)),
+            _p("TimeSpanStop", "KTime", "Time", "", I64(stop)),
+            _p("CustomFrameRate", "double", "Number", "", float(fps)),
+            _p("CurrentTimeMarker", "int", "Integer", "", -1),
+        ],
+    )
     return gs
 
 
@@ -153,8 +177,16 @@ def _header() -> list[Node]:
     ext.add("FBXVersion", fb.VERSION)
     ext.add("EncryptionType", 0)
     ts = ext.add("CreationTimeStamp")
-    for key, value in (("Version", 1000), ("Year", 1970), ("Month", 1), ("Day", 1), ("Hour", 10), ("Minute", 0),
-                       ("Second", 0), ("Millisecond", 0)):  # fmt: skip
+    for key, value in (
+        ("Version", 1000),
+        ("Year", 1970),
+        ("Month", 1),
+        ("Day", 1),
+        ("Hour", 10),
+        ("Minute", 0),
+        ("Second", 0),
+        ("Millisecond", 0),
+    ):
         ts.add(key, value)
     ext.add("Creator", CREATOR)
     return [
@@ -168,15 +200,18 @@ def _header() -> list[Node]:
 def _model(objects: Node, mid: I64, name: str, kind: str, t: np.ndarray, euler: np.ndarray) -> None:
     model = objects.add("Model", mid, name_class(name, "Model"), kind)
     model.add("Version", 232)
-    _props70(model, [
-        _p("RotationActive", "bool", "", "", 1),
-        _p("InheritType", "enum", "", "", 1),
-        _p("ScalingMax", "Vector3D", "Vector", "", 0.0, 0.0, 0.0),
-        _p("DefaultAttributeIndex", "int", "Integer", "", 0),
-        _p("Lcl Translation", "Lcl Translation", "", "A", *(float(v) for v in t)),
-        _p("Lcl Rotation", "Lcl Rotation", "", "A", *(float(v) for v in euler)),
-        _p("Lcl Scaling", "Lcl Scaling", "", "A", 1.0, 1.0, 1.0),
-    ])  # fmt: skip
+    _props70(
+        model,
+        [
+            _p("RotationActive", "bool", "", "", 1),
+            _p("InheritType", "enum", "", "", 1),
+            _p("ScalingMax", "Vector3D", "Vector", "", 0.0, 0.0, 0.0),
+            _p("DefaultAttributeIndex", "int", "Integer", "", 0),
+            _p("Lcl Translation", "Lcl Translation", "", "A", *(float(v) for v in t)),
+            _p("Lcl Rotation", "Lcl Rotation", "", "A", *(float(v) for v in euler)),
+            _p("Lcl Scaling", "Lcl Scaling", "", "A", 1.0, 1.0, 1.0),
+        ],
+    )
     model.add("Shading", True)
     model.add("Culling", "CullingOff")
 
@@ -214,8 +249,18 @@ def capsule_mesh(body) -> SkinnedMesh:
     )
 
 
-def _write_mesh(objects: Node, ids, oo, count, sm: SkinnedMesh, k: float, turn: np.ndarray, model_ids: list,
-                rest_world: np.ndarray, joint_names) -> I64:  # fmt: skip
+def _write_mesh(
+    objects: Node,
+    ids,
+    oo,
+    count,
+    sm: SkinnedMesh,
+    k: float,
+    turn: np.ndarray,
+    model_ids: list,
+    rest_world: np.ndarray,
+    joint_names,
+) -> I64:
     """Geometry, mesh Model, Material, Skin and Clusters of one skinned mesh; returns the Model's id."""
     geo_id, mesh_id, skin_id, mat_id = ids(), ids(), ids(), ids()
     geo = objects.add("Geometry", geo_id, name_class(sm.name, "Geometry"), "Mesh")
@@ -375,8 +420,13 @@ def write_fbx(
     take = str(anim.meta.get("name") or "Take")
     stack_id, layer_id = ids(), ids()
     stack = objects.add("AnimationStack", stack_id, name_class(take, "AnimStack"), "")
-    _props70(stack, [_p(n, "KTime", "Time", "", I64(v)) for n, v in
-                     (("LocalStart", 0), ("LocalStop", stop), ("ReferenceStart", 0), ("ReferenceStop", stop))])  # fmt: skip
+    _props70(
+        stack,
+        [
+            _p(n, "KTime", "Time", "", I64(v))
+            for n, v in (("LocalStart", 0), ("LocalStop", stop), ("ReferenceStart", 0), ("ReferenceStop", stop))
+        ],
+    )
     objects.add("AnimationLayer", layer_id, name_class("BaseLayer", "AnimLayer"), "")
     oo(layer_id, stack_id)
     count("AnimationStack")
@@ -417,8 +467,22 @@ def write_fbx(
     document.add("RootNode", I64(0))
     definitions = Node("Definitions")
     definitions.add("Version", 100)
-    kinds = ["GlobalSettings"] + [k for k in ("Model", "NodeAttribute", "Geometry", "Material", "Deformer", "Pose", "AnimationStack",
-                                              "AnimationLayer", "AnimationCurveNode", "AnimationCurve") if k in counts]  # fmt: skip
+    kinds = ["GlobalSettings"] + [
+        k
+        for k in (
+            "Model",
+            "NodeAttribute",
+            "Geometry",
+            "Material",
+            "Deformer",
+            "Pose",
+            "AnimationStack",
+            "AnimationLayer",
+            "AnimationCurveNode",
+            "AnimationCurve",
+        )
+        if k in counts
+    ]
     counts["GlobalSettings"] = 1
     definitions.add("Count", sum(counts[k] for k in kinds))
     for kind in kinds:
@@ -430,8 +494,15 @@ def write_fbx(
     tk.add("LocalTime", I64(0), I64(stop))
     tk.add("ReferenceTime", I64(0), I64(stop))
 
-    top = _header() + [_global_settings(units, up_axis, fps, stop), documents, Node("References"), definitions,
-                       objects, conns, takes]  # fmt: skip
+    top = _header() + [
+        _global_settings(units, up_axis, fps, stop),
+        documents,
+        Node("References"),
+        definitions,
+        objects,
+        conns,
+        takes,
+    ]
     return fb.encode_document(top)
 
 

@@ -320,8 +320,9 @@ def _to_animation(ufbx, scene, where: str) -> Animation:
     return anim.validate(where)
 
 
-def _animated_world(ufbx, scene, anim, order: list, parent_of: dict[int, int], by_id: dict, times: np.ndarray,
-                    fps: float) -> np.ndarray:  # fmt: skip
+def _animated_world(
+    ufbx, scene, anim, order: list, parent_of: dict[int, int], by_id: dict, times: np.ndarray, fps: float
+) -> np.ndarray:
     """World matrices ``(T, B, 4, 4)`` of the skeleton's bones at ``times``, with every ancestor's transform."""
     baked = _k(ufbx.bake_anim(scene, anim, resample_rate=fps, minimum_sample_rate=fps, trim_start_time=False))
     baked_by_typed = {bn.typed_id: bn for bn in _klist(baked.nodes)}

@@ -97,8 +97,20 @@ class JobSpec:
 
         rig = resolve_rig(self.rig, None if self.map_file is None else Path(self.map_file))
         model = load_export_model(None if self.model_path is None else Path(self.model_path), backend=self.backend)
-        return ExportJob(model=model, rig=rig, options=PipelineOptions(**self.options), target=self.target, start=self.start,
-                         end=self.end, fps=self.fps, mesh=self.mesh, embed=self.embed, preset=self.preset)  # fmt: skip
+        # one pose process per job: the pool (or the cluster's scheduler) already spreads the inputs over the cores
+        return ExportJob(
+            model=model,
+            rig=rig,
+            options=PipelineOptions(**self.options),
+            target=self.target,
+            start=self.start,
+            end=self.end,
+            fps=self.fps,
+            mesh=self.mesh,
+            embed=self.embed,
+            preset=self.preset,
+            workers=1,
+        )
 
     def key(self) -> str:
         """A cache key of the spec in a worker (not the options hash: it does not read files)."""
@@ -152,8 +164,12 @@ def options_sha256(doc: dict[str, Any]) -> str:
 # one input, wherever it runs
 
 
-def run_item(item: Planned, job: ExportJob, stage: Callable[[str, float], None] | None = None,
-             progress: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def run_item(
+    item: Planned,
+    job: ExportJob,
+    stage: Callable[[str, float], None] | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
     """Export one input; a bad input gives ``{"event": "failed", "input", "error"}`` instead of raising."""
     t0 = time.perf_counter()
     try:
@@ -167,8 +183,12 @@ def run_item(item: Planned, job: ExportJob, stage: Callable[[str, float], None] 
         }
     except Exception as exc:  # noqa: BLE001 - one input's bug must not end a batch of thousands
         msg = f"{item.source}: unexpected {type(exc).__name__}: {exc} (a bug in mocanet-anim: please report it)"
-        return {"event": "failed", "input": str(item.source), "error": " ".join(msg.split()),
-                "seconds": round(time.perf_counter() - t0, 3)}  # fmt: skip
+        return {
+            "event": "failed",
+            "input": str(item.source),
+            "error": " ".join(msg.split()),
+            "seconds": round(time.perf_counter() - t0, 3),
+        }
 
 
 def _recorded_run(item: Planned, job: ExportJob) -> dict[str, Any]:
@@ -243,8 +263,10 @@ def ray_task(spec: JobSpec, item: Planned, cwd: str) -> dict[str, Any]:
         try:
             os.chdir(cwd)
         except OSError:
-            msg = (f"{item.source}: the driver's working folder {cwd} is not on node {socket.gethostname()}: "
-                   "inputs and outputs must be on storage every node sees, at the same path")  # fmt: skip
+            msg = (
+                f"{item.source}: the driver's working folder {cwd} is not on node {socket.gethostname()}: "
+                "inputs and outputs must be on storage every node sees, at the same path"
+            )
             return {"event": "failed", "input": str(item.source), "error": msg, "_worker": socket.gethostname()}
     return _recorded_run(item, _worker_job(spec))
 
@@ -257,8 +279,12 @@ def _serial(
     items: list[Planned], job: ExportJob, stage: StageHook | None, progress: ProgressHook | None
 ) -> Iterator[dict[str, Any]]:
     for item in items:
-        yield run_item(item, job, stage=None if stage is None else (lambda n, s, it=item: stage(it, n, s)),
-                       progress=None if progress is None else progress(item))  # fmt: skip
+        yield run_item(
+            item,
+            job,
+            stage=None if stage is None else (lambda n, s, it=item: stage(it, n, s)),
+            progress=None if progress is None else progress(item),
+        )
 
 
 def _pool(items: list[Planned], spec: JobSpec, jobs: int, job: ExportJob | None) -> Iterator[dict[str, Any]]:
@@ -406,8 +432,10 @@ def parse_cluster(address: str) -> tuple[str, tuple[str, int] | None]:
     hostport = a[len("ray://") :] if client else a
     host, sep, port = hostport.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise InputError(f"--cluster {address}: give 'auto', HOST:PORT (the head's 'ray start --head --port') "
-                         "or ray://HOST:PORT (Ray Client, port 10001)")  # fmt: skip
+        raise InputError(
+            f"--cluster {address}: give 'auto', HOST:PORT (the head's 'ray start --head --port') "
+            "or ray://HOST:PORT (Ray Client, port 10001)"
+        )
     return a, (host.strip("[]"), int(port))
 
 
@@ -429,8 +457,10 @@ def connect_ray(address: str) -> Any:
             socket.create_connection(check, timeout=5).close()
         except OSError as exc:
             why = exc.strerror or type(exc).__name__
-            raise InputError(f"--cluster {address}: no Ray cluster answers at {check[0]}:{check[1]} ({why}); "
-                             "start one with 'ray start --head' or check the address") from None  # fmt: skip
+            raise InputError(
+                f"--cluster {address}: no Ray cluster answers at {check[0]}:{check[1]} ({why}); "
+                "start one with 'ray start --head' or check the address"
+            ) from None
     import logging  # noqa: PLC0415
 
     try:
@@ -472,8 +502,11 @@ def _ray(items: list[Planned], spec: JobSpec, ray: Any) -> Iterator[dict[str, An
             yield ray.get(ref)
         except ray.exceptions.RayError as exc:
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            yield {"event": "failed", "input": str(item.source),
-                   "error": f"{item.source}: lost on the cluster after {RAY_MAX_RETRIES} retries ({type(exc).__name__}: {first})"}  # fmt: skip
+            yield {
+                "event": "failed",
+                "input": str(item.source),
+                "error": f"{item.source}: lost on the cluster after {RAY_MAX_RETRIES} retries ({type(exc).__name__}: {first})",
+            }
 
 
 # --------------------------------------------------------------------------------------------
@@ -551,8 +584,10 @@ def batch_lock(folder: Path) -> Iterator[Path]:
             except (OSError, ValueError):
                 pid, host = None, ""
             if pid is not None and not _dead(pid, host):
-                raise InputError(f"output folder '{folder}' is in use by another batch (process {pid} on {host or 'this host'}, "
-                                 f"{lock}); wait for it, or delete the lock if that batch is gone") from None  # fmt: skip
+                raise InputError(
+                    f"output folder '{folder}' is in use by another batch (process {pid} on {host or 'this host'}, "
+                    f"{lock}); wait for it, or delete the lock if that batch is gone"
+                ) from None
             with contextlib.suppress(FileNotFoundError):
                 lock.unlink()  # the lock of a killed batch
             continue
@@ -639,10 +674,20 @@ def decide(
     return None
 
 
-def run_batch(plan: list[Planned], spec: JobSpec, out_dir: Path, *, job: ExportJob | None = None, jobs: int = 1,
-              cluster: str | None = None, retry_failed: bool = False, force: bool = False,
-              stage: StageHook | None = None, progress: ProgressHook | None = None,
-              started: Callable[[dict[str, Any]], None] | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+def run_batch(
+    plan: list[Planned],
+    spec: JobSpec,
+    out_dir: Path,
+    *,
+    job: ExportJob | None = None,
+    jobs: int = 1,
+    cluster: str | None = None,
+    retry_failed: bool = False,
+    force: bool = False,
+    stage: StageHook | None = None,
+    progress: ProgressHook | None = None,
+    started: Callable[[dict[str, Any]], None] | None = None,
+) -> Iterator[dict[str, Any]]:
     """Export every planned input into ``out_dir`` with a manifest; yields each result in plan order.
 
     A result is the ``{"event": "done", ...}`` summary of :func:`~mocanet_anim.export_job.export_one`,
@@ -676,11 +721,20 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
                 docs[ext] = options_doc(spec, ext)
                 by_fmt[ext] = options_sha256(docs[ext])
         how = f"ray {cluster}" if ray is not None else ("local pool" if jobs > 1 else "in process")
-        header = {"kind": "batch", "schema": SCHEMA, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                  "host": socket.gethostname(), "pid": os.getpid(), "run": how, "jobs": jobs, "inputs": len(plan),
-                  "retry_failed": retry_failed, "force": force,
-                  "options_sha256": by_fmt[plan[0].output.suffix.lower()] if plan else None,
-                  "options": docs[plan[0].output.suffix.lower()] if plan else None}  # fmt: skip
+        header = {
+            "kind": "batch",
+            "schema": SCHEMA,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "run": how,
+            "jobs": jobs,
+            "inputs": len(plan),
+            "retry_failed": retry_failed,
+            "force": force,
+            "options_sha256": by_fmt[plan[0].output.suffix.lower()] if plan else None,
+            "options": docs[plan[0].output.suffix.lower()] if plan else None,
+        }
         manifest.append(header)
         if started is not None:
             started(header)
@@ -707,8 +761,13 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
             results = _serial(todo, job if job is not None else spec.build(), stage, progress)
         replay = ray is not None or (jobs > 1 and len(todo) > 1)
         for item, input_sha, opts_sha, reason, rec in plan_state:
-            base = {"kind": "input", "input": str(item.source), "input_sha256": input_sha, "options_sha256": opts_sha,
-                    "output": str(item.output)}  # fmt: skip
+            base = {
+                "kind": "input",
+                "input": str(item.source),
+                "input_sha256": input_sha,
+                "options_sha256": opts_sha,
+                "output": str(item.output),
+            }
             if reason is not None:
                 rec = rec or {}
                 was = rec.get("was") if rec.get("status") == "skipped" else rec.get("status")
@@ -716,8 +775,14 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
                 manifest.append(
                     {**base, "status": "skipped", "reason": reason, "was": was, **keep, "seconds": 0.0, "time": _now()}
                 )
-                yield {"event": "skipped", "input": str(item.source), "output": str(item.output), "reason": reason,
-                       "status": was, "error": rec.get("error")}  # fmt: skip
+                yield {
+                    "event": "skipped",
+                    "input": str(item.source),
+                    "output": str(item.output),
+                    "reason": reason,
+                    "status": was,
+                    "error": rec.get("error"),
+                }
                 continue
             res = next(results)
             events, worker = res.pop("_events", []), res.pop("_worker", None)
@@ -725,12 +790,32 @@ def _run_locked(plan, spec, out_dir, job, jobs, ray, cluster, retry_failed, forc
                 _replay(item, events, stage, progress)
             if res["event"] == "done":
                 q = res.get("quality", {})
-                manifest.append({**base, "status": "done", "files_sha256": _files_sha256(res["files"]), "preview": res.get("preview"),
-                                 "report": res.get("report"), "quality": {k: q.get(k) for k in QUALITY_KEYS if k in q} | {"warnings": q.get("warnings", [])},
-                                 "error": None, "seconds": res.get("seconds"), "worker": worker, "time": _now()})  # fmt: skip
+                manifest.append(
+                    {
+                        **base,
+                        "status": "done",
+                        "files_sha256": _files_sha256(res["files"]),
+                        "preview": res.get("preview"),
+                        "report": res.get("report"),
+                        "quality": {k: q.get(k) for k in QUALITY_KEYS if k in q} | {"warnings": q.get("warnings", [])},
+                        "error": None,
+                        "seconds": res.get("seconds"),
+                        "worker": worker,
+                        "time": _now(),
+                    }
+                )
             else:
-                manifest.append({**base, "status": "failed", "quality": None, "error": res["error"], "seconds": res.get("seconds"),
-                                 "worker": worker, "time": _now()})  # fmt: skip
+                manifest.append(
+                    {
+                        **base,
+                        "status": "failed",
+                        "quality": None,
+                        "error": res["error"],
+                        "seconds": res.get("seconds"),
+                        "worker": worker,
+                        "time": _now(),
+                    }
+                )
             yield res
     finally:
         manifest.close()

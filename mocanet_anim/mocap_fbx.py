@@ -47,6 +47,12 @@ def load_mocap_fbx(path: str | os.PathLike[str], center: bool = True) -> Joints3
         shift = -(rot_y @ joints[0, skeleton.MID_HIP])
         shift[1] = 0.0
     out = np.einsum("ij,tkj->tki", rot_y, joints) + shift
-    meta = {"source": where, "profile": mapping.profile, "format": "FBX", "source_fps": float(anim.fps),
-            "yaw_removed_deg": math.degrees(yaw), "shift_m": shift.tolist()}  # fmt: skip
+    meta = {
+        "source": where,
+        "profile": mapping.profile,
+        "format": "FBX",
+        "source_fps": float(anim.fps),
+        "yaw_removed_deg": math.degrees(yaw),
+        "shift_m": shift.tolist(),
+    }
     return Joints3D(joints=out.astype(np.float32), fps=float(anim.fps), meta=meta).validate(where)

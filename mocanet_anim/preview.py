@@ -117,4 +117,4 @@ def write_preview(
             side = draw_skeleton(side_bg, side_view[t], ones, True, "3D, side view")
             yield np.concatenate((left, mid, side), axis=1)
 
-    return write_mp4(path, frames(), (pw + 2 * panel, panel), result.fps)
+    return write_mp4(path, frames(), (pw + 2 * panel, panel), result.fps, preset="ultrafast")

@@ -35,6 +35,16 @@ def missing(reason: str) -> None:
     pytest.skip(reason)
 
 
+def require_module(name: str):
+    """Import an optional component a test needs (mediapipe, ...), or skip (fail under MOCANET_REQUIRE_SHARED=1)."""
+    import importlib  # noqa: PLC0415
+
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        missing(f"{name} is not importable ({exc}); it is in the test extra: pip install -e '.[test]'")
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """Path of ``../shared/data`` (real mocap and video)."""

@@ -605,10 +605,10 @@ def landmarks_in_roi(nets: Networks, image: np.ndarray, rois: list[Rect]) -> lis
         lm[:, 3] = _sigmoid(raw[:, 3])
         lm[:, 4] = _sigmoid(raw[:, 4])
         lm = refine_from_heatmap(lm, out["heatmap"][k])
-        l, t, r, b = pads[k]
-        lm[:, 0] = (lm[:, 0] - l) / (1.0 - l - r)
-        lm[:, 1] = (lm[:, 1] - t) / (1.0 - t - b)
-        lm[:, 2] = lm[:, 2] / (1.0 - l - r)
+        pad_l, pad_t, pad_r, pad_b = pads[k]
+        lm[:, 0] = (lm[:, 0] - pad_l) / (1.0 - pad_l - pad_r)
+        lm[:, 1] = (lm[:, 1] - pad_t) / (1.0 - pad_t - pad_b)
+        lm[:, 2] = lm[:, 2] / (1.0 - pad_l - pad_r)
         # LandmarkProjectionCalculator
         c, s = math.cos(roi.rotation), math.sin(roi.rotation)
         px, py = lm[:, 0] - 0.5, lm[:, 1] - 0.5

@@ -750,7 +750,7 @@ def write_preview(
             if progress is not None:
                 progress(frame.index + 1, t_total, time.perf_counter() - t0)
 
-    return write_mp4(path, frames(), size, track.fps)
+    return write_mp4(path, frames(), size, track.fps, preset="ultrafast")
 
 
 if __name__ == "__main__":  # a pose worker (:class:`_SubprocessWorker`)

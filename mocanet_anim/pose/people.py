@@ -308,7 +308,7 @@ class MultiPoseTracker:
         persons = dormant + close
         assigned = self._reassign(poses, persons, w, h) if persons else {}
         # persons whose pose moved elsewhere
-        for i, (tracker, res, owner) in enumerate(poses):
+        for i, (_tracker, _res, owner) in enumerate(poses):
             new = assigned.get(i)
             if owner is not None and new is not owner:
                 del out[owner.id]

@@ -146,7 +146,12 @@ def check_mp4(path: str | os.PathLike[str], frames: int, shown_as: Path | None =
 
 
 def write_mp4(
-    path: str | os.PathLike[str], frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, quality: int = 6
+    path: str | os.PathLike[str],
+    frames: Iterable[np.ndarray],
+    size: tuple[int, int],
+    fps: float,
+    quality: int = 6,
+    preset: str = "medium",
 ) -> Path:
     """Stream RGB frames into an H.264 mp4, atomically (nothing is left behind on failure).
 
@@ -159,6 +164,9 @@ def write_mp4(
         size: frame size in pixels (padded to even numbers when odd).
         fps: frames per second written into the file.
         quality: quality 0–10 (higher is better, bigger), as imageio-ffmpeg's.
+        preset: the x264 speed preset: ``"ultrafast"`` for previews (several times less encoder
+            time, a bigger file), the default ``"medium"`` for clips that are analysed again
+            (the test renderer's: its frames must stay close to what a camera gives).
 
     Returns:
         The written path.
@@ -195,7 +203,7 @@ def write_mp4(
             "-vcodec",
             "libx264",
             "-preset",
-            "ultrafast",  # a preview: several times less encoder time than the default (medium), a bigger file
+            preset,
             "-pix_fmt",
             "yuv420p",
             "-crf",

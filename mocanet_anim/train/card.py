@@ -113,8 +113,13 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
         start = {"init_model": config["init_model"]}
         if config["init_model"] == "builtin" and prev.is_file():
             old = json.loads(prev.read_text())
-            start.update({"sha256": old.get("sha256"), "steps": old.get("steps"),
-                          "total_steps": old.get("total_steps", old.get("steps"))})  # fmt: skip
+            start.update(
+                {
+                    "sha256": old.get("sha256"),
+                    "steps": old.get("steps"),
+                    "total_steps": old.get("total_steps", old.get("steps")),
+                }
+            )
     return {
         "name": "mocanet-anim default model",
         "file": "mocanet_default.safetensors",
@@ -173,8 +178,15 @@ def card_markdown(card: dict[str, Any]) -> str:
     ]
     ft = card.get("fine_tuned_from")
     if ft:
-        lines.append(f"* Fine-tuned from `{ft['init_model']}`" + (f" (the previous default model, SHA-256 `{ft['sha256']}`, "
-                     f"{ft['total_steps']:,} steps)" if ft.get("sha256") else "") + f": {card['total_steps']:,} steps in all.")  # fmt: skip
+        lines.append(
+            f"* Fine-tuned from `{ft['init_model']}`"
+            + (
+                f" (the previous default model, SHA-256 `{ft['sha256']}`, {ft['total_steps']:,} steps)"
+                if ft.get("sha256")
+                else ""
+            )
+            + f": {card['total_steps']:,} steps in all."
+        )
     lines += [
         f"* Split: {card['split']}.",
         "",

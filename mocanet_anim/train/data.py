@@ -495,15 +495,23 @@ class BatchSource:
                 x2d[:n_mocap][use] = perspective(x3d[use], dist[use], off[use])
                 x3d_s_use = skeleton.scale_limbs(x3d[use], scales[:n_mocap][use][:, None, :])
                 x2d_s[:n_mocap][use] = perspective(x3d_s_use, dist[use], off[use])
-        if n_mocap and (getattr(cfg, "noise_std", 0.0) > 0 or getattr(cfg, "gap_prob", 0.0) > 0
-                        or getattr(cfg, "swap_prob", 0.0) > 0):  # fmt: skip
+        if n_mocap and (
+            getattr(cfg, "noise_std", 0.0) > 0
+            or getattr(cfg, "gap_prob", 0.0) > 0
+            or getattr(cfg, "swap_prob", 0.0) > 0
+        ):
             both = corrupt_2d(
                 rng, np.stack((x2d[:n_mocap], x2d_s[:n_mocap]), axis=1), cfg.noise_std, cfg.gap_prob, cfg.swap_prob
             )
             x2d[:n_mocap], x2d_s[:n_mocap] = both[:, 0], both[:, 1]
         x3d_s = skeleton.scale_limbs(x3d, scales[:n_mocap, None, :])  # the 3D of x2d_s (scaling commutes with o)
-        return {"x2d": x2d.astype(np.float32), "x2d_s": x2d_s.astype(np.float32), "x3d": x3d.astype(np.float32),
-                "x3d_s": x3d_s.astype(np.float32), "R_view": R_view.astype(np.float32)}  # fmt: skip
+        return {
+            "x2d": x2d.astype(np.float32),
+            "x2d_s": x2d_s.astype(np.float32),
+            "x3d": x3d.astype(np.float32),
+            "x3d_s": x3d_s.astype(np.float32),
+            "R_view": R_view.astype(np.float32),
+        }
 
     def stats_sample(self, n: int) -> np.ndarray:
         """``(n, T, 15, 3)`` camera-frame windows for the learning-space statistics.

@@ -59,8 +59,11 @@ TERMS = (
     "sup_cano",
     "sup_view",
 )
-COLUMNS = ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d") + TERMS + (
-    "mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")  # fmt: skip
+COLUMNS = (
+    ("step", "kind", "lr", "elapsed_s", "steps_per_s", "loss_g", "loss_d")
+    + TERMS
+    + ("mpjpe", "mse", "depth_corr", "z_err", "z_flat", "copy_mpjpe", "copy_ik_mpjpe")
+)
 
 
 def step_seed(seed: int, step: int, rank: int, stream: int = 0) -> int:

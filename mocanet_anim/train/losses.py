@@ -217,15 +217,30 @@ class LossWeights:
 
 
 def weights_from_config(cfg) -> LossWeights:
-    return LossWeights(cfg.w_rec, cfg.w_rec_aux, cfg.w_adv, cfg.w_trip, cfg.w_vc_X, cfg.w_vc_m, cfg.w_vc_s,
-                       cfg.w_sc_X, cfg.w_sc_m, cfg.w_sc_v, cfg.w_hand,
-                       cfg.w_limb, cfg.w_knee, cfg.w_elbow,
-                       getattr(cfg, "w_sup3d", 0.0), getattr(cfg, "w_sup_cano", 0.0),
-                       getattr(cfg, "w_sup_view", 0.0))  # fmt: skip
+    return LossWeights(
+        cfg.w_rec,
+        cfg.w_rec_aux,
+        cfg.w_adv,
+        cfg.w_trip,
+        cfg.w_vc_X,
+        cfg.w_vc_m,
+        cfg.w_vc_s,
+        cfg.w_sc_X,
+        cfg.w_sc_m,
+        cfg.w_sc_v,
+        cfg.w_hand,
+        cfg.w_limb,
+        cfg.w_knee,
+        cfg.w_elbow,
+        getattr(cfg, "w_sup3d", 0.0),
+        getattr(cfg, "w_sup_cano", 0.0),
+        getattr(cfg, "w_sup_view", 0.0),
+    )
 
 
-def supervised_terms(model: MoCaNet, X: torch.Tensor, X_rec: torch.Tensor, R: torch.Tensor,
-                     x3d: torch.Tensor, R_view: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+def supervised_terms(
+    model: MoCaNet, X: torch.Tensor, X_rec: torch.Tensor, R: torch.Tensor, x3d: torch.Tensor, R_view: torch.Tensor
+) -> dict[str, torch.Tensor]:
     """Supervised 3D terms for the first ``n`` samples of a batch, whose 3D is known (mocap).
 
     Not in the paper (docs/method.md §4b): every mocap training sample is a projection of known 3D,
@@ -250,13 +265,22 @@ def supervised_terms(model: MoCaNet, X: torch.Tensor, X_rec: torch.Tensor, R: to
         return {}
     target = model.joints_to_input(x3d)  # (n, 45, T)
     cano = model.joints_to_input(torch.einsum("nji,ntkj->ntki", R_view, x3d))  # R_view^T @ p
-    return {"sup3d": l1(X_rec[:n], target), "sup_cano": l1(X[:n], cano),
-            "sup_view": l1(R[:n], R_view[:, None].expand(-1, R.shape[1], -1, -1))}  # fmt: skip
+    return {
+        "sup3d": l1(X_rec[:n], target),
+        "sup_cano": l1(X[:n], cano),
+        "sup_view": l1(R[:n], R_view[:, None].expand(-1, R.shape[1], -1, -1)),
+    }
 
 
-def generator_losses(model: MoCaNet, disc: Discriminator | None, x: torch.Tensor, x_s: torch.Tensor, cfg,
-                     s_mean_fn=None, known: dict[str, torch.Tensor] | None = None,
-                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:  # fmt: skip
+def generator_losses(
+    model: MoCaNet,
+    disc: Discriminator | None,
+    x: torch.Tensor,
+    x_s: torch.Tensor,
+    cfg,
+    s_mean_fn=None,
+    known: dict[str, torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:
     """All autoencoder loss terms for one batch.
 
     Args:

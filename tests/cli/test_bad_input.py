@@ -322,7 +322,6 @@ def test_07_gltf_buffer_sizes_are_checked_before_reading(tmp_path):
 
 
 def test_07_usd_layers_outside_the_folder_are_refused(tmp_path):
-    pytest.importorskip("pxr")
     from mocanet_anim import formats
 
     path = tmp_path / "evil.usda"

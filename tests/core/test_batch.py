@@ -32,8 +32,13 @@ from mocanet_anim.types import PoseTrack2D
 
 SIZE, FPS = 256, 30.0
 # (name, motion, frames, turn): a short first clip, so a driver killed after the first output has work left
-CLIPS = [("a_walk", "walk", 120, 0.0), ("b_squat", "squat", 600, 0.0), ("d_wave", "wave", 600, 90.0),
-         ("e_walk", "walk", 600, 45.0), ("f_squat", "squat", 600, -60.0)]  # fmt: skip
+CLIPS = [
+    ("a_walk", "walk", 120, 0.0),
+    ("b_squat", "squat", 600, 0.0),
+    ("d_wave", "wave", 600, 90.0),
+    ("e_walk", "walk", 600, 45.0),
+    ("f_squat", "squat", 600, -60.0),
+]
 BROKEN = "c_broken.npz"
 GOOD = [c[0] for c in CLIPS]
 
@@ -79,8 +84,22 @@ def refs(clips, tiny_model, tmp_path_factory) -> dict[str, bytes]:
 
 
 def _export(clips: Path, out: Path, model: Path, *extra: str, env: dict | None = None, popen: bool = False):
-    cmd = [sys.executable, "-m", "mocanet_anim.cli", "export", str(clips), "--rig", "mixamo", "-o", str(out),
-           "--model", str(model), "--format", "bvh", *extra]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "mocanet_anim.cli",
+        "export",
+        str(clips),
+        "--rig",
+        "mixamo",
+        "-o",
+        str(out),
+        "--model",
+        str(model),
+        "--format",
+        "bvh",
+        *extra,
+    ]
     env = dict(env or os.environ, PYTHONWARNINGS="ignore")
     if popen:
         return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -206,8 +225,10 @@ def test_local_pool_gives_the_same_outputs_lines_and_manifest(tmp_path, clips, t
         js = _export(clips, tmp_path / f"out{jobs}", tiny_model, "--jobs", jobs, "--json", "--force")
         events = [json.loads(ln) for ln in _lines(js.stdout)]
         stages = [json.loads(ln) for ln in _lines(js.stderr) if ln.startswith("{")]
-        seen[jobs] = ([(e["event"], e.get("input"), e.get("output") and Path(e["output"]).name) for e in events],
-                      [(e["event"], e.get("stage"), e.get("input")) for e in stages])  # fmt: skip
+        seen[jobs] = (
+            [(e["event"], e.get("input"), e.get("output") and Path(e["output"]).name) for e in events],
+            [(e["event"], e.get("stage"), e.get("input")) for e in stages],
+        )
         assert _outputs(out) == refs
     assert seen["1"] == seen["2"]
     print(f"\n--jobs 1: {times['1']:.1f} s, --jobs 2: {times['2']:.1f} s (6 clips, {os.cpu_count()} cores)")
@@ -252,8 +273,20 @@ def ray_cluster(tmp_path_factory, request):
     request.addfinalizer(
         lambda: subprocess.run([str(ray_exe), "stop", "--force"], env=env, capture_output=True, timeout=120)
     )
-    head = [str(ray_exe), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "1",
-            "--include-dashboard", "false", "--disable-usage-stats"]  # fmt: skip
+    head = [
+        str(ray_exe),
+        "start",
+        "--head",
+        "--node-ip-address",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--num-cpus",
+        "1",
+        "--include-dashboard",
+        "false",
+        "--disable-usage-stats",
+    ]
     for cmd in (
         head,
         [str(ray_exe), "start", "--address", address, "--node-ip-address", "127.0.0.1", "--num-cpus", "1"],
@@ -373,8 +406,26 @@ main()
 def test_ray_not_installed_names_the_extra(tmp_path, clips, tiny_model):
     out = tmp_path / "out"
     out.mkdir()
-    res = subprocess.run([sys.executable, "-c", BLOCK_RAY, "export", str(clips), "--rig", "mixamo", "-o", str(out),
-                          "--model", str(tiny_model), "--cluster", "auto"], capture_output=True, text=True, timeout=120)  # fmt: skip
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            BLOCK_RAY,
+            "export",
+            str(clips),
+            "--rig",
+            "mixamo",
+            "-o",
+            str(out),
+            "--model",
+            str(tiny_model),
+            "--cluster",
+            "auto",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 1, res.stderr
     lines = _lines(res.stderr)
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
@@ -405,10 +456,31 @@ def test_torchrun_two_nodes_on_loopback_follows_the_single_process_loss_curve(ti
     )
     assert res.returncode == 0, res.stderr[-2000:]
     ddp, port = tmp_path / "ddp", _free_port()
-    nodes = [subprocess.Popen([str(torchrun), "--nnodes", "2", "--nproc_per_node", "1", "--node_rank", str(rank),
-                               "--master_addr", "127.0.0.1", "--master_port", str(port), *train, "-o", str(ddp)],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for rank in (0, 1)]  # fmt: skip
+    nodes = [
+        subprocess.Popen(
+            [
+                str(torchrun),
+                "--nnodes",
+                "2",
+                "--nproc_per_node",
+                "1",
+                "--node_rank",
+                str(rank),
+                "--master_addr",
+                "127.0.0.1",
+                "--master_port",
+                str(port),
+                *train,
+                "-o",
+                str(ddp),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for rank in (0, 1)
+    ]
     outs = [p.communicate(timeout=300) for p in nodes]
     for p, (_, err) in zip(nodes, outs):
         assert p.returncode == 0, err[-2000:]

@@ -58,11 +58,26 @@ def test_blender_fbx_character_maps_every_major_bone(tmp_path, bpy_module, case)
     _export_fbx(bpy_module, path)
     rig = resolve_rig(path)
     m = rmap.auto_map(rig.bone_names, rig.parents, rig.offsets, rig.rest_rotations)
-    expect_mixamo = {"pelvis": "Hips", "head": "Head", "l_upper_arm": "LeftArm", "r_forearm": "RightForeArm",
-                     "l_hand": "LeftHand", "r_thigh": "RightUpLeg", "l_shin": "LeftLeg", "r_foot": "RightFoot"}  # fmt: skip
-    expect_rigify = {"pelvis": "DEF-spine", "head": "DEF-spine.006", "l_upper_arm": "DEF-upper_arm.L",
-                     "r_forearm": "DEF-forearm.R", "l_hand": "DEF-hand.L", "r_thigh": "DEF-thigh.R",
-                     "l_shin": "DEF-shin.L", "r_foot": "DEF-foot.R"}  # fmt: skip
+    expect_mixamo = {
+        "pelvis": "Hips",
+        "head": "Head",
+        "l_upper_arm": "LeftArm",
+        "r_forearm": "RightForeArm",
+        "l_hand": "LeftHand",
+        "r_thigh": "RightUpLeg",
+        "l_shin": "LeftLeg",
+        "r_foot": "RightFoot",
+    }
+    expect_rigify = {
+        "pelvis": "DEF-spine",
+        "head": "DEF-spine.006",
+        "l_upper_arm": "DEF-upper_arm.L",
+        "r_forearm": "DEF-forearm.R",
+        "l_hand": "DEF-hand.L",
+        "r_thigh": "DEF-thigh.R",
+        "l_shin": "DEF-shin.L",
+        "r_foot": "DEF-foot.R",
+    }
     expect = expect_rigify if opts["style"] == "rigify" else expect_mixamo
     assert not m.missing()
     for role, layout_name in expect.items():

@@ -275,8 +275,15 @@ def test_euler_keys_interpolate_through_full_turns(tmp_path):
     r = Rotation.from_euler("YX", np.stack([720.0 * t, 30.0 * np.sin(6 * t)], -1), degrees=True)
     r = r * Rotation.from_rotvec(np.outer(np.sin(9 * t), [0.3, 0.1, -0.2]))
     q = r.as_quat()[:, [3, 0, 1, 2]]
-    anim = Animation(("root", "tip"), np.array([-1, 0]), np.array([[0, 1.0, 0], [0, 0.5, 0]]), np.tile([1.0, 0, 0, 0], (2, 1)),
-                     np.stack([q, np.tile([1.0, 0, 0, 0], (n, 1))], 1), np.tile([0, 1.0, 0], (n, 1)), 30.0)  # fmt: skip
+    anim = Animation(
+        ("root", "tip"),
+        np.array([-1, 0]),
+        np.array([[0, 1.0, 0], [0, 0.5, 0]]),
+        np.tile([1.0, 0, 0, 0], (2, 1)),
+        np.stack([q, np.tile([1.0, 0, 0, 0], (n, 1))], 1),
+        np.tile([0, 1.0, 0], (n, 1)),
+        30.0,
+    )
     path = tmp_path / "spin.fbx"
     formats.write(anim, path, mesh=False)
     import ufbx

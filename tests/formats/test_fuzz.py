@@ -295,7 +295,6 @@ def test_glb_reader(gltf_seed, flips, cut, header):
 
 @pytest.fixture(scope="module")
 def usda_seed():
-    pytest.importorskip("pxr")
     from _fixtures_formats import synthetic_animation
 
     from mocanet_anim import formats
@@ -450,7 +449,6 @@ def safetensors_bytes(draw):
 @settings(max_examples=EXAMPLES["model"], **SETTINGS)
 @given(data=safetensors_bytes())
 def test_model_reader(data):
-    pytest.importorskip("safetensors")
     from mocanet_anim.model.net import load_model
 
     path = _DIR / "m.safetensors"

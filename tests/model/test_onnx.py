@@ -14,7 +14,6 @@ from mocanet_anim import render
 from mocanet_anim.model import infer
 from mocanet_anim.model import onnx as monnx
 
-pytest.importorskip("onnxruntime")
 TOL = 1e-4
 
 

@@ -14,8 +14,7 @@ import sys
 
 import numpy as np
 import pytest
-
-pytest.importorskip("onnxruntime", reason="the ONNX pose backend needs onnxruntime")
+from conftest import require_module
 
 from mocanet_anim import render
 from mocanet_anim.pose import blazepose as bp
@@ -77,7 +76,8 @@ def test_rect_from_alignment_points_rotation_and_size():
 
 
 def test_numpy_warp_matches_opencv():
-    cv2 = pytest.importorskip("cv2")
+    import cv2  # noqa: PLC0415
+
     rng = np.random.default_rng(1)
     img = (rng.uniform(0, 255, (90, 120, 3))).astype(np.uint8)
     img = cv2.GaussianBlur(img, (7, 7), 2.0)
@@ -178,7 +178,7 @@ def test_extract_with_either_backend(walk_clip):
     tracks = {}
     for backend in ("onnx", "mediapipe"):
         if backend == "mediapipe":
-            pytest.importorskip("mediapipe")
+            require_module("mediapipe")
         tracks[backend], report = extract_track(walk_clip.path, ExtractOptions(pose_backend=backend))
         assert report.frames_detected == report.frames == 40
     if len(tracks) == 2:
@@ -230,7 +230,7 @@ def test_same_roi_same_landmarks_as_mediapipe(shared_data):
     per-frame decoding (crop, sigmoid, heatmap refinement, projection) from the tracking loop,
     where tiny differences feed back.
     """
-    pytest.importorskip("mediapipe")
+    require_module("mediapipe")
     from mediapipe.python.solution_base import SolutionBase
     from mediapipe.python.solutions import pose as mp_pose
 
@@ -277,21 +277,21 @@ def test_same_roi_same_landmarks_as_mediapipe(shared_data):
 @pytest.mark.shared
 @pytest.mark.parametrize("rel", VIDEOS, ids=[v.split("/")[0] for v in VIDEOS])
 def test_agrees_with_mediapipe_on_real_video(shared_data, rel):
-    pytest.importorskip("mediapipe")
+    require_module("mediapipe")
     info = probe(shared_data / "video" / rel)
     frames = [f.image for f in iter_frames(info, max_side=1920)]
     _check(agreement(frames), rel)
 
 
 def test_agrees_with_mediapipe_on_rendered_clip(rendered_frames):
-    pytest.importorskip("mediapipe")
+    require_module("mediapipe")
     _check(agreement(rendered_frames), "rendered walk 1280x720")
 
 
 @pytest.mark.shared
 def test_landmark_smoothing_agrees_with_mediapipe(shared_data):
     """``smooth_landmarks=True`` (off in this project): MediaPipe's output filters, same result."""
-    mp = pytest.importorskip("mediapipe")
+    mp = require_module("mediapipe")
     frames = [f.image for f in iter_frames(probe(shared_data / "video" / VIDEOS[0]))]
     h, w = frames[0].shape[:2]
     pose = mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=True)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_module
 
 from mocanet_anim import skeleton
 from mocanet_anim.pose.detect import MEDIAPIPE_INDEX, PoseDetector, landmarks_to_canonical
@@ -32,7 +33,7 @@ def test_mapping_of_the_33_landmarks():
 
 @pytest.mark.parametrize("backend", ["onnx", "mediapipe"])
 def test_detector_finds_the_rendered_person(walk_clip, backend):
-    pytest.importorskip("onnxruntime" if backend == "onnx" else "mediapipe")
+    require_module("onnxruntime" if backend == "onnx" else "mediapipe")
     with PoseDetector(backend=backend) as det:
         results = [det.process(f) for f in walk_clip.frames[:10]]
     assert all(r is not None for r in results)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("onnxruntime", reason="the ONNX pose backend needs onnxruntime")
-
 from mocanet_anim import render
 from mocanet_anim import skeleton as sk
 from mocanet_anim.pose import ExtractOptions, extract_people, extract_track, select_people
