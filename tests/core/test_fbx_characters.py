@@ -16,8 +16,8 @@ import re
 
 import numpy as np
 import pytest
-from characters.char_helpers import bone_direction_errors, synthetic_joints
-from characters.test_blender_characters import CASES, _build
+from _characters import bone_direction_errors, synthetic_joints
+from core.test_characters_blender import CASES, _build
 
 from _helpers import invoke
 from mocanet_anim import skeleton
