@@ -325,7 +325,7 @@ def test_fbx_character_as_rig(written):
 )
 def test_convert_from_an_fbx_animation(written, shared_data, tmp_path, cli_runner, rig_name, preset):
     """``convert SRC.fbx``: the FBX's skeleton is mapped like a character's; the joints follow the walk."""
-    from characters.char_helpers import bone_direction_errors
+    from _characters import bone_direction_errors
 
     from _helpers import invoke
     from mocanet_anim.mocap import load_mocap

@@ -13,11 +13,12 @@ from mocanet_anim.types import Animation, Joints3D
 
 
 def test_extension_lists_derive_from_the_formats():
-    assert registry.extensions(kind="animation", writable=True) == (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz")
-    assert registry.extensions(writable=True) == (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".npz")
-    assert registry.extensions(readable=True) == (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".usd", ".npz")
+    animation = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
+    assert registry.extensions(kind="animation", writable=True) == animation
+    assert registry.extensions(writable=True) == (*animation, ".npz")
+    assert registry.extensions(readable=True) == (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".usd", ".fbx", ".npz")
     assert registry.extensions(kind="interchange") == (".npz",)
-    assert registry.extensions(kind="animation", readable=True)[-1] == ".usd"  # read, never written
+    assert ".usd" not in registry.extensions(writable=True)  # read, never written
     assert formats.SUPPORTED_EXTENSIONS == registry.extensions(kind="animation", writable=True)
     assert formats.READABLE_EXTENSIONS == registry.extensions(readable=True)
     assert set(registry.extensions()) == {e for spec in registry.FORMATS for e in spec.extensions}
@@ -32,7 +33,7 @@ def test_every_writable_extension_picks_its_format():
         registry.format_for("x.usd")  # readable only
     assert registry.format_for("x.usd", for_writing=False).name == "USD"
     with pytest.raises(FormatError) as err:
-        registry.format_for("x.fbx")
+        registry.format_for("x.abc")
     assert all(e in str(err.value) for e in registry.extensions(writable=True))
 
 
