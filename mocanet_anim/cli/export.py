@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -190,6 +191,57 @@ def _prefetch_pose(video: Path, job_options: dict[str, Any], workers: int | None
     prefetch(video, opts)
 
 
+def _check_batch_options(jobs: int, cluster: str | None, retry_failed: bool, force: bool) -> None:
+    """The batch options that exclude each other, and ``--cluster``'s address and Ray: before any work."""
+    if cluster is not None and jobs > 1:
+        raise click.BadParameter(
+            "--jobs is the local pool's size; with --cluster Ray places the inputs", param_hint="'--jobs'"
+        )
+    if retry_failed and force:
+        raise click.BadParameter(
+            "--retry-failed and --force exclude each other (--force redoes every input)", param_hint="'--force'"
+        )
+    if cluster is not None:
+        batch.parse_cluster(cluster)  # a malformed address, or Ray missing: before any work
+        batch.import_ray()
+
+
+def _check_plan(
+    plan: list[Planned], out: Path, cluster: str | None, retry_failed: bool, force: bool, job_options: dict[str, Any]
+) -> None:
+    """The batch options that need a folder, and every input file of the run, before any work."""
+    if not out.is_dir() and (cluster is not None or retry_failed or force):
+        what = "--cluster" if cluster is not None else ("--retry-failed" if retry_failed else "--force")
+        raise InputError(f"{what} needs -o to be a folder (the batch's manifest.jsonl is kept there)")
+    rig_file = Path(job_options["rig_name"])
+    check_run_inputs(
+        plan,
+        [
+            ("--model file", job_options["model_path"]),
+            ("--rig file", rig_file if rig_file.suffix else None),
+            ("--map file", job_options["map_file"]),
+            ("--target-video", job_options["target_video"]),
+        ],
+    )
+
+
+def _print_batch(run: Iterator[dict[str, Any]], inputs: int, as_json: bool) -> None:
+    """Each result of a batch as it comes, then the summary (several inputs) or exit 1 (one that failed)."""
+    results = []
+    for res in run:
+        results.append(res)
+        if res["event"] == "failed":
+            _print_failed(res, as_json)
+        elif res["event"] == "skipped":
+            _print_skipped(res, as_json)
+        else:
+            _print_done(res, as_json)
+    if inputs > 1:
+        _print_summary(results, as_json)
+    elif results and results[0]["event"] == "failed":
+        raise click.exceptions.Exit(1)
+
+
 @click.command("export")
 @click.argument("inputs", nargs=-1, required=True, type=PATH)
 @rig_options(required=True)
@@ -292,34 +344,12 @@ def export_command(
     from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415
 
     check_span(job_options["start"], job_options["end"])
-    if cluster is not None and jobs > 1:
-        raise click.BadParameter(
-            "--jobs is the local pool's size; with --cluster Ray places the inputs", param_hint="'--jobs'"
-        )
-    if retry_failed and force:
-        raise click.BadParameter(
-            "--retry-failed and --force exclude each other (--force redoes every input)", param_hint="'--force'"
-        )
-    if cluster is not None:
-        batch.parse_cluster(cluster)  # a malformed address, or Ray missing: before any work
-        batch.import_ray()
+    _check_batch_options(jobs, cluster, retry_failed, force)
     opts = PipelineOptions(
         root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth, pose3d_weight=pose3d_weight
     )
     plan = plan_exports(expand_inputs(inputs), out, fmt, preview, report_path)
-    if not out.is_dir() and (cluster is not None or retry_failed or force):
-        what = "--cluster" if cluster is not None else ("--retry-failed" if retry_failed else "--force")
-        raise InputError(f"{what} needs -o to be a folder (the batch's manifest.jsonl is kept there)")
-    rig_file = Path(job_options["rig_name"])
-    check_run_inputs(
-        plan,
-        [
-            ("--model file", job_options["model_path"]),
-            ("--rig file", rig_file if rig_file.suffix else None),
-            ("--map file", job_options["map_file"]),
-            ("--target-video", job_options["target_video"]),
-        ],
-    )
+    _check_plan(plan, out, cluster, retry_failed, force, job_options)
     if not out.is_dir() and plan[0].source.suffix.lower() != ".npz":
         _prefetch_pose(plan[0].source, job_options, workers)
     spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
@@ -331,7 +361,6 @@ def export_command(
             export_one(item, job, stage=lambda n, t: shown.stage(item, n, t), progress=shown.progress(item)), as_json
         )
         return
-    results = []
     run = batch.run_batch(
         plan,
         spec,
@@ -344,15 +373,4 @@ def export_command(
         stage=shown.stage,
         progress=shown.progress,
     )
-    for res in run:
-        results.append(res)
-        if res["event"] == "failed":
-            _print_failed(res, as_json)
-        elif res["event"] == "skipped":
-            _print_skipped(res, as_json)
-        else:
-            _print_done(res, as_json)
-    if len(plan) > 1:
-        _print_summary(results, as_json)
-    elif results and results[0]["event"] == "failed":
-        raise click.exceptions.Exit(1)
+    _print_batch(run, len(plan), as_json)

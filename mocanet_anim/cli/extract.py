@@ -47,7 +47,8 @@ def person_path(path: Path, number: int) -> Path:
 
 def _extract_people(video: Path, output: Path, preview: Path | None, opts, person: str | int, as_json: bool) -> None:
     """``extract --person N|largest|all``: every person tracked, the chosen one(s) written."""
-    from mocanet_anim.pose.extract import extract_people, select_people, write_preview  # noqa: PLC0415
+    from mocanet_anim.pose.extract import write_preview  # noqa: PLC0415
+    from mocanet_anim.pose.extract_people import extract_people, select_people  # noqa: PLC0415
 
     bar = Progress("pose", as_json)
     people = extract_people(video, opts, progress=bar)
