@@ -94,7 +94,9 @@ def extract_people(
         pts = [frames[i][0] if i in frames else empty_p for i in range(len(times))]
         conf = [frames[i][1] if i in frames else empty_c for i in range(len(times))]
         world = [frames[i][2] if i in frames else empty_w for i in range(len(times))]
-        found = [i in frames for i in range(len(times))]
+        found = np.array([i in frames for i in range(len(times))], dtype=bool)
+        # arrays, as extract_track passes them (clean.resample_to_grid copies them as they are)
+        pts, conf, world = np.stack(pts), np.stack(conf), np.stack(world)
         track, report = _build_track(info, opts, stats, times, pts, conf, found, world, seconds, info.fps)
         track.meta["person"] = number
         results.append((track, report))
