@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         for w in weights:
             errs, angs = [], []
             with tempfile.TemporaryDirectory() as tmp:
-                for cname, track, gt_rig, base in clips:
+                for _cname, track, gt_rig, _base in clips:
                     res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
                     out = Path(tmp) / "c.glb"
                     formats.write(res.animation, out, rig=rig)

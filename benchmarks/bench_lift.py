@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                     by_len.setdefault(cam.shape[0], []).append((wi, yaw, el, inp, x2d, cam, up))
     # results[row][(yaw, el, inp)] -> list of (limb, mpjpe)
     results: dict[str, dict[tuple, list[tuple[float, float]]]] = {r: {} for r in rows}
-    for T, cases in by_len.items():
+    for cases in by_len.values():
         x2d = np.stack([c[4] for c in cases])
         for rname, fn in rows.items():
             pred = fn(x2d)
@@ -239,9 +239,9 @@ def main(argv: list[str] | None = None) -> int:
             lines.append("| " + " | ".join(head) + " |")
             lines.append("|" + "---|" * len(head))
             for rname in rows:
-                cells = [fmt.format(agg(rname, lambda k, y=y: k[0] == y and k[2] == inp)[idx]) for y in YAWS]
-                cells += [fmt.format(agg(rname, lambda k, e=e: k[1] == e and k[2] == inp)[idx]) for e in elevs]
-                cells.append("**" + fmt.format(agg(rname, lambda k: k[2] == inp)[idx]) + "**")
+                cells = [fmt.format(agg(rname, lambda k, y=y, inp=inp: k[0] == y and k[2] == inp)[idx]) for y in YAWS]
+                cells += [fmt.format(agg(rname, lambda k, e=e, inp=inp: k[1] == e and k[2] == inp)[idx]) for e in elevs]
+                cells.append("**" + fmt.format(agg(rname, lambda k, inp=inp: k[2] == inp)[idx]) + "**")
                 lines.append("| " + " | ".join([rname] + cells) + " |")
             lines.append("")
     lines.append("### overall (all inputs and views)")

@@ -225,8 +225,14 @@ def _author(
     with Sdf.ChangeBlock():
         if holder is not None:
             anim_spec, skel_spec = take_specs(
-                target_layer, to_spec(holder), to_spec(anim_path), to_spec(skel_path), variant_set, take, select
-            )  # type: ignore[arg-type]
+                target_layer,
+                to_spec(holder),
+                to_spec(anim_path),
+                to_spec(skel_path),
+                variant_set,
+                take,  # type: ignore[arg-type]
+                select,
+            )
         else:
             anim_spec, skel_spec = to_spec(anim_path), to_spec(skel_path)
         write_animation_spec(target_layer, anim_spec, match.tokens, trans, rots, times)
