@@ -135,7 +135,9 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
         "limitations": [
             "trained on 2 CPU cores for far fewer steps than the paper's 200,000: depth is learned only "
             "partly, so the retargeted 3D is less accurate than the 2D fit suggests",
-            "one person per clip, whole body in view; orthographic camera model",
+            "one person per clip, whole body in view; "
+            + ("trained on orthographic and pinhole-camera 2D with detector-like errors"
+               if config.get("persp_prob") or config.get("noise_std") else "orthographic camera model"),
         ],
     }
 
@@ -181,7 +183,8 @@ def card_markdown(card: dict[str, Any]) -> str:
     def num(r: dict[str, Any], k: str, f: str = ".4f") -> str:
         return format(r[k], f) if k in r else "—"
 
-    for key, label in (("untrained", "untrained"), ("best", "best validation up to it"), ("final", "**this model**")):
+    first = "starting model (step 0 of the fine-tune)" if card.get("fine_tuned_from") else "untrained"
+    for key, label in (("untrained", first), ("best", "best validation up to it"), ("final", "**this model**")):
         r = v.get(key)
         if r:
             lines.append(f"| {label} | {r['step']} | {num(r, 'mpjpe')} | {num(r, 'mse')} | {num(r, 'depth_corr', '.3f')} | "
