@@ -157,8 +157,11 @@ def build_card(run: Path, first_command: str | None = None, weights: Path | None
             "trained on 2 CPU cores for far fewer steps than the paper's 200,000: depth is learned only "
             "partly, so the retargeted 3D is less accurate than the 2D fit suggests",
             "one person per clip, whole body in view; "
-            + ("trained on orthographic and pinhole-camera 2D with detector-like errors"
-               if config.get("persp_prob") or config.get("noise_std") else "orthographic camera model"),
+            + (
+                "trained on orthographic and pinhole-camera 2D with detector-like errors"
+                if config.get("persp_prob") or config.get("noise_std")
+                else "orthographic camera model"
+            ),
         ],
     }
 

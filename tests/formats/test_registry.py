@@ -16,7 +16,17 @@ def test_extension_lists_derive_from_the_formats():
     animation = (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
     assert registry.extensions(kind="animation", writable=True) == animation
     assert registry.extensions(writable=True) == (*animation, ".npz")
-    assert registry.extensions(readable=True) == (".bvh", ".gltf", ".glb", ".usda", ".usdc", ".usdz", ".usd", ".fbx", ".npz")
+    assert registry.extensions(readable=True) == (
+        ".bvh",
+        ".gltf",
+        ".glb",
+        ".usda",
+        ".usdc",
+        ".usdz",
+        ".usd",
+        ".fbx",
+        ".npz",
+    )
     assert registry.extensions(kind="interchange") == (".npz",)
     assert ".usd" not in registry.extensions(writable=True)  # read, never written
     assert formats.SUPPORTED_EXTENSIONS == registry.extensions(kind="animation", writable=True)
