@@ -227,7 +227,8 @@ def test_kill_9_then_resume_repeats_the_uninterrupted_losses(tiny_config, tmp_pa
 def test_torchrun_data_parallel_with_two_cpu_processes(tiny_config, tmp_path):
     torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
     run = tmp_path / "ddp"
-    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
+    # gloo on the loopback interface: the processes talk to each other on this machine only
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo")
     result = subprocess.run(
         [
             torchrun,

@@ -1,4 +1,4 @@
-"""Batch export (``mocanet_anim.batch``): manifest, resume, lock, local pool, and a real Ray cluster on 127.0.0.1.
+"""Batch export (``mocanet_anim.batch``): manifest, resume, lock, local pool, and a real Ray cluster on loopback.
 
 The Ray tests start a head and one more node (``ray start``, 1 CPU each) on loopback for this module
 and stop them at the end (``ray stop --force``); without Ray they skip, or fail under
@@ -41,6 +41,10 @@ CLIPS = [
 ]
 BROKEN = "c_broken.npz"
 GOOD = [c[0] for c in CLIPS]
+
+# A loopback address Ray keeps as it is: it rewrites "127.0.0.1" and "localhost" to the machine's own
+# network address (for clusters of several machines); the tests' traffic stays on the loopback range.
+LOOPBACK = "127.0.0.2"
 
 
 def _runner() -> CliRunner:
@@ -244,7 +248,7 @@ def test_local_pool_gives_the_same_outputs_lines_and_manifest(tmp_path, clips, t
 
 def _free_port() -> int:
     with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
+        s.bind((LOOPBACK, 0))
         return s.getsockname()[1]
 
 
@@ -258,7 +262,7 @@ def _alive_nodes(ray_exe: Path, address: str, env: dict) -> int:
 
 @pytest.fixture(scope="module")
 def ray_cluster(tmp_path_factory, request):
-    """A head and one more node on 127.0.0.1, 1 CPU each; stopped when the module's tests are done."""
+    """A head and one more node on the loopback address, 1 CPU each; stopped when the module's tests are done."""
     try:
         import ray  # noqa: F401, PLC0415
     except ImportError:
@@ -269,7 +273,7 @@ def ray_cluster(tmp_path_factory, request):
     token.write_text(secrets.token_hex(32))
     env = dict(os.environ, RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0", OMP_NUM_THREADS="1")
     port = _free_port()
-    address = f"127.0.0.1:{port}"
+    address = f"{LOOPBACK}:{port}"
     request.addfinalizer(
         lambda: subprocess.run([str(ray_exe), "stop", "--force"], env=env, capture_output=True, timeout=120)
     )
@@ -278,7 +282,7 @@ def ray_cluster(tmp_path_factory, request):
         "start",
         "--head",
         "--node-ip-address",
-        "127.0.0.1",
+        LOOPBACK,
         "--port",
         str(port),
         "--num-cpus",
@@ -289,7 +293,7 @@ def ray_cluster(tmp_path_factory, request):
     ]
     for cmd in (
         head,
-        [str(ray_exe), "start", "--address", address, "--node-ip-address", "127.0.0.1", "--num-cpus", "1"],
+        [str(ray_exe), "start", "--address", address, "--node-ip-address", LOOPBACK, "--num-cpus", "1"],
     ):
         res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180)
         assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
@@ -373,13 +377,13 @@ def test_unreachable_cluster_address(tmp_path, clips, tiny_model):
     out = tmp_path / "out"
     out.mkdir()
     port = _free_port()
-    for addr in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+    for addr in (f"{LOOPBACK}:{port}", f"ray://{LOOPBACK}:{port}"):
         res = invoke(
             _runner(),
             ["export", clips, "--rig", "mixamo", "-o", out, "--model", tiny_model, "--cluster", addr],
             exit_code=1,
         )
-        assert_clean_error(res, "no Ray cluster answers", f"127.0.0.1:{port}")
+        assert_clean_error(res, "no Ray cluster answers", f"{LOOPBACK}:{port}")
     res = invoke(
         _runner(),
         ["export", clips, "--rig", "mixamo", "-o", out, "--model", tiny_model, "--cluster", "nowhere"],
@@ -448,7 +452,8 @@ def test_torchrun_two_nodes_on_loopback_follows_the_single_process_loss_curve(ti
     torchrun = Path(sys.executable).parent / "torchrun"
     if not torchrun.exists():
         missing("torchrun is not installed beside the interpreter")
-    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
+    # gloo on the loopback interface: the processes talk to each other on this machine only
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo")
     train = ["-m", "mocanet_anim.cli", "train", "--config", str(tiny_config), "--set", "max_steps=8"]
     single = tmp_path / "single"
     res = subprocess.run(
@@ -467,7 +472,7 @@ def test_torchrun_two_nodes_on_loopback_follows_the_single_process_loss_curve(ti
                 "--node_rank",
                 str(rank),
                 "--master_addr",
-                "127.0.0.1",
+                LOOPBACK,
                 "--master_port",
                 str(port),
                 *train,
