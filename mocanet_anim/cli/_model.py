@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
+import click
 
+from mocanet_anim.cli._options import PATH, PREVIEW_HELP, model_option, span_options, stack
 from mocanet_anim.cli._output import warn, wrote
 from mocanet_anim.errors import InputError
-from mocanet_anim.export_job import load_track, write_world_joints
-from mocanet_anim.types import PoseTrack2D
+from mocanet_anim.export_job import load_track
+from mocanet_anim.types import Joints3D, PoseTrack2D
 
 
 def read_track(path: Path, start: float | None, end: float | None) -> PoseTrack2D:
@@ -22,15 +23,18 @@ def read_track(path: Path, start: float | None, end: float | None) -> PoseTrack2
     return track
 
 
-def write_joints(
-    out: Path,
-    camera_joints: np.ndarray,
-    source: Path,
-    track: PoseTrack2D,
-    preview: Path | None,
-    start: float | None,
-    what: str,
-) -> None:
-    """Write the 3D joints (and the preview) and say so."""
-    joints = write_world_joints(out, camera_joints, source, track, preview, start, what)
-    wrote(out, f"{what}, {joints.num_frames} frames at {track.fps:g} fps" + (f"; preview {preview}" if preview else ""))
+def joints_options(what: str = "SOURCE"):
+    """``-o`` (the 3D-joints ``.npz``), ``--model``, ``--preview``, ``--start``/``--end``: the options of the model commands."""
+    return stack(
+        click.option("-o", "--output", "out", required=True, type=PATH, help="The 3D-joints .npz to write."),
+        model_option(),
+        click.option("--preview", type=PATH, default=None, help=PREVIEW_HELP),
+        span_options(what),
+    )
+
+
+def say_written(out: Path, joints: Joints3D, preview: Path | None, what: str) -> None:
+    """The "Wrote ..." line of a model command."""
+    wrote(
+        out, f"{what}, {joints.num_frames} frames at {joints.fps:g} fps" + (f"; preview {preview}" if preview else "")
+    )

@@ -64,7 +64,7 @@ COUNT = Positive(int, "whole number")
 PATH = click.Path(path_type=Path)
 
 
-def _stack(*decorators: Callable[[F], F]) -> Callable[[F], F]:
+def stack(*decorators: Callable[[F], F]) -> Callable[[F], F]:
     def apply(f: F) -> F:
         for d in reversed(decorators):
             f = d(f)
@@ -75,7 +75,7 @@ def _stack(*decorators: Callable[[F], F]) -> Callable[[F], F]:
 
 def rig_options(required: bool) -> Callable[[F], F]:
     """``--rig``, ``--map`` and ``--embed``: the target rig or character file."""
-    return _stack(
+    return stack(
         click.option(
             "--rig",
             "rig_name",
@@ -100,7 +100,7 @@ def rig_options(required: bool) -> Callable[[F], F]:
 
 def file_options(preset_help: str = "") -> Callable[[F], F]:
     """``--no-mesh`` and ``--preset``: what the written file holds and whose conventions it follows."""
-    return _stack(
+    return stack(
         click.option(
             "--no-mesh", is_flag=True, help="glTF/USD: write the skeleton and animation only, without a body mesh."
         ),
@@ -116,7 +116,7 @@ def file_options(preset_help: str = "") -> Callable[[F], F]:
 
 def span_options(what: str = "the input") -> Callable[[F], F]:
     """``--start`` and ``--end`` in seconds."""
-    return _stack(
+    return stack(
         click.option("--start", type=SECONDS, default=None, help=f"First second of {what} to use."),
         click.option("--end", type=SECONDS, default=None, help=f"Second of {what} to stop at."),
     )

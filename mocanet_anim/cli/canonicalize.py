@@ -10,9 +10,9 @@ from pathlib import Path
 
 import click
 
-from mocanet_anim.cli._model import read_track, write_joints
-from mocanet_anim.cli._options import PATH, PREVIEW_HELP, check_span, model_option, span_options
-from mocanet_anim.export_job import check_joints_output
+from mocanet_anim.cli._model import joints_options, read_track, say_written
+from mocanet_anim.cli._options import PATH, check_span
+from mocanet_anim.export_job import check_joints_output, write_world_joints
 
 LABELS = {"view": "canonical view", "structure": "canonical body", "dual": "canonical body and view"}
 
@@ -26,10 +26,7 @@ LABELS = {"view": "canonical view", "structure": "canonical body", "dual": "cano
     "--structure", "mode", flag_value="structure", help="Canonical body (the mean body), in the input's own view."
 )
 @click.option("--both", "mode", flag_value="dual", help="Canonical body and canonical view.")
-@click.option("-o", "--output", "out", required=True, type=PATH, help="The 3D-joints .npz to write.")
-@model_option()
-@click.option("--preview", type=PATH, default=None, help=PREVIEW_HELP)
-@span_options("SOURCE")
+@joints_options()
 def canonicalize_command(
     source: Path,
     mode: str | None,
@@ -50,4 +47,4 @@ def canonicalize_command(
     model = load_export_model(model_path)  # onnxruntime: no torch
     src = read_track(source, start, end)
     cam = api.canonicalize(src, mode, model=model)  # type: ignore[arg-type]
-    write_joints(out, cam, source, src, preview, start, LABELS[mode])
+    say_written(out, write_world_joints(out, cam, source, src, preview, start, LABELS[mode]), preview, LABELS[mode])

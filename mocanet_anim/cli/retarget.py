@@ -11,9 +11,9 @@ from pathlib import Path
 
 import click
 
-from mocanet_anim.cli._model import read_track, write_joints
-from mocanet_anim.cli._options import PATH, PREVIEW_HELP, check_span, model_option, span_options
-from mocanet_anim.export_job import check_joints_output
+from mocanet_anim.cli._model import joints_options, read_track, say_written
+from mocanet_anim.cli._options import PATH, check_span
+from mocanet_anim.export_job import check_joints_output, write_world_joints
 
 
 @click.command("retarget")
@@ -21,10 +21,7 @@ from mocanet_anim.export_job import check_joints_output
 @click.option(
     "--target", "target", required=True, type=PATH, help="The person whose body to use: a video or a pose track."
 )
-@click.option("-o", "--output", "out", required=True, type=PATH, help="The 3D-joints .npz to write.")
-@model_option()
-@click.option("--preview", type=PATH, default=None, help=PREVIEW_HELP)
-@span_options("SOURCE")
+@joints_options()
 def retarget_command(
     source: Path,
     target: Path,
@@ -47,4 +44,5 @@ def retarget_command(
     src = read_track(source, start, end)
     tgt = read_track(target, None, None)
     cam = api.retarget(src, tgt, model=model)
-    write_joints(out, cam, source, src, preview, start, f"motion of {source.name} on the body of {target.name}")
+    what = f"motion of {source.name} on the body of {target.name}"
+    say_written(out, write_world_joints(out, cam, source, src, preview, start, what), preview, what)
