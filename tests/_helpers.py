@@ -77,3 +77,41 @@ def make_raw_model(seed: int = 1):
     walk = render.synthetic_motion("walk", 64).joints
     model.set_stats(*space.compute_stats(torch.from_numpy(walk[None])))
     return model.eval()
+
+
+def mocap_clip(seed: int, frames: int = 80, yaw: float = 0.0, knee_forward: float = 0.05):
+    """A training clip of a standing body (facing +Z, X to its left) that wobbles, 15 canonical joints in metres.
+
+    ``knee_forward`` puts the knees that far in front of the hip-ankle line (0: straight legs);
+    ``yaw`` turns the whole clip about the vertical (radians).
+    """
+    import numpy as np  # noqa: PLC0415
+
+    from mocanet_anim import skeleton  # noqa: PLC0415
+    from mocanet_anim.train import data as tdata  # noqa: PLC0415
+
+    rng = np.random.default_rng(seed)
+    base = np.array(
+        [
+            [0, 1.6, 0.1],
+            [0, 1.45, 0],
+            [-0.2, 1.45, 0],
+            [-0.25, 1.2, 0],
+            [-0.3, 0.95, 0],
+            [0.2, 1.45, 0],
+            [0.25, 1.2, 0],
+            [0.3, 0.95, 0],
+            [0, 0.95, 0],
+            [-0.1, 0.95, 0],
+            [-0.1, 0.5, knee_forward],
+            [-0.1, 0.08, 0],
+            [0.1, 0.95, 0],
+            [0.1, 0.5, knee_forward],
+            [0.1, 0.08, 0],
+        ]
+    )
+    wobble = 0.05 * np.sin(np.arange(frames)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
+    joints = skeleton.recompute_neck_and_hip(base[None] + wobble)
+    c, s = np.cos(yaw), np.sin(yaw)
+    joints = joints @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T
+    return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")

@@ -172,6 +172,31 @@ CASES = {
 }
 
 
+#: The bone each major role must map to, by naming style (the layout's names, before any renaming).
+EXPECTED_BONES = {
+    "mixamo": {
+        "pelvis": "Hips",
+        "head": "Head",
+        "l_upper_arm": "LeftArm",
+        "r_forearm": "RightForeArm",
+        "l_hand": "LeftHand",
+        "r_thigh": "RightUpLeg",
+        "l_shin": "LeftLeg",
+        "r_foot": "RightFoot",
+    },
+    "rigify": {
+        "pelvis": "DEF-spine",
+        "head": "DEF-spine.006",
+        "l_upper_arm": "DEF-upper_arm.L",
+        "r_forearm": "DEF-forearm.R",
+        "l_hand": "DEF-hand.L",
+        "r_thigh": "DEF-thigh.R",
+        "l_shin": "DEF-shin.L",
+        "r_foot": "DEF-foot.R",
+    },
+}
+
+
 @pytest.mark.parametrize("ext", [".glb", ".usda"])
 @pytest.mark.parametrize("case", list(CASES))
 def test_blender_character_maps_every_major_bone(tmp_path, bpy_module, case, ext):
@@ -181,27 +206,7 @@ def test_blender_character_maps_every_major_bone(tmp_path, bpy_module, case, ext
     _export(bpy_module, path)
     rig = resolve_rig(path)
     m = rmap.auto_map(rig.bone_names, rig.parents, rig.offsets, rig.rest_rotations)
-    expect_mixamo = {
-        "pelvis": "Hips",
-        "head": "Head",
-        "l_upper_arm": "LeftArm",
-        "r_forearm": "RightForeArm",
-        "l_hand": "LeftHand",
-        "r_thigh": "RightUpLeg",
-        "l_shin": "LeftLeg",
-        "r_foot": "RightFoot",
-    }
-    expect_rigify = {
-        "pelvis": "DEF-spine",
-        "head": "DEF-spine.006",
-        "l_upper_arm": "DEF-upper_arm.L",
-        "r_forearm": "DEF-forearm.R",
-        "l_hand": "DEF-hand.L",
-        "r_thigh": "DEF-thigh.R",
-        "l_shin": "DEF-shin.L",
-        "r_foot": "DEF-foot.R",
-    }
-    expect = expect_rigify if opts["style"] == "rigify" else expect_mixamo
+    expect = EXPECTED_BONES["rigify" if opts["style"] == "rigify" else "mixamo"]
     assert not m.missing()
     plain = [re.sub(r"[^0-9A-Za-z]", "_", n) for n in rig.bone_names]  # Blender's USD export: mixamorig_Hips, DEF_spine
     for role, layout_name in expect.items():

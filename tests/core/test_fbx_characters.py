@@ -17,7 +17,7 @@ import re
 import numpy as np
 import pytest
 from _characters import bone_direction_errors, synthetic_joints
-from core.test_characters_blender import CASES, _build
+from core.test_characters_blender import CASES, EXPECTED_BONES, _build
 
 from _helpers import invoke
 from mocanet_anim import skeleton
@@ -58,27 +58,7 @@ def test_blender_fbx_character_maps_every_major_bone(tmp_path, bpy_module, case)
     _export_fbx(bpy_module, path)
     rig = resolve_rig(path)
     m = rmap.auto_map(rig.bone_names, rig.parents, rig.offsets, rig.rest_rotations)
-    expect_mixamo = {
-        "pelvis": "Hips",
-        "head": "Head",
-        "l_upper_arm": "LeftArm",
-        "r_forearm": "RightForeArm",
-        "l_hand": "LeftHand",
-        "r_thigh": "RightUpLeg",
-        "l_shin": "LeftLeg",
-        "r_foot": "RightFoot",
-    }
-    expect_rigify = {
-        "pelvis": "DEF-spine",
-        "head": "DEF-spine.006",
-        "l_upper_arm": "DEF-upper_arm.L",
-        "r_forearm": "DEF-forearm.R",
-        "l_hand": "DEF-hand.L",
-        "r_thigh": "DEF-thigh.R",
-        "l_shin": "DEF-shin.L",
-        "r_foot": "DEF-foot.R",
-    }
-    expect = expect_rigify if opts["style"] == "rigify" else expect_mixamo
+    expect = EXPECTED_BONES["rigify" if opts["style"] == "rigify" else "mixamo"]
     assert not m.missing()
     for role, layout_name in expect.items():
         assert rig.bone_names[m.bones[role]] == rename[layout_name], (role, rig.bone_names[m.bones[role]])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from mocanet_anim import skeleton
+from _helpers import mocap_clip
 from mocanet_anim.model import MoCaNet
 from mocanet_anim.model.space import compute_stats
 from mocanet_anim.train import data as tdata
@@ -20,32 +20,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def _clip(seed: int, T: int = 80, yaw: float = 0.0) -> tdata.Clip:
-    rng = np.random.default_rng(seed)
-    base = np.array(
-        [
-            [0, 1.6, 0.1],
-            [0, 1.45, 0],
-            [-0.2, 1.45, 0],
-            [-0.25, 1.2, 0],
-            [-0.3, 0.95, 0],
-            [0.2, 1.45, 0],
-            [0.25, 1.2, 0],
-            [0.3, 0.95, 0],
-            [0, 0.95, 0],
-            [-0.1, 0.95, 0],
-            [-0.1, 0.5, 0.05],
-            [-0.1, 0.08, 0],
-            [0.1, 0.95, 0],
-            [0.1, 0.5, 0.05],
-            [0.1, 0.08, 0],
-        ]
-    )
-    # (x to the character's left: r_* joints at -x, so this body faces +Z)
-    wobble = 0.05 * np.sin(np.arange(T)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
-    joints = skeleton.recompute_neck_and_hip(base[None] + wobble)
-    c, s = np.cos(yaw), np.sin(yaw)
-    joints = joints @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T
-    return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")
+    return mocap_clip(seed, T, yaw)
 
 
 def _model(src: tdata.BatchSource) -> MoCaNet:

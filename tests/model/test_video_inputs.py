@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mocanet_anim import skeleton
+from _helpers import mocap_clip
 from mocanet_anim.train import data as tdata
 from mocanet_anim.train.config import TrainConfig, load_config
 
@@ -14,30 +14,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def _clip(seed: int, T: int = 120) -> tdata.Clip:
-    rng = np.random.default_rng(seed)
-    base = np.array(
-        [
-            [0, 1.6, 0.1],
-            [0, 1.45, 0],
-            [-0.2, 1.45, 0],
-            [-0.25, 1.2, 0],
-            [-0.3, 0.95, 0],
-            [0.2, 1.45, 0],
-            [0.25, 1.2, 0],
-            [0.3, 0.95, 0],
-            [0, 0.95, 0],
-            [-0.1, 0.95, 0],
-            [-0.1, 0.5, 0.05],
-            [-0.1, 0.08, 0],
-            [0.1, 0.95, 0],
-            [0.1, 0.5, 0.05],
-            [0.1, 0.08, 0],
-        ]
-    )
-    wobble = 0.05 * np.sin(np.arange(T)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
-    return tdata.Clip(
-        f"c{seed}.bvh", skeleton.recompute_neck_and_hip(base[None] + wobble).astype(np.float32), f"g{seed}"
-    )
+    return mocap_clip(seed, T)
 
 
 def test_paper_config_has_every_video_augmentation_off():

@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+from _helpers import mocap_clip
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.train import data as tdata
@@ -16,29 +17,7 @@ from mocanet_anim.types import PoseTrack2D
 
 
 def _clip(seed: int, T: int = 80) -> tdata.Clip:
-    rng = np.random.default_rng(seed)
-    base = np.array(
-        [
-            [0, 1.6, 0.1],
-            [0, 1.45, 0],
-            [-0.2, 1.45, 0],
-            [-0.25, 1.2, 0],
-            [-0.3, 0.95, 0],
-            [0.2, 1.45, 0],
-            [0.25, 1.2, 0],
-            [0.3, 0.95, 0],
-            [0, 0.95, 0],
-            [-0.1, 0.95, 0],
-            [-0.1, 0.5, 0],
-            [-0.1, 0.08, 0],
-            [0.1, 0.95, 0],
-            [0.1, 0.5, 0],
-            [0.1, 0.08, 0],
-        ]
-    )
-    wobble = 0.05 * np.sin(np.arange(T)[:, None, None] / 5.0 + rng.uniform(0, 6, (1, 15, 3)))
-    joints = skeleton.recompute_neck_and_hip(base[None] + wobble)
-    return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")
+    return mocap_clip(seed, T, knee_forward=0.0)
 
 
 def test_limb_scaling_keeps_the_root_and_scales_each_limb_by_its_factor():
