@@ -46,6 +46,7 @@ def options_doc(spec: JobSpec, fmt: str) -> dict[str, Any]:
         "mocanet_anim": __version__,
         "model_sha256": file_sha256(model) if model.is_file() else None,
         "backend": spec.backend,
+        "pose_workers": spec.pose_workers,
         "rig": spec.rig if not rig_file.is_file() else rig_file.name,
         "rig_sha256": file_sha256(rig_file) if rig_file.is_file() else None,
         "map_sha256": None if spec.map_file is None else file_sha256(spec.map_file),

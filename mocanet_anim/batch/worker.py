@@ -48,6 +48,9 @@ class JobSpec:
     preset: str | None = None
     #: "onnx" or "torch": the runtime the driver's model loaded with (the bytes depend on it)
     backend: str | None = None
+    #: pose processes per video, as the driver resolved ``--workers`` (the track's chunks, so the bytes,
+    #: depend on it): every worker and node poses the same way
+    pose_workers: int | None = None
 
     def build(self) -> ExportJob:
         from mocanet_anim.characters import resolve_rig  # noqa: PLC0415
@@ -56,7 +59,7 @@ class JobSpec:
 
         rig = resolve_rig(self.rig, None if self.map_file is None else Path(self.map_file))
         model = load_export_model(None if self.model_path is None else Path(self.model_path), backend=self.backend)
-        # one pose process per job: the pool (or the cluster's scheduler) already spreads the inputs over the cores
+        # the driver's pose processes per video (the bytes depend on the chunks, so every worker poses alike)
         return ExportJob(
             model=model,
             rig=rig,
@@ -68,7 +71,7 @@ class JobSpec:
             mesh=self.mesh,
             embed=self.embed,
             preset=self.preset,
-            workers=1,
+            workers=self.pose_workers,
         )
 
     def key(self) -> str:

@@ -56,6 +56,7 @@ from mocanet_anim.export_job import (
     load_track,
     plan_exports,
 )
+from mocanet_anim.pose.chunks import default_workers
 
 
 class _Display:
@@ -353,7 +354,8 @@ def export_command(
     if not out.is_dir() and plan[0].source.suffix.lower() != ".npz":
         _prefetch_pose(plan[0].source, job_options, workers)
     spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
-    job = dataclasses.replace(job, workers=workers)
+    workers = workers if workers is not None else default_workers()  # resolved once: the same in every worker
+    spec, job = dataclasses.replace(spec, pose_workers=workers), dataclasses.replace(job, workers=workers)
     shown = _Display(as_json)
     if not out.is_dir():
         item = plan[0]
