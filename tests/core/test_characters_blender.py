@@ -220,21 +220,26 @@ def test_blender_character_maps_every_major_bone(tmp_path, bpy_module, case, ext
     )  # the head joint (1.6 m) to the toes (0.02 m)
 
 
+def convert_and_measure(bpy, cli_runner, tmp_path, char, out, imported_joints) -> np.ndarray:
+    """``convert`` a known 24-frame clip onto the character file ``char`` as ``out``, read it back in
+    Blender (``imported_joints(bpy, out, rig, frames)``) and return the bone direction errors (degrees,
+    ``(T, bones)``, the nose left out: it is a point on the head, not a joint)."""
+    joints = synthetic_joints(24, seed=3)
+    src = tmp_path / "clip.npz"
+    Joints3D(joints=joints, fps=30.0).save(src)
+    res = invoke(cli_runner, ["convert", src, "--rig", char, "-o", out, "--no-mesh", "--json"])
+    assert json.loads(res.stdout)["frames"] == 24
+    got = imported_joints(bpy, out, resolve_rig(char), 24)
+    return bone_direction_errors(got, joints)[:, 1:]
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_convert_onto_blender_character_plays_in_blender(tmp_path, bpy_module, cli_runner, case):
     opts = CASES[case]
     _build(bpy_module, **opts)
     char = tmp_path / "char.glb"
     _export(bpy_module, char)
-    joints = synthetic_joints(24, seed=3)
-    src = tmp_path / "clip.npz"
-    Joints3D(joints=joints, fps=30.0).save(src)
-    out = tmp_path / "anim.glb"
-    res = invoke(cli_runner, ["convert", src, "--rig", char, "-o", out, "--no-mesh", "--json"])
-    assert json.loads(res.stdout)["frames"] == 24
-    rig = resolve_rig(char)
-    got = _imported_joints(bpy_module, out, rig, 24)
-    err = bone_direction_errors(got, joints)[:, 1:]  # the nose is a point on the head, not a joint
+    err = convert_and_measure(bpy_module, cli_runner, tmp_path, char, tmp_path / "anim.glb", _imported_joints)
     assert np.median(err) < 5.0, np.median(err, axis=0)
     legs_arms = err[:, [1, 2, 4, 5, 8, 9, 11, 12]]  # arm, forearm, thigh, shin on both sides
     assert np.median(legs_arms) < 2.0

@@ -11,13 +11,12 @@ by Blender's FBX importer, must match the motion's limb directions within 5° (m
 
 from __future__ import annotations
 
-import json
 import re
 
 import numpy as np
 import pytest
 from _characters import bone_direction_errors, synthetic_joints
-from core.test_characters_blender import CASES, EXPECTED_BONES, _build
+from core.test_characters_blender import CASES, EXPECTED_BONES, _build, convert_and_measure
 
 from _helpers import invoke
 from mocanet_anim import skeleton
@@ -76,22 +75,14 @@ def test_convert_onto_blender_fbx_character_plays_in_blender(tmp_path, bpy_modul
     _build(bpy_module, **opts)
     char = tmp_path / "char.fbx"
     _export_fbx(bpy_module, char)
-    joints = synthetic_joints(24, seed=3)
-    src = tmp_path / "clip.npz"
-    Joints3D(joints=joints, fps=30.0).save(src)
-    out = tmp_path / "anim.fbx"
-    res = invoke(cli_runner, ["convert", src, "--rig", char, "-o", out, "--no-mesh", "--json"])
-    assert json.loads(res.stdout)["frames"] == 24
-    rig = resolve_rig(char)
-    got = _imported_fbx_joints(bpy_module, out, rig, 24)
-    err = bone_direction_errors(got, joints)[:, 1:]  # the nose is a point on the head, not a joint
+    err = convert_and_measure(bpy_module, cli_runner, tmp_path, char, tmp_path / "anim.fbx", _imported_fbx_joints)
     assert np.median(err) < 5.0, np.median(err, axis=0)
     # every limb bone within 5° (median over the clip); the neck-to-shoulder segments are the
     # character's own clavicles, which the canonical skeleton does not pose (about 4.7° here)
     limbs = err[:, [1, 2, 4, 5, 8, 9, 11, 12]]  # arm, forearm, thigh, shin on both sides
     assert np.median(limbs, axis=0).max() < 2.0, np.median(limbs, axis=0)
     assert np.median(err, axis=0).max() < 5.0, np.median(err, axis=0)
-    assert re.sub(r"\W", "", rig.bone_names[0])  # the character's own bone names are kept
+    assert re.sub(r"\W", "", resolve_rig(char).bone_names[0])  # the character's own bone names are kept
 
 
 @pytest.mark.parametrize("case", ["mixamo_a_pose_rolls", "mixamo_scale_0.01"])
