@@ -115,3 +115,32 @@ def mocap_clip(seed: int, frames: int = 80, yaw: float = 0.0, knee_forward: floa
     c, s = np.cos(yaw), np.sin(yaw)
     joints = joints @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T
     return tdata.Clip(f"c{seed}.bvh", joints.astype(np.float32), f"g{seed}")
+
+
+def stick_rest_pose():
+    """A (15, 3) upright body facing +Z, built from the limb table."""
+    import numpy as np  # noqa: PLC0415
+
+    from mocanet_anim import skeleton  # noqa: PLC0415
+
+    offsets = {
+        0: (0, 0.15, 0.05),
+        1: (0, 0.5, 0),
+        2: (-0.18, 0, 0),
+        3: (-0.25, 0, 0),
+        4: (-0.22, 0, 0),
+        5: (0.18, 0, 0),
+        6: (0.25, 0, 0),
+        7: (0.22, 0, 0),
+        9: (-0.1, 0, 0),
+        10: (0, -0.42, 0),
+        11: (0, -0.4, 0),
+        12: (0.1, 0, 0),
+        13: (0, -0.42, 0),
+        14: (0, -0.4, 0),
+    }
+    j = np.zeros((15, 3))
+    j[8] = (0, 1.0, 0)
+    for k in skeleton.TOPO_ORDER[1:]:
+        j[k] = j[skeleton.PARENTS[k]] + offsets[k]
+    return j

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from _helpers import stick_rest_pose
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.eval import lifter as lf
@@ -19,26 +20,7 @@ SMALL = lf.LifterConfig(channels=32, blocks=2)
 
 def walking_clips(n: int = 3, T: int = 96) -> list[tdata.Clip]:
     """Stick bodies swinging their limbs (3D, metres)."""
-    base = np.zeros((15, 3))
-    base[skeleton.MID_HIP] = (0, 1.0, 0)
-    offsets = {
-        0: (0, 0.15, 0.05),
-        1: (0, 0.5, 0),
-        2: (-0.18, 0, 0),
-        3: (-0.25, 0, 0),
-        4: (-0.22, 0, 0),
-        5: (0.18, 0, 0),
-        6: (0.25, 0, 0),
-        7: (0.22, 0, 0),
-        9: (-0.1, 0, 0),
-        10: (0, -0.42, 0),
-        11: (0, -0.4, 0),
-        12: (0.1, 0, 0),
-        13: (0, -0.42, 0),
-        14: (0, -0.4, 0),
-    }
-    for k in skeleton.TOPO_ORDER[1:]:
-        base[k] = base[skeleton.PARENTS[k]] + offsets[k]
+    base = stick_rest_pose()
     t = np.linspace(0, 4 * math.pi, T)
     clips = []
     for k in range(n):

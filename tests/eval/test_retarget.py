@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from _helpers import stick_rest_pose
 from mocanet_anim import skeleton
 from mocanet_anim.eval import retarget
 from mocanet_anim.train import data as tdata
@@ -15,27 +16,7 @@ from mocanet_anim.train import evaluate as tevaluate
 
 def rest_pose() -> np.ndarray:
     """A (15, 3) upright body facing +Z, built from the limb table."""
-    offsets = {
-        0: (0, 0.15, 0.05),
-        1: (0, 0.5, 0),
-        2: (-0.18, 0, 0),
-        3: (-0.25, 0, 0),
-        4: (-0.22, 0, 0),
-        5: (0.18, 0, 0),
-        6: (0.25, 0, 0),
-        7: (0.22, 0, 0),
-        9: (-0.1, 0, 0),
-        10: (0, -0.42, 0),
-        11: (0, -0.4, 0),
-        12: (0.1, 0, 0),
-        13: (0, -0.42, 0),
-        14: (0, -0.4, 0),
-    }
-    j = np.zeros((15, 3))
-    j[8] = (0, 1.0, 0)
-    for k in skeleton.TOPO_ORDER[1:]:
-        j[k] = j[skeleton.PARENTS[k]] + offsets[k]
-    return j
+    return stick_rest_pose()
 
 
 def clip(name: str, group: str, T: int = 64, seed: int = 0) -> tdata.Clip:
