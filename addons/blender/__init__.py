@@ -1,7 +1,7 @@
 """Motion from Video: animate an armature from a video of a person with the mocanet-anim CLI.
 
 The add-on never imports the toolkit: it runs ``mocanet-anim export --json`` as a child process
-(:mod:`.runner`), follows its progress from a timer, imports the result (glTF) and can bake it onto
+(:mod:`.runner`), follows its progress from a timer, imports the result (glTF or FBX) and can bake it onto
 the artist's own armature (:mod:`.retarget`). Entry points: File > Import > Motion from Video, and
 the 3D view sidebar's "Mocap" tab.
 """

@@ -2,7 +2,8 @@
 
 The import runs ``mocanet-anim export`` as a child process (:mod:`.runner`); Blender stays
 responsive because the child is polled from a ``bpy.app.timers`` callback, :func:`tick`, which
-updates the progress bar and, once the child has finished, imports the result on the main thread.
+updates the progress bar and, once the child has finished, imports the result on the main thread
+(a GLB file through Blender's glTF importer, or an FBX file through its FBX importer).
 In background mode (``blender -b``) timers do not fire: scripts call :func:`tick` themselves, or
 run the operator with ``wait=True``.
 """
@@ -39,6 +40,34 @@ ROOT_ITEMS = [
     ("in-place", "In Place", "No horizontal travel"),
     ("ground", "Ground", "Travel kept, feet on the ground every frame"),
 ]
+FORMAT_ITEMS = [
+    ("GLB", "glTF Binary (.glb)", "Write a .glb file and import it with Blender's glTF importer"),
+    ("FBX", "FBX (.fbx)", "Write a .fbx file (Z up, metres) and import it with Blender's FBX importer"),
+]
+DIALOG = ("rig", "output_format", "root_motion", "foot_lock", "pose3d_weight", "mesh", "target_video", "model_path")
+
+#: Blender's FBX importer, set to give back exactly the animation the CLI wrote, as the GLB path does.
+FBX_IMPORT_OPTIONS = {
+    # the file's own axes and units (the 'blender' preset: Z up, metres): no rotation or scale on the
+    # armature object, the same armature as from glTF
+    "use_manual_orientation": False,
+    "global_scale": 1.0,
+    "bake_space_transform": False,
+    "use_anim": True,
+    # the first key (time 0) on frame 0, where the glTF importer puts it (the FBX importer's default is 1)
+    "anim_offset": 0.0,
+    # the rig's end bones (head top, finger tips) are bones of the rig, not length markers
+    "ignore_leaf_bones": False,
+    # each bone keeps the rest frame written in the file, so its keys are the file's rotations
+    # (automatic orientation would re-aim the bones at their children and re-express every key)
+    "automatic_bone_orientation": False,
+    "primary_bone_axis": "Y",
+    "secondary_bone_axis": "X",
+    # connecting children would move their heads onto the parents' tails, i.e. off the joints
+    "force_connect_children": False,
+    "use_prepost_rot": True,
+    "use_custom_props": False,
+}
 
 
 def prefs() -> bpy.types.AddonPreferences | None:
@@ -110,7 +139,7 @@ class ImportJob:
 
     cli: runner.CliJob
     video: Path
-    output: Path
+    output: Path  # .glb or .fbx: the importer follows the extension
     apply_to: str = ""  # name of the armature to bake onto ("Selected Armature")
     started: float = field(default_factory=time.monotonic)
 
@@ -196,7 +225,7 @@ _COLLECTIONS = ("objects", "armatures", "meshes", "materials", "actions", "image
 
 
 def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
-    """Import the written animation; sets scene fps and frame range and names the action after the video.
+    """Import the written animation (GLB or FBX); sets scene fps and frame range, names armature and action.
 
     On any failure every object and datablock it created is removed before the error propagates.
     """
@@ -210,7 +239,7 @@ def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
     try:
         scene.render.fps = max(1, round(fps))
         scene.render.fps_base = scene.render.fps / fps
-        bpy.ops.import_scene.gltf(filepath=str(path))
+        _import_file(path)
         new = _new_ids(before)
         arms = [o for o in new["objects"] if o.type == "ARMATURE"]
         if not arms:
@@ -247,6 +276,33 @@ def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
         raise
 
 
+#: the importer each output format needs, and the Blender add-on that provides it.
+IMPORTERS = {"GLB": ("IMPORT_SCENE_OT_gltf", "glTF 2.0 format"), "FBX": ("IMPORT_SCENE_OT_fbx", "FBX format")}
+
+
+def importer_missing(fmt: str) -> str:
+    """Why Blender cannot import ``fmt`` now (its importer add-on is disabled), or an empty string."""
+    op, addon = IMPORTERS[fmt]
+    if hasattr(bpy.types, op):
+        return ""
+    return (
+        f"Blender's {fmt} importer is not enabled: enable '{addon}' in Preferences > Add-ons, or choose another format"
+    )
+
+
+def _import_file(path: Path) -> None:
+    """Import one animation file with Blender's importer for its extension (raises if it does not finish)."""
+    try:
+        if path.suffix.lower() == ".fbx":
+            done = bpy.ops.import_scene.fbx(filepath=str(path), **FBX_IMPORT_OPTIONS)
+        else:
+            done = bpy.ops.import_scene.gltf(filepath=str(path))
+    except RuntimeError as exc:  # the importer's own report, "Error: ...\n": one line of it
+        raise RuntimeError(" ".join(str(exc).split()).removeprefix("Error: ")) from None
+    if "FINISHED" not in done:
+        raise RuntimeError(f"Blender's importer did not finish reading {path.name}")
+
+
 def _remove(ids: dict[str, list[bpy.types.ID]], keep: bpy.types.ID | None = None) -> None:
     """Delete the given datablocks (objects first), except ``keep``."""
     for coll in _COLLECTIONS:
@@ -275,6 +331,9 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
     )
     root_motion: EnumProperty(name="Root Motion", items=ROOT_ITEMS, default="full")
     foot_lock: BoolProperty(name="Foot Locking", default=True, description="Hold planted feet still")
+    output_format: EnumProperty(
+        name="Format", items=FORMAT_ITEMS, default="GLB", description="File the CLI writes and Blender imports"
+    )
     mesh: BoolProperty(name="Body Mesh", default=True, description="Import a body mesh skinned to the armature")
     pose3d_weight: FloatProperty(
         name="MediaPipe 3D",
@@ -296,6 +355,8 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         p = prefs()
         if p is not None and p.default_rig:
             self.rig = p.default_rig
+        if p is not None and p.default_format:
+            self.output_format = p.default_format
         return ImportHelper.invoke(self, context, event)
 
     def execute(self, context):
@@ -308,6 +369,11 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             self.report({"ERROR"}, f"Video not found: {video}")
             return {"CANCELLED"}
         p = prefs()
+        missing = importer_missing(self.output_format)
+        if missing:
+            report("ERROR", missing)
+            self.report({"ERROR"}, missing)
+            return {"CANCELLED"}
         rig, apply_to = self.rig, ""
         if rig == "SELECTED":
             arm = context.active_object
@@ -326,7 +392,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         prune_jobs(jobs)
         folder = jobs / f"{video.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
         folder.mkdir(parents=True, exist_ok=True)
-        out = folder / f"{video.stem}.glb"
+        out, preset = runner.output_path(folder, video.stem, self.output_format)
         model = (
             bpy.path.abspath(self.model_path)
             if self.model_path
@@ -344,6 +410,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             foot_lock=self.foot_lock,
             mesh=self.mesh and not apply_to,
             pose3d_weight=self.pose3d_weight,
+            preset=preset,
         )
         cli = runner.CliJob(args, folder / "mocanet-anim.log")
         try:
@@ -398,7 +465,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
-        for name in ("rig", "root_motion", "foot_lock", "pose3d_weight", "mesh", "target_video", "model_path"):
+        for name in DIALOG:
             layout.prop(self, name)
 
 

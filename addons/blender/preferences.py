@@ -5,11 +5,11 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
-from .operators import RIG_ITEMS
+from .operators import FORMAT_ITEMS, RIG_ITEMS
 
 
 class MocanetPreferences(bpy.types.AddonPreferences):
-    """Where the CLI is, the default rig and model, and the user's bone map."""
+    """Where the CLI is, the default rig, format and model, and the user's bone map."""
 
     bl_idname = __package__
 
@@ -19,6 +19,9 @@ class MocanetPreferences(bpy.types.AddonPreferences):
         description="Path of the mocanet-anim command (empty: search PATH)",
     )
     default_rig: EnumProperty(name="Default Rig", items=RIG_ITEMS, default=0)
+    default_format: EnumProperty(
+        name="Default Format", items=FORMAT_ITEMS, default="GLB", description="File format of new imports"
+    )
     model_path: StringProperty(
         name="Default Model", subtype="FILE_PATH", description="A .safetensors model (empty: the packaged one)"
     )
@@ -36,6 +39,7 @@ class MocanetPreferences(bpy.types.AddonPreferences):
         if self.last_check:
             layout.label(text=self.last_check, icon="CHECKMARK")
         layout.prop(self, "default_rig")
+        layout.prop(self, "default_format")
         layout.prop(self, "model_path")
         layout.prop(self, "bone_map")
 

@@ -34,6 +34,13 @@ from typing import Any
 EXECUTABLE = "mocanet-anim"
 ROOT_MOTIONS = ("full", "in-place", "ground")
 
+#: the files the add-on can have the CLI write: format -> (extension, ``--preset``, empty for none).
+#: glTF is metres and +Y up by its specification, and Blender's glTF importer turns it to Z up, so
+#: GLB needs no preset. FBX carries its own axes and units: the ``blender`` preset writes Z up and
+#: metres, so Blender's FBX importer gives the armature the GLB path gives (no rotation on the
+#: object, scale 1) and adds no root bone (the hips carry the motion, as in the GLB file).
+OUTPUT_FORMATS: dict[str, tuple[str, str]] = {"GLB": (".glb", ""), "FBX": (".fbx", "blender")}
+
 #: share of the progress bar for each stage after pose extraction (pose takes the rest).
 STAGE_WEIGHTS: dict[str, float] = {"model": 0.04, "world": 0.02, "feet+smooth": 0.02, "ik": 0.04, "write": 0.08}
 POSE_SHARE = 1.0 - sum(STAGE_WEIGHTS.values())
@@ -84,8 +91,12 @@ def export_command(
     foot_lock: bool = True,
     mesh: bool = True,
     pose3d_weight: float = 0.5,
+    preset: str = "",
 ) -> list[str]:
-    """The argument list of one ``mocanet-anim export`` run (JSON progress on)."""
+    """The argument list of one ``mocanet-anim export`` run (JSON progress on).
+
+    ``preset`` is passed as ``--preset`` when given (see :data:`OUTPUT_FORMATS`).
+    """
     if root_motion not in ROOT_MOTIONS:
         raise ValueError(f"root motion must be one of {', '.join(ROOT_MOTIONS)}, got {root_motion!r}")
     if not 0.0 <= pose3d_weight <= 1.0:
@@ -112,7 +123,17 @@ def export_command(
         args.append("--no-foot-lock")
     if not mesh:
         args.append("--no-mesh")
+    if preset:
+        args += ["--preset", preset]
     return args
+
+
+def output_path(folder: str | os.PathLike[str], stem: str, fmt: str) -> tuple[Path, str]:
+    """Where the CLI writes the animation for ``fmt`` (a key of :data:`OUTPUT_FORMATS`), and its preset."""
+    if fmt not in OUTPUT_FORMATS:
+        raise ValueError(f"output format must be one of {', '.join(OUTPUT_FORMATS)}, got {fmt!r}")
+    ext, preset = OUTPUT_FORMATS[fmt]
+    return Path(folder) / f"{stem}{ext}", preset
 
 
 def version_of(executable: str, timeout: float = 30.0) -> str:

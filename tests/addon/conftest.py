@@ -14,6 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 _USER_RES = Path(tempfile.mkdtemp(prefix="mocanet-blender-user-"))
@@ -97,18 +98,28 @@ def addon(bpy_module, _installed):
     Re-enables it if another test reset Blender's preferences; clears the scene's objects after.
     """
     bpy = bpy_module
+    mod = enable_addon(bpy)
+    yield mod
+    mod.operators.stop()
+    clear_scene(bpy)
+
+
+def enable_addon(bpy):
+    """Enable the installed add-on if needed, point it at the real CLI, reset its status; its module."""
     import addon_utils  # noqa: PLC0415
 
     if PACKAGE not in bpy.context.preferences.addons:
         addon_utils.enable(PACKAGE, default_set=True)
-    mod = sys.modules[PACKAGE]
     prefs = bpy.context.preferences.addons[PACKAGE].preferences
     prefs.executable = str(cli_executable())
     prefs.bone_map = ""
     state = bpy.context.window_manager.mocanet_motion
     state.last_error = state.status = state.last_armature = ""
-    yield mod
-    mod.operators.stop()
+    return sys.modules[PACKAGE]
+
+
+def clear_scene(bpy) -> None:
+    """Remove every object, action, armature and mesh."""
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj, do_unlink=True)
     for coll in (bpy.data.actions, bpy.data.armatures, bpy.data.meshes):
@@ -133,12 +144,61 @@ def blender_helpers():
     """:func:`snapshot` and :func:`drive`, and the constants, for the Blender tests."""
     import types  # noqa: PLC0415
 
-    return types.SimpleNamespace(snapshot=snapshot, drive=drive, PACKAGE=PACKAGE, CLIP_FRAMES=CLIP_FRAMES, FPS=FPS)
+    return types.SimpleNamespace(
+        snapshot=snapshot,
+        drive=drive,
+        enable=enable_addon,
+        clear=clear_scene,
+        artist_armature=artist_armature,
+        fcurves=fcurves,
+        PACKAGE=PACKAGE,
+        CLIP_FRAMES=CLIP_FRAMES,
+        FPS=FPS,
+    )
+
+
+#: every kind of datablock an import can create (the add-on removes all of them on failure).
+SNAPSHOT = ("objects", "armatures", "meshes", "materials", "actions", "images", "textures", "collections")
 
 
 def snapshot(bpy) -> dict[str, set[str]]:
-    """Names of the objects, armatures, meshes and actions in the file."""
-    return {c: {i.name for i in getattr(bpy.data, c)} for c in ("objects", "armatures", "meshes", "actions")}
+    """Names of the objects, armatures, meshes, materials, actions, images, textures and collections."""
+    return {c: {i.name for i in getattr(bpy.data, c)} for c in SNAPSHOT}
+
+
+def artist_armature(bpy, source, prefix="mixamorig1:"):
+    """An artist's armature: the source's bone heads, renamed with ``prefix``, other tails and rolls."""
+    import math  # noqa: PLC0415
+    import random  # noqa: PLC0415
+
+    from mathutils import Vector  # noqa: PLC0415
+
+    rng = random.Random(7)
+    heads = {b.name: source.matrix_world @ b.head_local for b in source.data.bones}
+    data = bpy.data.armatures.new("ArtistRig")
+    obj = bpy.data.objects.new("Artist", data)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    made = {}
+    for b in source.data.bones:  # parents first
+        eb = data.edit_bones.new(prefix + b.name.split(":", 1)[-1])
+        eb.head = heads[b.name]
+        kids = [c for c in b.children]
+        direction = (heads[kids[0].name] - heads[b.name]) if kids else Vector((0.0, 0.0, 0.05))
+        if direction.length < 1e-4:
+            direction = Vector((0.0, 0.05, 0.0))
+        tilt = Vector((rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))) * direction.length
+        eb.tail = eb.head + direction + tilt  # not quite along the source's bone
+        eb.roll = rng.uniform(-math.pi, math.pi)  # non-trivial rolls
+        if b.parent is not None:
+            eb.parent = made[b.parent.name]
+        made[b.name] = eb
+    extra = data.edit_bones.new("Prop")  # a bone the motion does not know
+    extra.head, extra.tail = (0.3, 0.0, 1.0), (0.3, 0.0, 1.2)
+    extra.parent = made[source.data.bones[0].name]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return obj
 
 
 def drive(ops, timeout: float = 120.0) -> int:
@@ -153,3 +213,72 @@ def drive(ops, timeout: float = 120.0) -> int:
             return calls
         assert time.monotonic() < t_end, "the import did not finish in time"
         time.sleep(0.05)
+
+
+def fcurves(obj):
+    """The F-curves of the object's action slot."""
+    from bpy_extras import anim_utils  # noqa: PLC0415
+
+    ad = obj.animation_data
+    return list(anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves)
+
+
+def _record(bpy, arm) -> dict:
+    """What one import gave: names, frames, the object's matrix, rest heads and every frame's heads."""
+    scene = bpy.context.scene
+    names = [b.name for b in arm.data.bones]
+    fcs = fcurves(arm)
+    f0, f1 = scene.frame_start, scene.frame_end
+    frames = {}
+    for f in range(f0, f1 + 1):
+        scene.frame_set(f)
+        frames[f] = np.array([tuple(arm.matrix_world @ arm.pose.bones[n].head) for n in names])
+    return {
+        "name": arm.name,
+        "action": arm.animation_data.action.name,
+        "action_range": tuple(arm.animation_data.action.frame_range),
+        "scene_range": (f0, f1),
+        "fps": scene.render.fps / scene.render.fps_base,
+        "keyed_frames": sorted({round(k.co[0]) for fc in fcs for k in fc.keyframe_points}),
+        "keys_per_curve": {len(fc.keyframe_points) for fc in fcs},
+        "matrix_world": np.array(arm.matrix_world),
+        "bones": names,
+        "rest": np.array([tuple(arm.matrix_world @ b.head_local) for b in arm.data.bones]),
+        "frames": frames,
+    }
+
+
+@pytest.fixture(scope="session")
+def real_imports(bpy_module, _installed, clip, model_file):
+    """Import ``clip`` on the Mixamo rig once as GLB and once as FBX (the real CLI, the timer path).
+
+    Returns, per format, what :func:`_record` saw plus the timer calls, the final status and
+    progress, the CLI's log and the file it wrote. The scene is at 24 fps before each import.
+    """
+    bpy = bpy_module
+    ops = enable_addon(bpy).operators
+    out = {}
+    for fmt in ("GLB", "FBX"):
+        clear_scene(bpy)
+        bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
+        result = bpy.ops.mocanet.import_video(
+            filepath=str(clip), model_path=str(model_file), rig="mixamo", output_format=fmt
+        )
+        assert result == {"FINISHED"}
+        assert bpy.app.timers.is_registered(ops.tick)
+        assert ops.current_job() is not None and bpy.context.window_manager.mocanet_motion.running
+        calls = drive(ops)
+        assert ops.current_job() is None and not bpy.context.window_manager.mocanet_motion.running
+        st = bpy.context.window_manager.mocanet_motion
+        assert st.last_error == "", st.last_error
+        arm = bpy.data.objects[st.last_armature]
+        log = Path(st.log_path)
+        out[fmt] = _record(bpy, arm) | {
+            "calls": calls,
+            "status": st.status,
+            "progress": st.progress,
+            "log": log.read_text(),
+            "file": log.parent / f"{clip.stem}.{fmt.lower()}",
+        }
+    clear_scene(bpy)
+    return out

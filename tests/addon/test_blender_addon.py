@@ -6,7 +6,6 @@ themselves until it stops, exactly as ``bpy.app.timers`` would in the UI.
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 from pathlib import Path
@@ -14,13 +13,6 @@ from pathlib import Path
 import pytest
 
 pytestmark = pytest.mark.slow
-
-
-def _fcurves(bpy, obj):
-    from bpy_extras import anim_utils  # noqa: PLC0415
-
-    ad = obj.animation_data
-    return list(anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves)
 
 
 def _import(bpy, addon, helpers, video, model_file, **opts):
@@ -66,69 +58,28 @@ def test_installs_from_zip_and_registers(bpy_module, addon, _installed, blender_
 # import with the real CLI
 
 
-def test_import_with_real_cli(bpy_module, addon, blender_helpers, clip, model_file):
+def test_import_with_real_cli(real_imports, blender_helpers, clip):
+    """The operator, the real CLI and the timer (the ``real_imports`` run; GLB here, FBX in ``test_blender_fbx``)."""
     from mocanet_anim.rigs import load_rig  # noqa: PLC0415
 
-    bpy = bpy_module
-    bpy.context.scene.render.fps = 24
-    calls = _import(bpy, addon, blender_helpers, clip, model_file, rig="mixamo")
-    assert calls >= 2  # polled while the child ran, then once more to import
-    st = bpy.context.window_manager.mocanet_motion
-    assert st.last_error == "", st.last_error
-    arm = bpy.data.objects[st.last_armature]
-    assert arm.type == "ARMATURE" and arm.name == clip.stem
-    assert arm.animation_data.action.name == clip.stem
-    assert {b.name for b in arm.data.bones} == set(load_rig("mixamo").bone_names)
+    rec = real_imports["GLB"]
+    assert rec["calls"] >= 2  # polled while the child ran, then once more to import
+    assert rec["name"] == clip.stem and rec["action"] == clip.stem
+    assert set(rec["bones"]) == set(load_rig("mixamo").bone_names)
     n = blender_helpers.CLIP_FRAMES
-    fcs = _fcurves(bpy, arm)
-    assert fcs and all(len(fc.keyframe_points) == n for fc in fcs)
-    frames = sorted({round(k.co[0]) for fc in fcs for k in fc.keyframe_points})
+    assert rec["keys_per_curve"] == {n}
+    frames = rec["keyed_frames"]
     assert frames == list(range(frames[0], frames[0] + n))  # one key per frame
-    scene = bpy.context.scene
-    assert scene.render.fps / scene.render.fps_base == pytest.approx(blender_helpers.FPS)
-    assert (scene.frame_start, scene.frame_end) == (frames[0], frames[-1])
-    assert st.log_path and Path(st.log_path).is_file()
-
-
-def _mixamo_armature(bpy, source, prefix="mixamorig1:"):
-    """An artist's armature: the source's bone heads, renamed with ``prefix``, other tails and rolls."""
-    import random  # noqa: PLC0415
-
-    from mathutils import Vector  # noqa: PLC0415
-
-    rng = random.Random(7)
-    heads = {b.name: source.matrix_world @ b.head_local for b in source.data.bones}
-    data = bpy.data.armatures.new("ArtistRig")
-    obj = bpy.data.objects.new("Artist", data)
-    bpy.context.scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    bpy.ops.object.mode_set(mode="EDIT")
-    made = {}
-    for b in source.data.bones:  # parents first
-        eb = data.edit_bones.new(prefix + b.name.split(":", 1)[-1])
-        eb.head = heads[b.name]
-        kids = [c for c in b.children]
-        direction = (heads[kids[0].name] - heads[b.name]) if kids else Vector((0.0, 0.0, 0.05))
-        if direction.length < 1e-4:
-            direction = Vector((0.0, 0.05, 0.0))
-        tilt = Vector((rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))) * direction.length
-        eb.tail = eb.head + direction + tilt  # not quite along the source's bone
-        eb.roll = rng.uniform(-math.pi, math.pi)  # non-trivial rolls
-        if b.parent is not None:
-            eb.parent = made[b.parent.name]
-        made[b.name] = eb
-    extra = data.edit_bones.new("Prop")  # a bone the motion does not know
-    extra.head, extra.tail = (0.3, 0.0, 1.0), (0.3, 0.0, 1.2)
-    extra.parent = made[source.data.bones[0].name]
-    bpy.ops.object.mode_set(mode="OBJECT")
-    return obj
+    assert rec["fps"] == pytest.approx(blender_helpers.FPS)  # the scene was at 24 fps
+    assert rec["scene_range"] == (frames[0], frames[-1])
+    assert rec["log"].startswith("$ ") and rec["file"].is_file()
 
 
 def test_apply_to_selected_mixamo_armature(bpy_module, addon, blender_helpers, clip, model_file):
     bpy = bpy_module
     _import(bpy, addon, blender_helpers, clip, model_file, rig="mixamo")
     src = bpy.data.objects[bpy.context.window_manager.mocanet_motion.last_armature]
-    tgt = _mixamo_armature(bpy, src)
+    tgt = blender_helpers.artist_armature(bpy, src)
     rest_before = {b.name: b.matrix_local.copy() for b in tgt.data.bones}
     for o in bpy.context.view_layer.objects:
         o.select_set(o in (src, tgt))
@@ -153,9 +104,9 @@ def test_apply_to_selected_mixamo_armature(bpy_module, addon, blender_helpers, c
     print(f"apply: worst {worst:.5f} m, height {height:.3f} m, largest move from rest {moved:.3f} m")
     assert moved > 0.05 * height  # the motion is far from the rest pose, so the check means something
     assert worst < 0.01 * height, f"worst bone position error {worst:.4f} m, height {height:.3f} m"
-    keyed = {fc.data_path for fc in _fcurves(bpy, tgt)}
+    keyed = {fc.data_path for fc in blender_helpers.fcurves(tgt)}
     assert 'pose.bones["mixamorig1:Hips"].location' in keyed and 'pose.bones["Prop"].rotation_quaternion' not in keyed
-    assert all(len(fc.keyframe_points) == blender_helpers.CLIP_FRAMES for fc in _fcurves(bpy, tgt))
+    assert all(len(fc.keyframe_points) == blender_helpers.CLIP_FRAMES for fc in blender_helpers.fcurves(tgt))
 
     # the same in one step: rig "Selected Armature" animates and bakes onto the active armature
     first_action = tgt.animation_data.action

@@ -1,5 +1,6 @@
 """The add-on's copies of the toolkit's names match the toolkit: the progress weights name the
-export's stages, the rig menu lists the built-in rigs, the root-motion menu the pipeline's modes.
+export's stages, the rig menu lists the built-in rigs, the root-motion menu the pipeline's modes,
+and the output formats are formats the toolkit writes, with a preset that writes Blender's axes.
 
 The add-on does not import mocanet_anim (it runs the CLI), so both sides are read here: the
 add-on's modules as source (``operators.py`` needs bpy), the toolkit's names from the library.
@@ -10,6 +11,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from mocanet_anim.formats import extensions
+from mocanet_anim.formats.presets import PRESETS
 from mocanet_anim.pipeline import ROOT_MOTION_MODES, STAGES
 from mocanet_anim.rigs import list_rigs
 
@@ -46,3 +49,16 @@ def test_the_root_motion_menu_lists_the_pipelines_modes():
 def test_the_bone_naming_conventions_are_built_in_rigs():
     names = {name for name, _bones in _constant("bonemap.py", "CONVENTIONS")}
     assert names and names <= set(list_rigs())
+
+
+def test_the_output_formats_are_written_in_blenders_axes():
+    formats = _constant("runner.py", "OUTPUT_FORMATS")
+    assert [item[0] for item in _constant("operators.py", "FORMAT_ITEMS")] == list(formats) == ["GLB", "FBX"]
+    assert list(_constant("operators.py", "IMPORTERS")) == list(formats)
+    for ext, preset in formats.values():
+        assert ext in extensions(writable=True)
+        if preset:
+            p = PRESETS[preset]  # the FBX importer takes the file's axes and units as they are
+            assert (p.up_axis, p.units, p.root_bone) == ("Z", "m", None)
+    assert formats["GLB"] == (".glb", "")  # glTF is metres and +Y up whatever the preset: today's command
+    assert formats["FBX"][0] == ".fbx" and formats["FBX"][1]

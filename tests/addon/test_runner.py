@@ -52,10 +52,20 @@ def test_export_command_has_every_option():
     assert "--json" in args and "--no-foot-lock" in args and "--no-mesh" in args
     plain = runner.export_command("mocanet-anim", "in.mp4", "out.glb", "smpl")
     assert "--no-foot-lock" not in plain and "--model" not in plain and "--target-video" not in plain
+    assert "--preset" not in plain
+    fbx = runner.export_command("mocanet-anim", "in.mp4", "out.fbx", "smpl", preset="blender")
+    assert fbx[fbx.index("--preset") :][:2] == ["--preset", "blender"] and fbx[fbx.index("-o") + 1] == "out.fbx"
     with pytest.raises(ValueError, match="root motion"):
         runner.export_command("m", "a", "b", "mixamo", root_motion="sideways")
     with pytest.raises(ValueError, match="3D weight"):
         runner.export_command("m", "a", "b", "mixamo", pose3d_weight=1.5)
+
+
+def test_output_path_per_format(tmp_path):
+    assert runner.output_path(tmp_path, "walk", "GLB") == (tmp_path / "walk.glb", "")
+    assert runner.output_path(tmp_path, "walk", "FBX") == (tmp_path / "walk.fbx", "blender")
+    with pytest.raises(ValueError, match="GLB, FBX"):
+        runner.output_path(tmp_path, "walk", "USD")
 
 
 def test_parse_line_and_progress_never_go_backwards():
