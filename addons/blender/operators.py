@@ -65,8 +65,8 @@ FBX_IMPORT_OPTIONS = {
     "secondary_bone_axis": "X",
     # connecting children would move their heads onto the parents' tails, i.e. off the joints
     "force_connect_children": False,
+    # FBX's own pre/post rotations apply (the writer writes none; True is what the format means)
     "use_prepost_rot": True,
-    "use_custom_props": False,
 }
 
 

@@ -47,7 +47,7 @@ def test_installs_from_zip_and_registers(bpy_module, addon, _installed, blender_
     assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == ("VIEW_3D", "UI", "Mocap")
     prefs = bpy.context.preferences.addons[blender_helpers.PACKAGE].preferences
     assert type(prefs).__name__ == "MocanetPreferences"
-    for name in ("executable", "default_rig", "model_path", "bone_map"):
+    for name in ("executable", "default_rig", "default_format", "model_path", "bone_map"):
         assert name in prefs.bl_rna.properties, name
     assert addon.operators.menu_import in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
     assert bpy.ops.mocanet.check_cli() == {"FINISHED"}
