@@ -16,6 +16,7 @@ import numpy as np
 from mocanet_anim import formats
 from mocanet_anim._fsutil import check_output_path, check_outputs_not_inputs, staged_outputs
 from mocanet_anim.errors import FormatError, InputError
+from mocanet_anim.rigs.mapping import read_mapping_toml
 from mocanet_anim.timeseries import check_frames, grid_frames
 from mocanet_anim.types import Animation, Joints3D, load_any
 
@@ -67,19 +68,34 @@ def trim_joints(joints: Joints3D, start: float | None, end: float | None, where:
     return Joints3D(joints.joints[keep], joints.fps, meta=dict(joints.meta))
 
 
-def load_source(src: Path, fps: float | None, start: float | None, end: float | None) -> Joints3D | Animation:
-    """Read a conversion source: a mocap ``.bvh``, a 3D-joints or an animation ``.npz``."""
+MOCAP_EXTENSIONS = (".bvh", ".fbx")
+
+
+def load_source(
+    src: Path,
+    fps: float | None,
+    start: float | None,
+    end: float | None,
+    bone_map: dict[str, str] | None = None,
+) -> Joints3D | Animation:
+    """Read a conversion source: a mocap ``.bvh``/``.fbx``, a 3D-joints or an animation ``.npz``.
+
+    ``bone_map`` (``{role: bone name}``, a mapping file's table) maps a mocap source's bones
+    instead of its mocap profile; the roles it leaves out are found by names, then topology.
+    """
     if not src.exists():
         raise InputError(f"{src}: file not found")
     ext = src.suffix.lower()
+    if bone_map is not None and ext not in MOCAP_EXTENSIONS:
+        raise OptionMisuse(f"a source mapping applies to a mocap source (.bvh, .fbx), not to {src.name}")
     if ext == ".bvh":
-        from mocanet_anim import api  # noqa: PLC0415
+        from mocanet_anim.mocap import load_mocap  # noqa: PLC0415
 
-        return api.load_mocap(src, fps=fps, start=start, end=end)
+        return load_mocap(src, fps=fps, start=start, end=end, bone_map=bone_map)
     if ext == ".fbx":  # an FBX animation: its skeleton mapped like a character's (mocap_fbx)
         from mocanet_anim.mocap_fbx import load_mocap_fbx  # noqa: PLC0415
 
-        data = trim_joints(load_mocap_fbx(src), start, end, str(src))
+        data = trim_joints(load_mocap_fbx(src, bone_map=bone_map), start, end, str(src))
         return resample_joints(data, fps) if fps else data
     if ext == ".npz":
         data = load_any(src)
@@ -121,6 +137,7 @@ class ConvertOptions:
 
     rig: str | None = None
     map_file: Path | None = None
+    source_map: Path | None = None
     embed: bool = False
     fps: float | None = None
     start: float | None = None
@@ -147,15 +164,27 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
     check_output_path(out)
     ext = output_extension(out)
     rig_file = Path(opts.rig) if opts.rig is not None and Path(opts.rig).suffix else None
-    check_outputs_not_inputs([("-o", out)], [("input", src), ("--rig file", rig_file), ("--map file", opts.map_file)])
-    if opts.map_file is not None and opts.rig is None:
-        raise OptionMisuse("--map needs --rig with a character file")
-    rig = resolve_rig(opts.rig, opts.map_file) if opts.rig is not None else None
+    check_outputs_not_inputs(
+        [("-o", out)],
+        [
+            ("input", src),
+            ("--rig file", rig_file),
+            ("--map file", opts.map_file),
+            ("--source-map file", opts.source_map),
+        ],
+    )
+    character_map, source_map = _map_files(opts)
+    bone_map = read_mapping_toml(source_map) if source_map is not None else None
+    if bone_map is not None and src.suffix.lower() not in MOCAP_EXTENSIONS:
+        flag = "--source-map" if opts.source_map is not None else "--map (with a built-in --rig)"
+        raise OptionMisuse(f"{flag} maps a mocap source's bones (.bvh, .fbx), not {src.name}'s")
+    rig = resolve_rig(opts.rig, character_map) if opts.rig is not None else None
     if opts.embed:
         if rig is None:
             raise OptionMisuse("--embed needs --rig with a .glb, .gltf or USD character file")
         check_embed(rig, out)
-    data = load_source(src, opts.fps, opts.start, opts.end)
+    data = load_source(src, opts.fps, opts.start, opts.end, bone_map=bone_map)
+    mapped = source_mapping(src, data)
     if isinstance(data, Animation):
         if rig is not None and tuple(rig.bone_names) != tuple(data.joint_names):
             raise InputError(
@@ -165,7 +194,7 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
         raise OptionMisuse("--rig is required for a mocap or 3D-joints source (see 'mocanet-anim rigs')")
     if isinstance(data, Joints3D) and rig is not None and rig.name == "canonical" and ext == ".npz":
         formats.write(data, out)
-        return {"output": str(out), "kind": "3D joints", "frames": data.num_frames, "fps": data.fps}
+        return {"output": str(out), "kind": "3D joints", "frames": data.num_frames, "fps": data.fps, **mapped}
     anim = data if isinstance(data, Animation) else api.fit(data, rig)
     anim = apply_root_motion(anim, opts.root_motion)
     units, up_axis = opts.units, opts.up_axis
@@ -188,4 +217,56 @@ def convert_file(src: Path, out: Path, opts: ConvertOptions) -> dict[str, Any]:
         "bones": anim.num_bones,
         "frames": anim.num_frames,
         "fps": anim.fps,
+        **mapped,
     }
+
+
+def _map_files(opts: ConvertOptions) -> tuple[Path | None, Path | None]:
+    """``(character map, source map)``: what ``--map`` and ``--source-map`` apply to.
+
+    With ``--rig`` a character file, ``--map`` maps the character and ``--source-map`` the source;
+    with a built-in rig name (or a rig TOML), whose bones are known, ``--map`` maps the source.
+    """
+    from mocanet_anim.characters import is_character_file  # noqa: PLC0415
+
+    if opts.rig is None:
+        if opts.map_file is not None:
+            raise OptionMisuse(
+                "--map needs --rig: with a built-in rig it maps the source's bones, with a character file the character's"
+            )
+        return None, opts.source_map
+    if is_character_file(opts.rig):
+        return opts.map_file, opts.source_map
+    if opts.map_file is not None and opts.source_map is not None:
+        raise OptionMisuse(
+            f"--map and --source-map both map the source with --rig {opts.rig} (a built-in rig); give one of them"
+        )
+    return None, opts.source_map if opts.source_map is not None else opts.map_file
+
+
+def source_mapping(src: Path, data: Joints3D | Animation) -> dict[str, Any]:
+    """``{"source_mapping": {...}}`` for a mocap source mapped as a character is (else ``{}``).
+
+    The entry has ``by`` (``"topology"``, ``"map"`` or ``"names (<profile>)"``), ``profile``,
+    ``up_axis``, ``joints`` (canonical joint -> bone), ``roles`` (role -> bone), ``fallback`` (no
+    mocap profile was used: a BVH file mapped so, or an FBX one mapped by topology or a map) and
+    ``line``: ``Mapped SRC by topology: l_hip=..., ...`` (what ``convert`` prints on stderr).
+    """
+    meta = data.meta if isinstance(data, Joints3D) else {}
+    if "roles" not in meta:
+        return {}
+    by = str(meta.get("mapped_by", ""))
+    up = str(meta.get("up_axis", "+Y"))
+    joints = dict(meta.get("joint_bones", {}))
+    line = f"Mapped {src.name} by {by}" + ("" if up == "+Y" else f" ({up} up)") + ": "
+    line += ", ".join(f"{j}={b}" for j, b in joints.items())
+    entry = {
+        "by": by,
+        "profile": meta.get("profile", ""),
+        "up_axis": up,
+        "joints": joints,
+        "roles": dict(meta["roles"]),
+        "fallback": src.suffix.lower() == ".bvh" or by in ("topology", "map"),
+        "line": line,
+    }
+    return {"source_mapping": entry}

@@ -7,7 +7,10 @@ the origin (its height kept).
 
 Which bone of the mocap skeleton is which canonical joint is given by name-matching profiles kept
 as data in ``mocanet_anim/data/mocap_profiles.toml`` (CMU cgspeed/DAZ, Bandai Namco, Mixamo).
-:func:`detect_profile` picks the profile whose names cover every needed joint. As MoCaNet always
+:func:`detect_profile` picks the profile whose names cover every needed joint. A skeleton no
+profile fits (or one given a mapping file) is mapped as a character's is, by the rig name profiles
+and then by topology, in any up axis (:mod:`mocanet_anim.mocap_map`); the rest of this docstring
+is the profile path's. As MoCaNet always
 does, the neck is the midpoint of the shoulders and the mid-hip the midpoint of the hips. The nose is
 placed where a 2D pose estimator marks it on a real face: ahead of and above the head joint, as an
 offset in the head joint's frame (so it follows the head's rotation), sized from the body.
@@ -204,6 +207,14 @@ def detect_profile(bvh: BvhData, profiles: dict[str, MocapProfile] | None = None
     )
 
 
+def fitting_profile(bvh: BvhData, profiles: dict[str, MocapProfile] | None = None) -> MocapProfile | None:
+    """The first profile whose bone names cover every needed joint, or ``None``."""
+    for prof in (dict(_builtin_profiles()) if profiles is None else profiles).values():
+        if not prof.match(bvh.joint_names)[1]:
+            return prof
+    return None
+
+
 def _joint_list(missing: list[str]) -> str:
     return ", ".join("head (the bone the nose hangs from)" if j == "head" else j for j in missing)
 
@@ -268,31 +279,48 @@ def load_mocap_bvh(
     end: float | None = None,
     profile: str | MocapProfile | None = None,
     center: bool = True,
+    bone_map: dict[str, str] | None = None,
 ) -> Joints3D:
     """Canonical joints of a parsed BVH file (see :func:`load_mocap`)."""
     where = bvh.source
-    prof = detect_profile(bvh) if profile is None else (get_profile(profile) if isinstance(profile, str) else profile)
-    found, missing = prof.match(bvh.joint_names)
-    if missing:
-        raise InputError(
-            f"{where}: the skeleton does not fit mocap profile '{prof.name}': cannot find the canonical "
-            f"joints {_joint_list(missing)}; pick another profile or leave it to auto-detection"
-        )
+    prof: MocapProfile | None = None
+    if bone_map is None:
+        if profile is None:
+            prof = fitting_profile(bvh)
+        else:
+            prof = get_profile(profile) if isinstance(profile, str) else profile
     src_fps = bvh.fps
-    bones = [found[j] for j in NEEDED_JOINTS]
-    head = found["head"]
+    mapped = None
+    if prof is None:  # no mocap profile fits (or a --source-map): map the bones as a character's
+        from mocanet_anim.mocap_map import map_bvh_skeleton  # noqa: PLC0415
 
-    def canonical(frame_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(F', 15, 3)`` metres in the file's frame (nose left 0), head position and rotation."""
-        pos, rot = bvh.forward_kinematics(joints=bones, frames=frame_idx, rotations_of=[head])
-        pos = pos * bvh.scale_to_m
-        joints = np.zeros((len(frame_idx), skeleton.NUM_JOINTS, 3))
-        for name in MAPPED_JOINTS:
-            joints[:, skeleton.JOINT_INDEX[name]] = pos[:, found[name]]
-        return skeleton.recompute_neck_and_hip(joints), pos[:, head], rot[:, head]
+        mapped = map_bvh_skeleton(bvh, explicit=bone_map)
+
+        def canonical(frame_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+            """``(F', 15, 3)`` metres, Y up, the nose placed by the mapped rig."""
+            return mapped.joints(bvh, frame_idx), None, None
+
+    else:
+        found, missing = prof.match(bvh.joint_names)
+        if missing:
+            raise InputError(
+                f"{where}: the skeleton does not fit mocap profile '{prof.name}': cannot find the canonical "
+                f"joints {_joint_list(missing)}; pick another profile or leave it to auto-detection"
+            )
+        bones = [found[j] for j in NEEDED_JOINTS]
+        head = found["head"]
+
+        def canonical(frame_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+            """``(F', 15, 3)`` metres in the file's frame (nose left 0), head position and rotation."""
+            pos, rot = bvh.forward_kinematics(joints=bones, frames=frame_idx, rotations_of=[head])
+            pos = pos * bvh.scale_to_m
+            joints = np.zeros((len(frame_idx), skeleton.NUM_JOINTS, 3))
+            for name in MAPPED_JOINTS:
+                joints[:, skeleton.JOINT_INDEX[name]] = pos[:, found[name]]
+            return skeleton.recompute_neck_and_hip(joints), pos[:, head], rot[:, head]
 
     first = 0
-    if prof.drop_first_frame:
+    if prof is not None and prof.drop_first_frame:
         first = 1
         if bvh.num_frames > 1:
             first += _settling_frames(canonical, bvh.num_frames, src_fps, prof)
@@ -300,7 +328,7 @@ def load_mocap_bvh(
     if n <= 0:
         raise InputError(
             f"{where}: no frames left (T = 0): the file has {bvh.num_frames} frame(s) and profile "
-            f"'{prof.name}' drops the first {first} (an added T-pose"
+            f"'{prof.name if prof is not None else ''}' drops the first {first} (an added T-pose"
             + (" and the frames blending out of it)" if first > 1 else ")")
         )
     if fps is not None and (not np.isfinite(fps) or fps <= 0):
@@ -334,10 +362,13 @@ def load_mocap_bvh(
     # The clip's first kept frame fixes the body size (for the nose), the facing and the origin,
     # so trimming and resampling do not change them.
     ref = joints[0] if need[0] == 0 else canonical(np.array([first]))[0][0]
-    lengths = skeleton.group_lengths(ref)  # (8,) the nose is not used by these groups
-    body = float(lengths[4] + lengths[6] + lengths[7])  # spine + thigh + shin
-    local_nose = body * (prof.nose_forward * np.asarray(prof.head_forward) + prof.nose_up * np.asarray(prof.head_up))
-    joints[:, skeleton.NOSE] = head_pos + np.einsum("fij,j->fi", head_rot, local_nose)
+    if prof is not None:
+        lengths = skeleton.group_lengths(ref)  # (8,) the nose is not used by these groups
+        body = float(lengths[4] + lengths[6] + lengths[7])  # spine + thigh + shin
+        local_nose = body * (
+            prof.nose_forward * np.asarray(prof.head_forward) + prof.nose_up * np.asarray(prof.head_up)
+        )
+        joints[:, skeleton.NOSE] = head_pos + np.einsum("fij,j->fi", head_rot, local_nose)
 
     # Interpolate at the sample times (exact copies when the grid falls on frames).
     slot = np.searchsorted(need, lo)
@@ -359,7 +390,7 @@ def load_mocap_bvh(
         fps=out_fps,
         meta={
             "source": where,
-            "profile": prof.name,
+            "profile": prof.name if prof is not None else "",
             "units": bvh.units,
             "scale_to_m": bvh.scale_to_m,
             "source_fps": src_fps,
@@ -369,6 +400,8 @@ def load_mocap_bvh(
             "start_s": float(times[0]),
         },
     )
+    if mapped is not None:
+        result.meta.update(mapped.meta())
     return result.validate(where)
 
 
@@ -380,6 +413,7 @@ def load_mocap(
     profile: str | MocapProfile | None = None,
     units: str | None = None,
     center: bool = True,
+    bone_map: dict[str, str] | PathLike | None = None,
 ) -> Joints3D:
     """Read a mocap BVH file as canonical 3D joints.
 
@@ -390,22 +424,34 @@ def load_mocap(
         start: first time kept, seconds from the first frame (after an added T-pose is dropped).
         end: last time kept (``start <= t <= end``); to the end when ``None``.
         profile: a built-in profile name (``"cmu_cgspeed"``, ``"bandai_namco"``, ``"mixamo"``) or a
-            :class:`MocapProfile`; detected from the bone names when ``None``.
+            :class:`MocapProfile`; detected from the bone names when ``None``, and when none fits
+            the bones are mapped as a character's are (:mod:`mocanet_anim.mocap_map`).
         units: the file's length unit (``"cm"``, ``"in"``, ``"m"``, ``"mm"``); inferred from the
             figure's size when ``None``.
         center: put the first frame's mid-hip above the origin (its height is kept).
+        bone_map: ``{role: bone name}`` or a mapping TOML (``rig inspect -o``): map the bones with
+            it (and names/topology for the roles it leaves out) instead of a mocap profile.
 
     Returns:
         :class:`Joints3D` with ``joints`` ``(T, 15, 3)`` float32 metres, Y up, facing +Z at the
         first frame of the clip. ``meta`` records the profile, units, source fps, the number of
         leading frames dropped, and the transform applied to the file's positions (in metres):
-        ``p_out = Ry(-yaw_removed_deg) @ p + shift_m``.
+        ``p_out = Ry(-yaw_removed_deg) @ p + shift_m``; for a file mapped as a character's
+        (no mocap profile fits, or ``bone_map``) the positions are first turned to Y up
+        (``up_axis``), ``profile`` is the rig name profile, ``"topology"`` or ``"map"``, and
+        ``joint_bones`` / ``roles`` name the bone of each canonical joint and role.
 
     Raises:
-        InputError: the file is missing or malformed, the skeleton is unknown (the message names
-            the canonical joints not found), or no frame is left (T = 0).
+        InputError: the file is missing or malformed, or no frame is left (T = 0).
+        RigError: the skeleton cannot be mapped onto the canonical joints (one line naming the
+            roles found and missing, and how to write a mapping file).
     """
-    return load_mocap_bvh(read_bvh(path, units=units), fps=fps, start=start, end=end, profile=profile, center=center)
+    if bone_map is not None and not isinstance(bone_map, dict):
+        from mocanet_anim.rigs.mapping import read_mapping_toml  # noqa: PLC0415
+
+        bone_map = read_mapping_toml(bone_map)
+    bvh = read_bvh(path, units=units)
+    return load_mocap_bvh(bvh, fps=fps, start=start, end=end, profile=profile, center=center, bone_map=bone_map)
 
 
 def iter_mocap_files(folder: PathLike) -> Iterator[Path]:

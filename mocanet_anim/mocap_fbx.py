@@ -21,8 +21,14 @@ from mocanet_anim.types import Joints3D
 __all__ = ["load_mocap_fbx"]
 
 
-def load_mocap_fbx(path: str | os.PathLike[str], center: bool = True) -> Joints3D:
+def load_mocap_fbx(
+    path: str | os.PathLike[str], center: bool = True, bone_map: dict[str, str] | None = None
+) -> Joints3D:
     """Canonical joints ``(T, 15, 3)`` (metres, Y up, facing +Z at the first frame) of an FBX animation.
+
+    ``bone_map`` (``{role: bone name}``, a ``--source-map`` table) maps those roles first. ``meta``
+    records the mapping as :func:`mocanet_anim.mocap.load_mocap` does for a BVH file mapped as a
+    character's (``profile``, ``mapped_by``, ``joint_bones``, ``roles``).
 
     Raises:
         FormatError: not a readable FBX file, or no skeleton.
@@ -31,11 +37,12 @@ def load_mocap_fbx(path: str | os.PathLike[str], center: bool = True) -> Joints3
     from mocanet_anim import formats
     from mocanet_anim.formats.character import read_character
     from mocanet_anim.mocap import _facing_yaw
+    from mocanet_anim.mocap_map import JOINT_ROLES
     from mocanet_anim.rigs import forward_kinematics
 
     where = str(path)
     anim = formats.read(path)
-    rig, mapping, _ = read_character(path)
+    rig, mapping, _ = read_character(path, explicit=bone_map)
     order = [anim.joint_names.index(n) for n in rig.bone_names]
     pos, rot = forward_kinematics(anim)  # (T, B, 3), (T, B, 3, 3)
     joints = rig.joints_from_pose(pos[:, order], rot[:, order])  # (T, 15, 3)
@@ -54,5 +61,8 @@ def load_mocap_fbx(path: str | os.PathLike[str], center: bool = True) -> Joints3
         "source_fps": float(anim.fps),
         "yaw_removed_deg": math.degrees(yaw),
         "shift_m": shift.tolist(),
+        "mapped_by": mapping.profile if mapping.profile in ("topology", "map") else f"names ({mapping.profile})",
+        "joint_bones": {j: rig.bone_names[mapping.bones[r]] for j, r in JOINT_ROLES.items()},
+        "roles": {r: rig.bone_names[b] for r, b in mapping.bones.items()},
     }
     return Joints3D(joints=out.astype(np.float32), fps=float(anim.fps), meta=meta).validate(where)

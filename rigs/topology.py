@@ -43,6 +43,10 @@ def _split_limb(path: list[int], pos: np.ndarray) -> tuple[int, int]:
             score = abs(a - c) / total + 0.5 * (1.0 - (a + c) / total)
             if score < best:
                 best, pair = score, (path[i], path[k])
+    # a short helper bone at the limb's root (CMU's buttock above the thigh): the limb starts below it
+    i, k = path.index(pair[0]), path.index(pair[1])
+    if k > i + 1 and 1e-6 < float(np.linalg.norm(pos[path[i + 1]] - pos[path[i]])) < 0.06 * total:
+        pair = (path[i + 1], pair[1])
     return pair
 
 

@@ -88,7 +88,8 @@ def rig_options(required: bool) -> Callable[[F], F]:
             "map_file",
             default=None,
             type=PATH,
-            help="Bone mapping TOML for a character file (see 'mocanet-anim rig inspect').",
+            help="Bone mapping TOML (from 'mocanet-anim rig inspect FILE -o'): maps a character --rig's bones; "
+            "for convert with a built-in --rig, the mocap source's.",
         ),
         click.option(
             "--embed",

@@ -14,6 +14,14 @@ from mocanet_anim.conversion import ConvertOptions, OptionMisuse, convert_file
 @click.command("convert")
 @click.argument("src", type=PATH)
 @rig_options(required=False)
+@click.option(
+    "--source-map",
+    "source_map",
+    default=None,
+    type=PATH,
+    help="Bone mapping TOML for a mocap source (.bvh/.fbx), from 'mocanet-anim rig inspect SRC -o'; "
+    "with a built-in --rig, --map does the same.",
+)
 @click.option("-o", "--output", "out", required=True, type=PATH, help="Output file (.npz or a file format).")
 @click.option("--fps", type=FPS, default=None, help="Resample to this frame rate.")
 @span_options("the source")
@@ -33,7 +41,10 @@ from mocanet_anim.conversion import ConvertOptions, OptionMisuse, convert_file
 def convert_command(
     src: Path, out: Path, as_json: bool, rig_name: str | None, map_file: Path | None, no_mesh: bool, **options
 ) -> None:
-    """Convert mocap (.bvh) or 3D joints (.npz) to an animation on a named rig.
+    """Convert mocap (.bvh/.fbx) or 3D joints (.npz) to an animation on a named rig.
+
+    A mocap skeleton no mocap profile knows is mapped by its bone names or its shape (the mapping
+    is printed on stderr); --map (with a built-in --rig) or --source-map sets the bones.
 
     With --rig canonical and an .npz output, writes 3D joints; otherwise runs IK and writes an
     animation .npz, or a .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
@@ -45,5 +56,7 @@ def convert_command(
         raise click.UsageError(str(exc)) from None
     if as_json:
         echo_json(summary)
-    else:
-        wrote(out, f"{summary['kind']}, {summary['frames']} frames at {summary['fps']:g} fps")
+        return
+    if summary.get("source_mapping", {}).get("fallback"):
+        click.echo(summary["source_mapping"]["line"], err=True)
+    wrote(out, f"{summary['kind']}, {summary['frames']} frames at {summary['fps']:g} fps")

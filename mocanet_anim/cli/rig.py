@@ -1,9 +1,11 @@
-"""``mocanet-anim rig``: inspect a character file's skeleton and its mapping onto the canonical joints.
+"""``mocanet-anim rig``: inspect a character or mocap file's skeleton and its mapping onto the canonical joints.
 
-``mocanet-anim rig inspect FILE [--map MAP] [--json] [-o mapping.toml]`` prints the bone found for
+``mocanet-anim rig inspect FILE [--map MAP] [--json] [-o/--write-map mapping.toml]`` prints the bone found for
 each role (and where it came from: the mapping file, a name profile, or the topology fallback),
 the bones left unmapped, the rest pose kind (T-pose, A-pose, other), the height in metres and the
-file's units; ``-o`` writes the mapping as a TOML to edit and pass back with ``--map``.
+file's units; ``-o`` writes the mapping as a TOML to edit and pass back with ``--map`` (or
+``--source-map`` for a mocap source of ``convert``). FILE may be a mocap ``.bvh`` or FBX animation:
+the mapping shown is the one ``convert`` uses for a source no mocap profile fits.
 """
 
 from __future__ import annotations
@@ -25,6 +27,16 @@ def _text(s: dict) -> str:
         + (f" (scaled {s['scale_above']:g} above the skeleton)" if abs(s["scale_above"] - 1.0) > 1e-9 else ""),
         f"  mapping by: {s['profile']}",
     ]
+    if s.get("format") == "BVH":
+        prof = s.get("mocap_profile")
+        lines.append(
+            f"  mocap profile: {prof} (convert reads the file with it; --source-map, or --map with a built-in rig, "
+            "maps it as below instead)"
+            if prof
+            else "  mocap profile: none fits (convert maps the bones as below)"
+        )
+        if s.get("up_axis", "+Y") != "+Y" or s.get("mapped_on", "offsets") != "offsets":
+            lines.append(f"  up axis: {s['up_axis']}   mapped on: {s['mapped_on']}")
     if s["height_m"] is not None:
         lines.append(f"  height: {s['height_m']:.3f} m   rest pose: {s['rest_pose']}")
     for role, bone in s["mapping"].items():
@@ -51,10 +63,16 @@ def rig_group() -> None:
 )
 @json_option("Print the summary as JSON.")
 @click.option(
-    "-o", "--output", "out", default=None, type=PATH, help="Write the mapping as an editable TOML (for --map)."
+    "-o",
+    "--output",
+    "--write-map",
+    "out",
+    default=None,
+    type=PATH,
+    help="Write the mapping as an editable TOML (for --map / --source-map).",
 )
 def inspect_command(file: Path, map_file: Path | None, as_json: bool, out: Path | None) -> None:
-    """Show the bone mapping, unmapped bones, rest pose kind, height and units of a character FILE."""
+    """Show the bone mapping, unmapped bones, rest pose kind, height and units of a character or mocap FILE."""
     from mocanet_anim.character_report import inspect_character  # noqa: PLC0415
 
     if out is not None:
