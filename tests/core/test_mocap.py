@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mocanet_anim import skeleton as S
-from mocanet_anim.errors import InputError
+from mocanet_anim.errors import InputError, RigError
 from mocanet_anim.formats.bvh import read_bvh
 from mocanet_anim.mocap import detect_profile, get_profile, iter_mocap_files, load_mocap, load_mocap_bvh
 
@@ -304,20 +304,30 @@ def test_units_metres_give_the_same_joints(tmp_path: Path) -> None:
     np.testing.assert_allclose(forced.joints[0, S.MID_HIP, 1], 100.0 * cm.joints[0, S.MID_HIP, 1], rtol=1e-5)
 
 
-def test_unknown_skeleton_names_missing_joints(tmp_path: Path) -> None:
+def test_unknown_names_are_mapped_like_a_character(tmp_path: Path) -> None:
     made_up = {n: f"bone{i:02d}" for i, (n, _, _) in enumerate(_MIXAMO)}
     made_up["Head"] = "Head"  # one name every profile knows
-    path = _synthetic_bvh(tmp_path / "alien.bvh", names=made_up)
-    with pytest.raises(InputError) as info:
+    path = _synthetic_bvh(tmp_path / "alien.bvh", names=made_up, yaw=90.0)
+    want = load_mocap(_synthetic_bvh(tmp_path / "mixamo.bvh", yaw=90.0))
+    got = load_mocap(path)
+    assert got.meta["profile"] == "topology" and want.meta["profile"] == "mixamo"
+    assert got.meta["joint_bones"]["l_shoulder"] == made_up["LeftArm"]
+    assert got.meta["joint_bones"]["r_ankle"] == made_up["RightFoot"]
+    body = [j for j in range(S.NUM_JOINTS) if j != S.NOSE]
+    np.testing.assert_allclose(got.joints[:, body], want.joints[:, body], atol=1e-5)
+
+
+def test_unmappable_skeleton_names_what_is_missing(tmp_path: Path) -> None:
+    path = tmp_path / "stick.bvh"
+    path.write_text(
+        "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT b\n {\n"
+        "  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\n"
+        "MOTION\nFrames: 2\nFrame Time: 0.0333333\n0 0 0 0 0 0\n0 0 0 0 0 0\n"
+    )
+    with pytest.raises(RigError) as info:
         load_mocap(path)
     msg = str(info.value)
-    assert "\n" not in msg
-    assert str(path) in msg and "unknown skeleton" in msg
-    for joint in ("r_shoulder", "l_elbow", "r_wrist", "l_hip", "r_knee", "l_ankle"):
-        assert joint in msg
-    assert "head" not in msg  # found
-    for name in ("cmu_cgspeed", "bandai_namco", "mixamo"):
-        assert name in msg
+    assert "\n" not in msg and str(path) in msg and "missing pelvis, head" in msg and "--map" in msg
 
 
 def test_explicit_profile_that_does_not_fit(tmp_path: Path) -> None:
