@@ -114,6 +114,39 @@ def bvh_writer():
 
 
 @pytest.fixture
-def unmappable_names() -> tuple[str, ...]:
-    """Bone names no mocap profile knows."""
+def odd_names() -> tuple[str, ...]:
+    """Bone names no mocap profile knows (the skeleton is mapped by its shape)."""
     return tuple(f"Bone{i}" for i in range(len(BONES)))
+
+
+def write_unmappable_bvh(path: Path, n_frames: int = 110) -> Path:
+    """A readable BVH file of two bones in a chain: no body to map onto the canonical joints."""
+    lines = [
+        "HIERARCHY",
+        "ROOT Base",
+        "{",
+        "  OFFSET 0 0 0",
+        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+        "  JOINT Arm",
+        "  {",
+        "    OFFSET 0 50 0",
+        "    CHANNELS 3 Zrotation Xrotation Yrotation",
+        "    End Site",
+        "    {",
+        "      OFFSET 0 50 0",
+        "    }",
+        "  }",
+        "}",
+        "MOTION",
+        f"Frames: {n_frames}",
+        "Frame Time: 0.0333333",
+    ]
+    lines += [" ".join(["0"] * 9)] * n_frames
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture
+def unmappable_bvh():
+    """:func:`write_unmappable_bvh`, for tests that build their own folders."""
+    return write_unmappable_bvh

@@ -198,12 +198,14 @@ def test_bvh_cut_in_the_hierarchy(cli_runner, tmp_path):
     _fails(cli_runner, tmp_path, ["convert", path, "--rig", "mixamo"], "cut.bvh")
 
 
-def test_bvh_of_an_unknown_skeleton_names_the_missing_joints(cli_runner, tmp_path):
+def test_bvh_of_an_unknown_skeleton_is_mapped_and_says_how(cli_runner, tmp_path):
     rename = {"rShldr": "RightUpperArmThing", "lShin": "LeftLowerLegThing"}
     path = tmp_path / "alien.bvh"
     path.write_text(make_bvh(5, names=rename)[0])
-    result = _fails(cli_runner, tmp_path, ["convert", path, "--rig", "mixamo"], "alien.bvh")
-    assert "r_shoulder" in result.stderr and "l_knee" in result.stderr
+    res = invoke(cli_runner, ["convert", path, "--rig", "mixamo", "-o", tmp_path / "o.npz"])
+    line = res.stderr.strip().splitlines()[0]
+    assert line.startswith("Mapped alien.bvh by ") and "r_shoulder=RightUpperArmThing" in line
+    assert "l_knee=LeftLowerLegThing" in line
 
 
 @pytest.mark.parametrize(

@@ -112,12 +112,12 @@ def test_an_empty_data_folder_is_a_clean_error(cli_runner, tmp_path):
 
 
 def test_unmappable_bvh_files_are_skipped_with_a_warning_naming_them(
-    cli_runner, tmp_path, synth_mocap, tiny_config, bvh_writer, unmappable_names
+    cli_runner, tmp_path, synth_mocap, tiny_config, bvh_writer, odd_names, unmappable_bvh
 ):
     data = tmp_path / "data"
     shutil.copytree(synth_mocap, data)
-    odd = unmappable_names
-    bvh_writer(data / "synth" / "subject0" / "robot.bvh", 110, seed=5, names=odd)
+    bvh_writer(data / "synth" / "subject0" / "odd.bvh", 110, seed=5, names=odd_names)  # mapped by its shape
+    unmappable_bvh(data / "synth" / "subject0" / "robot.bvh")
     cfg = tmp_path / "c.toml"
     cfg.write_text(
         tiny_config.read_text()
@@ -126,13 +126,15 @@ def test_unmappable_bvh_files_are_skipped_with_a_warning_naming_them(
     )
     result = invoke(cli_runner, ["train", "--config", cfg, "-o", tmp_path / "run"])
     assert "robot.bvh" in result.stderr and "skipped" in result.stderr
+    assert "odd.bvh" not in result.stderr
     # only unmappable files: an error
     only_bad = tmp_path / "bad"
     only_bad.mkdir()
-    bvh_writer(only_bad / "robot.bvh", 110, seed=5, names=odd)
+    unmappable_bvh(only_bad / "robot.bvh")
     cfg.write_text(f'data = ["{only_bad.as_posix()}"]\n')
     result = invoke(cli_runner, ["train", "--config", cfg, "-o", tmp_path / "run2"], exit_code=1)
     assert "none of the 1 BVH files" in result.stderr.strip().splitlines()[-1]
+    assert "unmappable" in result.stderr
 
 
 def test_a_corrupt_checkpoint_on_resume_is_a_clean_error_and_nothing_changes(cli_runner, tiny_config, tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 
+import _mocap_skeletons as odd
 import numpy as np
 import pytest
 
@@ -119,3 +120,25 @@ def test_validation_pairs_and_baselines():
     assert base["copy_ik_mpjpe"] < base["copy_mpjpe"]  # the IK copy fixes the proportions (exact for rigid limbs)
     shifted = pairs.gt3d + np.array([1.0, 2.0, 3.0])  # hip alignment removes a translation
     assert evaluate.retarget_errors(shifted, pairs.gt3d, pairs.height)["mpjpe"] < 1e-9
+
+
+def test_a_folder_with_odd_skeletons_loads_and_unmappable_files_are_skipped(
+    tmp_path, bvh_writer, odd_names, unmappable_bvh
+):
+    from mocanet_anim.formats.bvh import read_bvh  # noqa: PLC0415
+    from mocanet_anim.mocap import load_mocap  # noqa: PLC0415
+
+    bvh_writer(tmp_path / "plain.bvh", 60, seed=1)
+    bvh_writer(tmp_path / "odd.bvh", 60, seed=1, names=odd_names)
+    zup = odd.turned(read_bvh(tmp_path / "odd.bvh"), odd.Y_TO_Z)
+    odd.write(zup, tmp_path / "zup.bvh")
+    unmappable_bvh(tmp_path / "stick.bvh")
+    with pytest.warns(UserWarning, match=r"skipped .*stick\.bvh \(unmappable\)"):
+        clips = tdata.load_mocap_clips([str(tmp_path)], 30.0, 8)
+    by_name = {c.name: c.joints for c in clips}
+    assert sorted(by_name) == ["odd.bvh", "plain.bvh", "zup.bvh"]
+    assert load_mocap(tmp_path / "plain.bvh").meta["profile"] == "mixamo"
+    assert load_mocap(tmp_path / "zup.bvh").meta["up_axis"] == "+Z"
+    body = [j for j in range(skeleton.NUM_JOINTS) if j != skeleton.NOSE]
+    for name in ("odd.bvh", "zup.bvh"):  # the same motion as the named file, whatever the names and up axis
+        np.testing.assert_allclose(by_name[name][:, body], by_name["plain.bvh"][:, body], atol=1e-4)
