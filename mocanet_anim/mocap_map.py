@@ -243,7 +243,8 @@ def map_bvh_skeleton(bvh: BvhData, explicit: dict[str, str] | None = None, build
     if not build:
         return sm
     if sm.mapping.missing():
-        raise RigError(rmap.unresolved_message(where, names, sm.mapping))
+        hint = " (with --rig a character file, --source-map maps the source)"
+        raise RigError(rmap.unresolved_message(where, names, sm.mapping) + hint)
     sm.rig = rmap.build_rig(
         "source",
         names,
