@@ -191,3 +191,20 @@ def test_map_option_misuse(cli_runner, files, tmp_path):
     res = invoke(cli_runner, ["convert", src, "--rig", "mixamo", "--source-map", odd_name, "-o", odd_name], 1)
     assert_clean_error(res, "--source-map")
     assert odd_name.read_text().startswith("[map]")
+
+
+def test_an_fbx_animation_inspects_and_takes_a_source_map(cli_runner, files, tmp_path):
+    fbx = tmp_path / "walk.fbx"
+    invoke(cli_runner, ["convert", files["names"], "--rig", "smpl", "-o", fbx])
+    summary = json.loads(invoke(cli_runner, ["rig", "inspect", fbx, "--json"]).stdout)
+    assert summary["format"] == "FBX" and not summary["missing"] and summary["profile"] == "smpl"
+    plain = json.loads(
+        invoke(cli_runner, ["convert", fbx, "--rig", "canonical", "-o", tmp_path / "p.npz", "--json"]).stdout
+    )
+    assert plain["source_mapping"]["by"] == "names (smpl)" and plain["source_mapping"]["fallback"] is False
+    swap = _swapped_map(cli_runner, fbx, tmp_path / "swap.toml")
+    res = invoke(cli_runner, ["convert", fbx, "--rig", "canonical", "--map", swap, "-o", tmp_path / "s.npz"])
+    assert res.stderr.startswith("Mapped walk.fbx by map: ")
+    p, s = Joints3D.load(tmp_path / "p.npz").joints, Joints3D.load(tmp_path / "s.npz").joints
+    flip = np.array([-1.0, 1.0, -1.0], dtype=np.float32)
+    np.testing.assert_allclose(s[:, S.L_WRIST], p[:, S.R_WRIST] * flip, atol=1e-4)
