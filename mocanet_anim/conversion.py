@@ -1,8 +1,10 @@
 """Conversion of motion capture or 3D joints onto a rig, written in any format (``mocanet-anim convert``).
 
-The source is a mocap ``.bvh``, a 3D-joints ``.npz`` or an animation ``.npz``; the output a 3D-joints
-``.npz`` (``rig canonical``), an animation ``.npz``, or a file of the format layer chosen by its
-extension. No torch is needed.
+The source is a mocap ``.bvh``/``.fbx``, a 3D-joints ``.npz`` or an animation ``.npz``; the output a
+3D-joints ``.npz`` (``rig canonical``), an animation ``.npz``, or a file of the format layer chosen by
+its extension. No torch is needed. A mocap skeleton no mocap profile knows is mapped as a
+character's (``docs/mocap.md``); ``--map`` (with a built-in rig) or ``--source-map`` gives the
+source's bones, and the summary's ``source_mapping`` says what was mapped.
 """
 
 from __future__ import annotations

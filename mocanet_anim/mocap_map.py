@@ -110,13 +110,6 @@ class SkeletonMapping:
         b = self.mapping.bones
         return {j: self.names[b[r]] for j, r in JOINT_ROLES.items() if r in b}
 
-    def summary(self) -> str:
-        """One line: ``by topology: l_hip=LeftUpLeg, ...`` (up axis and rest noted when not +Y / offsets)."""
-        extra = "" if self.up == "+Y" else f", {self.up} up"
-        extra += "" if self.rest == "offsets" else f", mapped on {self.rest}"
-        pairs = ", ".join(f"{j}={n}" for j, n in self.joint_bones().items())
-        return f"by {self.how}{extra}: {pairs}"
-
     def meta(self) -> dict:
         """What :func:`~mocanet_anim.mocap.load_mocap` records in ``Joints3D.meta``."""
         return {
