@@ -1,4 +1,4 @@
-"""``mocanet-anim convert``: mocap (.bvh/.fbx, any skeleton) or 3D joints (.npz) onto a rig, in any format (no torch needed)."""
+"""``mocanet-anim convert``: mocap (.bvh/.fbx, any skeleton) or 3D joints (.npz) onto a rig, in any format."""
 
 from __future__ import annotations
 
