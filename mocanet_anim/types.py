@@ -24,6 +24,7 @@ from __future__ import annotations
 import io
 import os
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,9 @@ from numpy.typing import NDArray
 from mocanet_anim import skeleton
 from mocanet_anim._fsutil import atomic_path
 from mocanet_anim.errors import InputError
+
+# typed in numpy 2, untyped in numpy 1.26: one typed name for both
+_write_npy: Callable[..., None] = np.lib.format.write_array
 
 PathLike = str | os.PathLike[str]
 Array = NDArray[Any]
@@ -174,7 +178,7 @@ def _save_npz(path: PathLike, arrays: dict[str, Array]) -> Path:
     with zipfile.ZipFile(buf, mode="w", compression=zipfile.ZIP_STORED) as zf:
         for key, value in arrays.items():
             member = io.BytesIO()
-            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)  # type: ignore[no-untyped-call]
+            _write_npy(member, np.asanyarray(value), allow_pickle=False)
             info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.external_attr = 0o644 << 16
             zf.writestr(info, member.getvalue())

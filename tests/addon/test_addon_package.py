@@ -67,7 +67,7 @@ def _blender_ext_cli():
         else []
     )
     if not found:
-        missing("Blender's blender_ext.py (from the bpy wheel) not found")
+        missing("Blender's blender_ext.py (from the bpy wheel) not found", "bpy")
     return found[-1]
 
 

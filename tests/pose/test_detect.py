@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -41,8 +41,10 @@ def test_detector_finds_the_rendered_person(walk_clip, backend):
     assert pts.shape == (33, 2) and vis.shape == (33,) and np.all((vis >= 0) & (vis <= 1))
 
 
-def test_no_download_with_sockets_blocked(tmp_path, walk_clip):
-    """In a fresh process where every socket and urlopen raises, extract still works."""
+@pytest.mark.parametrize("backend", ["onnx", "mediapipe"])
+def test_no_download_with_sockets_blocked(tmp_path, walk_clip, backend):
+    """In a fresh process where every socket and urlopen raises, extract still works (either backend)."""
+    mediapipe = require_module("mediapipe") if backend == "mediapipe" else None
     out = tmp_path / "t.npz"
     code = f"""
 import socket, urllib.request, sys
@@ -59,14 +61,13 @@ try:
 except SystemExit as e:
     sys.exit(e.code)
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "MOCANET_POSE_BACKEND": backend}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["frames_detected"] == 40
-    if importlib.util.find_spec("mediapipe") is None:
-        return  # the ONNX backend alone: its models ship in the package
-    import mediapipe
-
+    if mediapipe is None:
+        return  # the ONNX backend: its models ship in the package
     models = Path(mediapipe.__file__).parent / "modules"
     assert (models / "pose_landmark" / "pose_landmark_full.tflite").is_file()
     assert not (models / "pose_landmark" / "pose_landmark_heavy.tflite").exists()  # nothing was fetched
