@@ -69,11 +69,18 @@ def load_track(
     *,
     progress: ProgressCallback | None = None,
     stage: StageCallback | None = None,
+    person: str | int | None = None,
     **extract_options: Any,
 ) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:
-    """A pose track from a video (extracted) or a pose-track ``.npz``; with the extraction report and warnings."""
+    """A pose track from a video (extracted) or a pose-track ``.npz``; with the extraction report and warnings.
+
+    ``person`` (a number, 1-based in order of appearance, or ``"largest"``) tracks everyone in the
+    video (:func:`mocanet_anim.pose.extract_people.extract_people`) and takes that person's track.
+    """
     if not path.exists():
         raise InputError(f"{path}: file not found")
+    if person is not None:
+        return _person_track(path, person, start, end, progress, stage, **extract_options)
     if path.suffix.lower() == TRACK_EXTENSION:
         track = PoseTrack2D.load(path)
         if start is not None or end is not None:
@@ -91,6 +98,34 @@ def load_track(
     if stage is not None:
         stage("pose", time.perf_counter() - t0)
     return track, dict(track.meta["report"]), list(track.meta["warnings"])
+
+
+def _person_track(
+    path: Path,
+    person: str | int,
+    start: float | None,
+    end: float | None,
+    progress: ProgressCallback | None,
+    stage: StageCallback | None,
+    **extract_options: Any,
+) -> tuple[PoseTrack2D, dict[str, Any], list[str]]:
+    """The track of one of several people in a video (``export --person``)."""
+    from mocanet_anim.pose.extract import ExtractOptions  # noqa: PLC0415
+    from mocanet_anim.pose.extract_people import extract_people, select_people  # noqa: PLC0415
+
+    if path.suffix.lower() == TRACK_EXTENSION:
+        raise InputError(
+            f"{path}: --person picks a person in a video; a pose track is one person's already "
+            "(extract --person all writes one track per person)"
+        )
+    t0 = time.perf_counter()
+    opts = ExtractOptions(start=start, end=end, **extract_options)
+    track, report = select_people(extract_people(path, opts, progress=progress), person)[0]
+    if stage is not None:
+        stage("pose", time.perf_counter() - t0)
+    warnings = [f"person {track.meta['person']}: {w}" for w in report.warnings()]
+    track.meta["warnings"] = warnings
+    return track, dict(track.meta["report"]), warnings
 
 
 def output_fps(track_fps: float, model, fps: float | None) -> float | None:
@@ -151,6 +186,8 @@ class ExportJob:
     preset: str | None = None
     #: processes posing a video side by side (None: the usable cores)
     workers: int | None = None
+    #: several people in a video: the one to animate (a number, 1-based, or "largest"); None: one person
+    person: str | int | None = None
 
 
 def _single_plan(source: Path, out: Path, preview: Path | None, report: Path | None) -> Planned:
@@ -295,7 +332,14 @@ def export_one(
     # interpolated back to the video's rate; the model resamples to its rate anyway
     model_fps = float(getattr(job.model, "fps", 30.0))
     track, ext_report, warnings = load_track(
-        src, job.start, job.end, progress=progress, stage=on_stage, workers=job.workers, pose_fps=model_fps
+        src,
+        job.start,
+        job.end,
+        progress=progress,
+        stage=on_stage,
+        person=job.person,
+        workers=job.workers,
+        pose_fps=model_fps,
     )
     source_fps = float(track.fps)
     fps = output_fps(source_fps, job.model, job.fps)

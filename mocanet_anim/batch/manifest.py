@@ -58,6 +58,8 @@ def options_doc(spec: JobSpec, fmt: str) -> dict[str, Any]:
         "mesh": spec.mesh,
         "embed": spec.embed,
         "preset": spec.preset,
+        # only when given, so the hashes of batches run before --person existed still hold
+        **({"person": spec.person} if spec.person is not None else {}),
         "format": fmt.lower().lstrip("."),
     }
 

@@ -51,6 +51,8 @@ class JobSpec:
     #: pose processes per video, as the driver resolved ``--workers`` (the track's chunks, so the bytes,
     #: depend on it): every worker and node poses the same way
     pose_workers: int | None = None
+    #: ``export --person``: the person to animate in each video (None: one person)
+    person: str | int | None = None
 
     def build(self) -> ExportJob:
         from mocanet_anim.characters import resolve_rig  # noqa: PLC0415
@@ -72,6 +74,7 @@ class JobSpec:
             embed=self.embed,
             preset=self.preset,
             workers=self.pose_workers,
+            person=self.person,
         )
 
     def key(self) -> str:

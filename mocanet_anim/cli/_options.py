@@ -58,7 +58,36 @@ class Positive(click.ParamType):
         return x
 
 
+class Person(click.ParamType):
+    """``--person``: a person number (1, 2, ...), ``largest``, or (where one file per person is written) ``all``."""
+
+    name = "person"
+
+    def __init__(self, allow_all: bool = True) -> None:
+        self.allow_all = allow_all
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str | int:
+        text = str(value).strip().lower()
+        if text == "largest" or (self.allow_all and text == "all"):
+            return text
+        if text.isdigit() and int(text) >= 1:
+            return int(text)
+        if text == "all":
+            self.fail(
+                "all: export animates one person per output; give a number or 'largest' "
+                "(extract --person all writes every person's track, and export takes each)",
+                param,
+                ctx,
+            )
+        self.fail(
+            f"{value}: give a person number (1, 2, ...), 'largest'" + (" or 'all'" if self.allow_all else ""),
+            param,
+            ctx,
+        )
+
+
 SECONDS = Seconds()
+PERSON = Person()
 FPS = Positive(float, "frame rate", maximum=1000.0)  # mocanet_anim.timeseries.MAX_FPS
 COUNT = Positive(int, "whole number")
 PATH = click.Path(path_type=Path)

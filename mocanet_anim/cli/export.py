@@ -37,6 +37,7 @@ from mocanet_anim.cli._options import (
     COUNT,
     FPS,
     PATH,
+    Person,
     check_span,
     file_options,
     json_option,
@@ -317,6 +318,13 @@ def _print_batch(run: Iterator[dict[str, Any]], inputs: int, as_json: bool) -> N
 @click.option("--retry-failed", is_flag=True, help="Rerun only the inputs whose last try failed (OUT/manifest.jsonl).")
 @click.option("--force", is_flag=True, help="Export every input again, even those the manifest records as done.")
 @workers_option()
+@click.option(
+    "--person",
+    type=Person(allow_all=False),
+    default=None,
+    help="Several people in the video: track everyone and animate person N (1-based, in order of appearance) "
+    "or the largest. Default: one person, as before.",
+)
 @json_option()
 def export_command(
     inputs: tuple[Path, ...],
@@ -351,7 +359,7 @@ def export_command(
     )
     plan = plan_exports(expand_inputs(inputs), out, fmt, preview, report_path)
     _check_plan(plan, out, cluster, retry_failed, force, job_options)
-    if not out.is_dir() and plan[0].source.suffix.lower() != ".npz":
+    if not out.is_dir() and plan[0].source.suffix.lower() != ".npz" and job_options["person"] is None:
         _prefetch_pose(plan[0].source, job_options, workers)
     spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
     workers = workers if workers is not None else default_workers()  # resolved once: the same in every worker

@@ -18,26 +18,9 @@ from pathlib import Path
 import click
 
 from mocanet_anim._fsutil import check_output_path, check_outputs_not_inputs, staged_outputs
-from mocanet_anim.cli._options import PATH, SECONDS, json_option, span_options, workers_option
+from mocanet_anim.cli._options import PATH, PERSON, SECONDS, json_option, span_options, workers_option
 from mocanet_anim.cli._output import Progress, echo_json, warn, wrote
 from mocanet_anim.errors import InputError
-
-
-class Person(click.ParamType):
-    """``--person``: a person number (1, 2, ...), ``largest`` or ``all``."""
-
-    name = "person"
-
-    def convert(self, value, param, ctx):
-        text = str(value).strip().lower()
-        if text in ("all", "largest"):
-            return text
-        if text.isdigit() and int(text) >= 1:
-            return int(text)
-        self.fail(f"{value}: give a person number (1, 2, ...), 'largest' or 'all'", param, ctx)
-
-
-PERSON = Person()
 
 
 def person_path(path: Path, number: int) -> Path:

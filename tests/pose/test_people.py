@@ -152,3 +152,34 @@ def test_two_real_people_side_by_side(shared_data):
         other = np.array([r[2] if pid == 1 else r[1] for r in rows])
         assert len(rows) >= 30 and np.all(own < other), (pid, own, other)  # no identity swap
         assert np.median(own) < 6.0, (pid, np.median(own))
+
+
+def test_export_person_animates_that_person(crossing_clip, tmp_path, cli_runner, model_file):
+    """``export VIDEO --person N`` writes what ``extract --person N`` then ``export TRACK`` writes."""
+    from mocanet_anim.cli import cli as main
+
+    video = str(crossing_clip[0])
+    common = ["--rig", "mixamo", "--model", str(model_file), "--workers", "1"]
+    outs = {}
+    for n in ("1", "2"):
+        track = tmp_path / f"t{n}.npz"
+        res = cli_runner.invoke(main, ["extract", video, "-o", str(track), "--person", n, "--workers", "1"])
+        assert res.exit_code == 0, res.output
+        via_track, direct = tmp_path / f"via_track{n}.bvh", tmp_path / f"direct{n}.bvh"
+        res = cli_runner.invoke(main, ["export", str(track), "-o", str(via_track), *common])
+        assert res.exit_code == 0, res.output
+        res = cli_runner.invoke(main, ["export", video, "--person", n, "-o", str(direct), *common])
+        assert res.exit_code == 0, res.output
+        assert direct.read_bytes() == via_track.read_bytes()
+        outs[n] = direct.read_bytes()
+    assert outs["1"] != outs["2"]  # two people, two animations
+    # 'all' is extract's; a pose track is one person's already; a person who is not there
+    for args, text in (
+        ([video, "--person", "all"], "extract --person all"),
+        ([str(tmp_path / "t1.npz"), "--person", "1"], "a pose track is one person's already"),
+        ([video, "--person", "3"], "the video has 2 person(s)"),
+    ):
+        out = tmp_path / "never.bvh"
+        res = cli_runner.invoke(main, ["export", *args, "-o", str(out), *common])
+        assert res.exit_code != 0 and text in res.output + (res.stderr or ""), res.output
+        assert not out.exists()
