@@ -386,26 +386,35 @@ def load_mocap(
     profile: str | None = None,
     units: str | None = None,
     center: bool = True,
+    bone_map: dict[str, str] | PathLike | None = None,
 ) -> Joints3D:
     """Read a mocap BVH file as canonical 3D joints.
 
     Args:
-        path: a ``.bvh`` file (CMU/cgspeed, Bandai Namco or Mixamo skeletons are recognised).
+        path: a ``.bvh`` file of any human skeleton: CMU/cgspeed, Bandai Namco and Mixamo skeletons
+            are recognised by their bone names; any other is mapped like a character file (rig
+            name profiles, then the tree's shape and rest geometry), in any up axis.
         fps: resample to this rate (linear in time); the file's rate when ``None``.
         start: first time kept, seconds from the first frame.
         end: last time kept, seconds.
         profile: ``"cmu_cgspeed"``, ``"bandai_namco"`` or ``"mixamo"``; detected when ``None``.
         units: the file's length unit (``"cm"``, ``"in"``, ``"m"``, ``"mm"``); inferred when ``None``.
         center: put the first frame's mid-hip above the origin (its height is kept).
+        bone_map: role -> bone name (or a mapping TOML, as ``rig inspect -o`` writes) used instead
+            of the name profiles and the topology guess.
 
     Returns:
         :class:`~mocanet_anim.types.Joints3D`: ``(T, 15, 3)`` float32 metres, Y up, facing +Z at
-        the first frame.
+        the first frame; ``meta`` records how the skeleton was mapped (``profile``, and for a
+        mapped skeleton ``joint_bones`` and ``up_axis``).
 
     Raises:
-        InputError: the file is missing or malformed, or its skeleton is not recognised.
+        InputError: the file is missing or malformed.
+        RigError: the skeleton cannot be mapped onto the canonical joints (the message names what is missing).
     """
-    return _load_mocap(path, fps=fps, start=start, end=end, profile=profile, units=units, center=center)
+    return _load_mocap(
+        path, fps=fps, start=start, end=end, profile=profile, units=units, center=center, bone_map=bone_map
+    )
 
 
 # --------------------------------------------------------------------------------------------
