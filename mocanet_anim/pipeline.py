@@ -210,14 +210,14 @@ def run_pipeline(
     contacts = detect_contacts(world, fps, opts.contact_speed, opts.contact_height)
     smoothed = smooth_joints(world, fps, opts.smooth)
     if opts.foot_lock:
-        smoothed = lock_feet(smoothed, contacts, fps)
+        smoothed = lock_feet(smoothed, contacts, fps, floor=ankle_h * skeleton.height(world))
     if opts.root_motion == "in-place":
         smoothed = apply_root_motion_joints(smoothed, "in-place")
     if not np.all(np.isfinite(smoothed)):
         raise ModelError("the 3D joints came out NaN or infinite; the model file is damaged or untrained")
     done("feet+smooth")
 
-    anim = solve_ik(Joints3D(smoothed.astype(np.float32), fps), rig) if ik else None
+    anim = solve_ik(Joints3D(smoothed.astype(np.float32), fps), rig, contacts=contacts) if ik else None
     if ik:
         done("ik")
     return PipelineResult(

@@ -6,9 +6,10 @@ quaternions are (w, x, y, z).
 
 How a pose is solved (see ``rigs/README.md`` for the rig file that drives it):
 
-1. The input is scaled by ``rig.height / skeleton.height(input)`` (the heights of the whole
-   sequence) so that it has the rig's size. The rig keeps its own bone lengths; only directions
-   are taken from the input.
+1. The input is scaled by ``leg_length(rig) / leg_length(input)`` (hip-knee-ankle, both legs) so
+   that its legs are as long as the rig's; the root path (horizontal and vertical) is scaled by the
+   same factor, so a stride covers the ground the rig's legs cover. The rig keeps its own bone
+   lengths; only directions are taken from the input.
 2. Bones are visited parents first. Each bone gets a *world delta* ``D_b``, the rotation applied on
    top of its rest world orientation (world rotation ``G_b = D_b · Q_b``, ``Q_b`` the rest world
    rotation). An undriven bone inherits its parent's delta, so it keeps its rest rotation relative
@@ -39,6 +40,14 @@ How a pose is solved (see ``rigs/README.md`` for the rig file that drives it):
    that is the hip position; for a rig with a ground-level root bone (ue5_mannequin's ``root``) the
    root stays unrotated and carries the whole translation, so it follows the hips horizontally and
    stays near the ground (height 0) while the character stands at its rest height.
+7. Standing on the floor (``ground=True``, the default): the floor is ``y = 0``. The whole clip is
+   raised by one constant so that the *planted* ankle (the 5th percentile over the clip of the lower
+   ankle's height) sits at the rig's own rest ankle height (:meth:`Rig.rest_ankle_height`, its
+   ankle above the floor its rest pose stands on); the input's vertical motion is kept, scaled like
+   the root path. A foot keeps its rest rotation relative to the shin, except where a joint below
+   the ankle (toe, ball, toe end) would go below the floor: there the foot pitches up about the
+   ankle just enough to keep that joint at its rest height above the floor (a toe that rolls on
+   the floor while the heel lifts).
 """
 
 from __future__ import annotations
@@ -55,7 +64,7 @@ from mocanet_anim.rigs.loading import load_rig
 from mocanet_anim.rigs.rig import Drive, Rig
 from mocanet_anim.types import Animation, Joints3D
 
-__all__ = ["solve", "forward_kinematics", "animation_joints", "SMOOTH_LO", "SMOOTH_HI"]
+__all__ = ["solve", "forward_kinematics", "animation_joints", "leg_length", "SMOOTH_LO", "SMOOTH_HI"]
 
 #: Below this sine of the bend angle a limb's twist is pure swing from the parent (about 6°).
 SMOOTH_LO = 0.10
@@ -65,6 +74,7 @@ _ANCHOR_W = 0.5  # blend weight from which a frame's own twist is kept and ancho
 _AIM_TOL = 1e-7  # rad
 _MAX_ITER = 60
 _SHARED_STEPS = 2  # whole-chain correction steps before the last bone's closed-form polish
+_ANKLES = (skeleton.R_ANKLE, skeleton.L_ANKLE)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -103,7 +113,14 @@ def _as_joints(joints: Joints3D | np.ndarray, fps: float | None) -> tuple[np.nda
     return x, fps
 
 
-def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = None) -> Animation:
+def solve(
+    joints: Joints3D | np.ndarray,
+    rig: Rig | str,
+    fps: float | None = None,
+    *,
+    ground: bool = True,
+    contacts: np.ndarray | None = None,
+) -> Animation:
     """Turn canonical 3D joints into local rotations and a root translation of ``rig``.
 
     Args:
@@ -111,11 +128,18 @@ def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = Non
             facing +Z), canonical joint order.
         rig: a :class:`Rig` or a rig name/path for :func:`~mocanet_anim.rigs.load_rig`.
         fps: frames per second (default: the Joints3D's, or 30 for an array).
+        ground: stand the rig on the floor ``y = 0`` (its planted ankles at the rig's own rest
+            ankle height, no foot joint below the floor; step 7 of the module docstring). False
+            leaves the mid-hip on the scaled input's and the feet at their rest rotation.
+        contacts: ``(T, 2)`` bool, the right and left ankle planted (as
+            :func:`mocanet_anim.motion.feet.detect_contacts` finds them); with ``ground``, the
+            planted level is read from these frames (None: from the whole clip).
 
     Returns:
         An :class:`Animation` with ``rotations (T, B, 4)`` local (w, x, y, z), sign-continuous in
-        time, and ``root_translation (T, 3)`` metres; ``meta`` holds ``rig`` and ``scale`` (rig
-        height / input height).
+        time, and ``root_translation (T, 3)`` metres; ``meta`` holds ``rig``, ``scale`` (rig leg
+        length / input leg length, the factor of the root path) and ``ground_offset`` (metres the
+        root was raised to stand on the floor; 0 without ``ground``).
 
     Raises:
         InputError: wrong shape, no frames, non-finite values or a zero-height input.
@@ -126,8 +150,9 @@ def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = Non
     in_height = skeleton.height(x)
     if not np.isfinite(in_height) or in_height < 1e-6:
         raise InputError("IK input has zero height (all joints at one point); give a real pose")
-    scale = rig.height / in_height
-    xs = x * scale  # (T, 15, 3) in the rig's size
+    in_leg = leg_length(x)
+    scale = leg_length(rig.canonical_rest_joints()) / in_leg if in_leg > 1e-3 * in_height else rig.height / in_height
+    xs = x * scale  # (T, 15, 3): the input's legs as long as the rig's
 
     h0, q0 = rig.rest_world()  # (B, 3), (B, 3, 3)
     j0 = rig.canonical_rest_joints()  # (15, 3)
@@ -150,10 +175,21 @@ def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = Non
         else:
             delta[b] = parent_delta(b)
 
-    # local rotations: only driven bones differ from their rest local rotation
+    # root translation: put the rig's mid_hip site on the scaled input's
+    get = _delta_getter(delta, parents, {})
+    heads: dict[int, np.ndarray] = {}
+    mid = _site_position(rig, skeleton.MID_HIP, get, h0, q0, parents, heads, t, final_heads)
+    root_translation = xs[:, skeleton.MID_HIP] - (mid - h0[0])
+    offset = 0.0
+    driven = list(rig.driven_bones)
+    if ground:
+        offset = _ground_offset(rig, get, h0, q0, parents, heads, root_translation, final_heads, contacts)
+        root_translation[:, 1] += offset
+        driven += _roll_feet(rig, delta, h0, q0, root_translation)
+
+    # local rotations: only driven (and rolled) bones differ from their rest local rotation
     rotations = np.empty((t, nb, 4))
     rotations[:] = rig.rest_rotations
-    driven = list(rig.driven_bones)
     ident = np.all(np.abs(q0 - np.eye(3)) < 1e-15, axis=(1, 2))  # rest world rotation is identity
     local = np.empty((t, len(driven), 4))
     for k, b in enumerate(driven):
@@ -165,12 +201,6 @@ def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = Non
         local[:, k] = rot.matrix_to_quat(g)
     rotations[:, driven] = rot.quat_continuity(local, axis=0)  # the others are constant
 
-    # root translation: put the rig's mid_hip site on the scaled input's
-    get = _delta_getter(delta, parents, {})
-    heads: dict[int, np.ndarray] = {}
-    mid = _site_position(rig, skeleton.MID_HIP, get, h0, q0, parents, heads, t, final_heads)
-    root_translation = xs[:, skeleton.MID_HIP] - (mid - h0[0])
-
     return Animation(
         joint_names=rig.bone_names,
         parents=rig.parents.copy(),
@@ -179,8 +209,90 @@ def solve(joints: Joints3D | np.ndarray, rig: Rig | str, fps: float | None = Non
         rotations=rotations,
         root_translation=root_translation,
         fps=fps,
-        meta={"rig": rig.name, "scale": float(scale)},
+        meta={"rig": rig.name, "scale": float(scale), "ground_offset": float(offset)},
     )
+
+
+def leg_length(joints: np.ndarray) -> float:
+    """Leg length of canonical joints ``(T, 15, 3)`` or ``(15, 3)``: hip-knee plus knee-ankle, the
+    mean of both legs, the median over frames (the input's units)."""
+    j = np.asarray(joints, dtype=np.float64).reshape(-1, skeleton.NUM_JOINTS, 3)
+    total = 0.0
+    for hip, knee, ankle in (
+        (skeleton.R_HIP, skeleton.R_KNEE, skeleton.R_ANKLE),
+        (skeleton.L_HIP, skeleton.L_KNEE, skeleton.L_ANKLE),
+    ):
+        total = total + _norm(j[:, knee] - j[:, hip]) + _norm(j[:, ankle] - j[:, knee])
+    return float(np.median(total / 2.0))
+
+
+def _ground_offset(rig: Rig, get, h0, q0, parents, heads, root: np.ndarray, final: dict, contacts=None) -> float:
+    """How far to raise the root so that the planted ankles sit at the rig's rest ankle height.
+
+    The planted level is the 10th percentile of the planted ankles' heights (``contacts``), or
+    without contacts the 5th percentile over the clip of the lower ankle's height (so a few frames
+    of noise do not decide it; a heel that lifts while the toes stay down does not either); the
+    floor is ``y = 0``.
+    """
+    t = root.shape[0]
+    lift = root[:, 1] - h0[0, 1]  # the root's head is at h0[0] in _head's frame
+    ankles = np.stack(
+        [_site_position(rig, j, get, h0, q0, parents, heads, t, final)[:, 1] + lift for j in _ANKLES], axis=1
+    )  # (T, 2)
+    if contacts is not None:
+        c = np.asarray(contacts, dtype=bool)
+        if c.shape != (t, 2):
+            raise InputError(f"IK contacts have shape {tuple(c.shape)}, expected ({t}, 2): one flag per frame and foot")
+        if c.any():
+            return rig.rest_ankle_height() - float(np.percentile(ankles[c], 10))
+    return rig.rest_ankle_height() - float(np.percentile(ankles.min(axis=1), 5))
+
+
+def _roll_feet(rig: Rig, delta: list, h0: np.ndarray, q0: np.ndarray, root: np.ndarray) -> list[int]:
+    """Pitch each foot up about its ankle where a toe joint would go below the floor; the rolled bones.
+
+    A foot keeps its rest rotation relative to the shin unless one of the joints below its ankle
+    would be lower than its rest height above the floor (the floor is ``y = 0``): then the foot
+    turns about its horizontal side axis through the ankle by the smallest angle (up to 75°) that
+    brings those joints to their rest height, or to the ankle's own clearance when the ankle is below
+    its rest height. The bones below the foot keep their rest rotation relative to it.
+    """
+    t = root.shape[0]
+    parents = rig.parents.tolist()
+    driven = set(rig.driven_bones)
+    rest_h = rig.rest_heights()
+    up = np.array([0.0, 1.0, 0.0])
+    rolled: list[int] = []
+    for chain in rig.feet():
+        f, below = chain[0], list(chain[1:])
+        if f in driven or not below:
+            continue
+        get = _delta_getter(delta, parents, {})
+        heads: dict[int, np.ndarray] = {}
+        lift = root - h0[0]
+        pa = _head(f, get, h0, parents, heads, t) + lift  # (T, 3) the pivot
+        v = np.stack([_head(b, get, h0, parents, heads, t) + lift - pa for b in below], axis=1)  # (T, n, 3)
+        fwd = v.sum(axis=1) * np.array([1.0, 0.0, 1.0])
+        flat = _dot(fwd, fwd) < 1e-12
+        if np.any(flat):
+            fwd[flat] = (_mv(delta[f][flat], np.array([0.0, 0.0, 1.0]))) * np.array([1.0, 0.0, 1.0])
+        side = rot.normalize(np.cross(fwd, up))  # (T, 3): turning about it by a positive angle lifts the toes
+        goal = rest_h[below][None, :] + np.minimum(pa[:, 1] - rest_h[f], 0.0)[:, None] - pa[:, 1:2]  # (T, n)
+        a = v[..., 1]
+        b = np.cross(side[:, None, :], v)[..., 1]
+        rho = np.hypot(a, b)
+        phi = np.arctan2(b, a)
+        alpha = np.arccos(np.clip(goal / np.maximum(rho, 1e-12), -1.0, 1.0))
+        need = np.where(a < goal, np.clip(phi - alpha, 0.0, None), 0.0)
+        theta = np.minimum(need.max(axis=1), np.radians(75.0))  # (T,)
+        if not np.any(theta > 0):
+            continue
+        delta[f] = rot.axis_angle_to_matrix(side, theta) @ delta[f]
+        for k in below:
+            if k not in driven:
+                delta[k] = delta[parents[k]]
+        rolled.append(f)
+    return rolled
 
 
 def _delta_getter(delta: list, parents: list[int], chain: dict[int, np.ndarray]) -> Callable[[int], np.ndarray]:

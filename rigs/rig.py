@@ -159,6 +159,41 @@ class Rig:
         pos, rw = self.rest_world()
         return self.joints_from_pose(pos, rw)
 
+    def feet(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """Bones of the right and the left foot: the bone at the ankle site and every bone below it."""
+        if "feet" not in self._cache:
+            parents = self.parents.tolist()
+            out = []
+            for j in (skeleton.R_ANKLE, skeleton.L_ANKLE):
+                chain = [self.sites[j].bones[0]]
+                for b in range(chain[0] + 1, self.num_bones):  # parents come first
+                    if parents[b] in chain:
+                        chain.append(b)
+                out.append(tuple(chain))
+            self._cache["feet"] = (out[0], out[1])
+        return self._cache["feet"]
+
+    def rest_floor(self) -> float:
+        """Height of the floor the rest pose stands on, metres (``y = 0`` for the built-ins).
+
+        A rig is modelled standing on ``y = 0``: the floor is 0 unless the lowest bone head is below
+        it (a rig centred on its hips) or more than 0.15 rig heights above it (a rig modelled in the
+        air); then the floor is at the lowest bone head.
+        """
+        pos, _ = self.rest_world()
+        low = float(pos[:, 1].min())
+        return 0.0 if 0.0 <= low <= 0.15 * self.height else low
+
+    def rest_heights(self) -> np.ndarray:
+        """``(B,)`` each bone head's height above :meth:`rest_floor` in the rest pose, metres."""
+        pos, _ = self.rest_world()
+        return pos[:, 1] - self.rest_floor()
+
+    def rest_ankle_height(self) -> float:
+        """How high the lower ankle sits above the floor when the rig stands at rest, metres."""
+        rest = self.canonical_rest_joints()
+        return float(min(rest[skeleton.R_ANKLE, 1], rest[skeleton.L_ANKLE, 1]) - self.rest_floor())
+
     @property
     def height(self) -> float:
         """:func:`mocanet_anim.skeleton.height` of :meth:`canonical_rest_joints`, metres."""

@@ -70,16 +70,22 @@ def two_bone(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.nd
     return new_knee, new_ankle
 
 
-def lock_feet(joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1) -> np.ndarray:
+def lock_feet(
+    joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1, floor: float | None = None
+) -> np.ndarray:
     """Hold each planted ankle at one point for the whole contact, easing in and out.
 
-    In every contact the ankle's target is its mean position during the contact; ``blend`` seconds
-    before and after, the target is cross-faded with the free motion. Where a target is out of the
-    leg's reach the whole body is lowered just enough (as an animator drops the pelvis), then the
-    knees are re-solved (:func:`two_bone`) so thigh and shin keep their lengths.
+    In every contact the ankle's target is its mean position during the contact (with ``floor``,
+    its height is ``floor``: every planted foot stands on the floor, none above it, none below);
+    ``blend`` seconds before and after, the target is cross-faded with the free motion. Where a
+    target is out of the leg's reach the whole body is lowered just enough (as an animator drops the
+    pelvis), then the knees are re-solved (:func:`two_bone`) so thigh and shin keep their lengths.
 
     Args:
         joints: ``(T, 15, 3)`` world frame. contacts: ``(T, 2)`` bool (right, left).
+        fps: frame rate. blend: seconds of cross-fade before and after a contact.
+        floor: the height of a planted ankle (the ground at ``y = 0`` plus the rig's ankle height,
+            in the joints' units), or None to keep each contact's own mean height.
 
     Returns:
         ``(T, 15, 3)`` float64.
@@ -93,6 +99,8 @@ def lock_feet(joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float
         weight = np.zeros(T)
         for s, e in runs(contacts[:, k]):
             p = out[s:e, ankle_j].mean(axis=0)
+            if floor is not None:
+                p[1] = floor
             for t in range(max(0, s - nb), min(T, e + nb)):
                 if s <= t < e:
                     wt = 1.0

@@ -165,8 +165,10 @@ def apply_root_motion_joints(joints: np.ndarray, mode: str, ankle_height: float 
 
 
 def rig_ankle_height(rig) -> float:
-    """A planted ankle's height above the floor on ``rig``, as a fraction of its height."""
-    pos, _ = rig.rest_world()
-    rest = rig.canonical_rest_joints()
-    ratio = (min(rest[skeleton.R_ANKLE, 1], rest[skeleton.L_ANKLE, 1]) - pos[:, 1].min()) / max(rig.height, 1e-9)
+    """A planted ankle's height above the floor on ``rig``, as a fraction of its height.
+
+    The rig's rest ankle above the floor its rest pose stands on (:meth:`~mocanet_anim.rigs.Rig.rest_ankle_height`),
+    kept between 0.02 and 0.12 (0.05 when the rest pose gives none).
+    """
+    ratio = rig.rest_ankle_height() / max(rig.height, 1e-9)
     return float(np.clip(ratio, 0.02, 0.12)) if ratio > 0.005 else 0.05
