@@ -144,3 +144,46 @@ def stick_rest_pose():
     for k in skeleton.TOPO_ORDER[1:]:
         j[k] = j[skeleton.PARENTS[k]] + offsets[k]
     return j
+
+
+#: the acceptance of a character standing on the floor (metres): the lowest foot joint during contacts
+FLOOR_MEDIAN_TOL = 0.02
+FLOOR_SINK_TOL = 0.03
+
+
+def planted_foot_clearance(anim, rig):
+    """How high the lowest foot joint of each planted foot is above where it stands at rest, metres.
+
+    Computed from ``anim`` as a file gives it back (forward kinematics of its own rest pose and
+    keys): the foot joints are the ankle bone and the bones below it (ball, toe, toe end); each
+    one's height above the floor ``y = 0`` less its height above the floor in the rig's rest pose
+    (so a rig standing at rest gives 0: its ankle at its rest ankle height, its toes at theirs).
+    The frames are those where :func:`mocanet_anim.motion.feet.detect_contacts` finds the foot
+    planted on the animation's canonical joints.
+
+    Returns:
+        ``(N,)`` one value per planted foot and frame.
+    """
+    import numpy as np  # noqa: PLC0415
+
+    from mocanet_anim.motion.feet import detect_contacts  # noqa: PLC0415
+    from mocanet_anim.rigs import forward_kinematics  # noqa: PLC0415
+
+    assert tuple(anim.joint_names) == tuple(rig.bone_names)
+    pos, world = forward_kinematics(anim)
+    contacts = detect_contacts(rig.joints_from_pose(pos, world), anim.fps)
+    assert contacts.any(axis=0).all(), "each foot is planted at some time"
+    rest = rig.rest_heights()
+    out = [
+        (pos[contacts[:, k]][:, list(chain), 1] - rest[list(chain)]).min(axis=1) for k, chain in enumerate(rig.feet())
+    ]
+    return np.concatenate(out)
+
+
+def assert_on_the_floor(clearance, what: str) -> None:
+    """The planted feet of :func:`planted_foot_clearance` stand on the floor: median within 2 cm, none 3 cm under."""
+    import numpy as np  # noqa: PLC0415
+
+    med, low = float(np.median(clearance)), float(np.min(clearance))
+    assert abs(med) <= FLOOR_MEDIAN_TOL, f"{what}: planted feet {100 * med:+.1f} cm off the floor (median)"
+    assert low >= -FLOOR_SINK_TOL, f"{what}: a planted foot {100 * -low:.1f} cm below the floor"

@@ -9,6 +9,7 @@ from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs import animation_joints, forward_kinematics, load_rig, solve_ik
 from mocanet_anim.rigs import rotations as rot
+from mocanet_anim.rigs.ik import leg_length
 from mocanet_anim.types import Animation, Joints3D
 
 RIGS = ("mixamo", "ue5_mannequin", "smpl", "canonical")
@@ -53,10 +54,12 @@ def test_aims_exact_and_output_valid(name, motion, tmp_path):
             np.testing.assert_allclose(
                 np.linalg.norm(pos[:, b] - pos[:, p], axis=-1), np.linalg.norm(rest[b] - rest[p]), atol=1e-9
             )
-    # the mid-hip lands on the input's, scaled to the rig's height
-    scale = rig.height / skeleton.height(motion)
+    # the mid-hip lands on the input's, scaled to the rig's legs, raised by one constant that
+    # stands the rig on the floor
+    scale = leg_length(rig.canonical_rest_joints()) / leg_length(motion)
     assert anim.meta["scale"] == pytest.approx(scale)
-    np.testing.assert_allclose(y[:, skeleton.MID_HIP], scale * motion[:, skeleton.MID_HIP], atol=1e-9)
+    lift = np.array([0.0, anim.meta["ground_offset"], 0.0])
+    np.testing.assert_allclose(y[:, skeleton.MID_HIP] - lift, scale * motion[:, skeleton.MID_HIP], atol=1e-9)
     # quaternion signs continuous in time
     assert np.all(np.sum(anim.rotations[1:] * anim.rotations[:-1], axis=-1) >= 0)
 
@@ -65,21 +68,33 @@ def test_canonical_reproduces_positions(motion):
     rig = load_rig("canonical")
     for factor in (0.6, 1.0, 1.37):
         x = motion * factor
-        anim = solve_ik(x, rig)
+        anim = solve_ik(x, rig, ground=False)
         y = animation_joints(anim, rig)
+        assert anim.meta["scale"] == pytest.approx(1 / factor) and anim.meta["ground_offset"] == 0.0
         np.testing.assert_allclose(y / anim.meta["scale"], x, atol=1e-9)
+        # standing on the floor moves the whole clip up or down by one constant, nothing else
+        grounded = animation_joints(solve_ik(x, rig), rig)
+        shift = grounded - y
+        np.testing.assert_allclose(shift[..., [0, 2]], 0.0, atol=1e-9)
+        np.testing.assert_allclose(shift[..., 1], shift[0, 0, 1], atol=1e-9)
 
 
 def test_undriven_bones_keep_rest_local_rotation(motion):
     rig = load_rig("mixamo")
-    anim = solve_ik(motion, rig)
     driven = set(rig.driven_bones)
+    assert len(driven) == 14  # hips, 3 spine, neck + head, 2 x (arm, forearm, thigh, shin)
+    feet = {chain[0] for chain in rig.feet()}
+    loose = solve_ik(motion, rig, ground=False)
+    anim = solve_ik(motion, rig)
     for b in range(rig.num_bones):
         if b not in driven:
             np.testing.assert_allclose(
+                loose.rotations[:, b], np.broadcast_to(rig.rest_rotations[b], (150, 4)), atol=1e-12
+            )
+        if b not in driven | feet:  # on the floor, only a foot may turn (where its toes would sink)
+            np.testing.assert_allclose(
                 anim.rotations[:, b], np.broadcast_to(rig.rest_rotations[b], (150, 4)), atol=1e-12
             )
-    assert len(driven) == 14  # hips, 3 spine, neck + head, 2 x (arm, forearm, thigh, shin)
 
 
 def test_chain_shares_rotation_equally(motion):
@@ -111,9 +126,11 @@ def test_random_rest_rotations_same_world_result(name, motion):
     pb, _ = forward_kinematics(b)
     np.testing.assert_allclose(pb, pa, atol=1e-9)
     np.testing.assert_allclose(animation_joints(b, other), animation_joints(a, rig), atol=1e-9)
-    # the local rotations differ (they are relative to other rest frames) but undriven bones keep theirs
+    # the local rotations differ (they are relative to other rest frames) but undriven bones keep
+    # theirs (a foot may turn to keep its toes above the floor)
     assert not np.allclose(np.abs(np.sum(a.rotations * b.rotations, axis=-1)), 1.0)
-    undriven = [k for k in range(rig.num_bones) if k not in set(rig.driven_bones)]
+    feet = {chain[0] for chain in rig.feet()}
+    undriven = [k for k in range(rig.num_bones) if k not in set(rig.driven_bones) | feet]
     np.testing.assert_allclose(
         b.rotations[:, undriven], np.broadcast_to(other.rest_rotations[undriven], (150, len(undriven), 4)), atol=1e-12
     )

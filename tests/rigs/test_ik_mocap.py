@@ -9,10 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _helpers import FLOOR_SINK_TOL, assert_on_the_floor, planted_foot_clearance
 from mocanet_anim import skeleton
-from mocanet_anim.rigs import animation_joints, forward_kinematics, load_rig, solve_ik
+from mocanet_anim.rigs import animation_joints, forward_kinematics, list_rigs, load_rig, solve_ik
 from mocanet_anim.rigs import rotations as rot
-from mocanet_anim.rigs.ik import SMOOTH_HI
+from mocanet_anim.rigs.ik import SMOOTH_HI, leg_length
 
 pytestmark = pytest.mark.shared
 
@@ -102,9 +103,12 @@ def test_ik_on_real_mocap(clips, clip, rig_name):
                 f"while its limb turns {limb_change[k]:.1f}°"
             )
 
-    # the root follows the input's mid-hip, scaled to the rig
+    # the root follows the input's mid-hip, scaled to the rig's legs and raised by one constant
+    # that stands the rig on the floor
     scale = anim.meta["scale"]
-    np.testing.assert_allclose(y[:, skeleton.MID_HIP], scale * x[:, skeleton.MID_HIP], atol=1e-9)
+    assert scale == pytest.approx(leg_length(rig.canonical_rest_joints()) / leg_length(x))
+    lift = np.array([0.0, anim.meta["ground_offset"], 0.0])
+    np.testing.assert_allclose(y[:, skeleton.MID_HIP] - lift, scale * x[:, skeleton.MID_HIP], atol=1e-9)
 
 
 def _layout_with_lengths(x: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -129,8 +133,41 @@ def test_canonical_rig_gives_positions_back(clips, clip):
     lengths = skeleton.limb_lengths(rig.canonical_rest_joints())
     target = _layout_with_lengths(x, lengths) * 1.23
     np.testing.assert_allclose(skeleton.height(target), 1.23 * rig.height, rtol=1e-12)
-    anim = solve_ik(target, rig, fps=30.0)
+    anim = solve_ik(target, rig, fps=30.0, ground=False)
     assert anim.meta["scale"] == pytest.approx(1 / 1.23)
     back = animation_joints(anim, rig) / anim.meta["scale"]
     err = np.abs(back - target).max()
     assert err < 1e-5, f"{clip}: canonical round trip off by {err:.2e} m"
+    # on the floor: the same positions, all raised or lowered by one constant
+    shift = animation_joints(solve_ik(target, rig, fps=30.0), rig) / anim.meta["scale"] - back
+    np.testing.assert_allclose(shift - [0.0, shift[0, 0, 1], 0.0], 0.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("rig_name", list_rigs())
+def test_a_walk_on_every_rig_stands_on_the_floor(clips, rig_name, tmp_path):
+    """The CMU walk on each built-in rig, written and read back: planted feet on the floor ``y = 0``.
+
+    The lowest foot joint of a planted foot sits at its rest height above the floor (median within
+    2 cm, never 3 cm under); glTF keeps it (the file as a viewer imports it).
+    """
+    from mocanet_anim import formats
+
+    joints = clips["cmu_walk"]
+    rig = load_rig(rig_name)
+    anim = solve_ik(joints, rig)
+    formats.write(anim, tmp_path / "walk.glb", rig=rig)
+    back = formats.read(tmp_path / "walk.glb")
+    clearance = planted_foot_clearance(back, rig)
+    np.testing.assert_allclose(clearance, planted_foot_clearance(anim, rig), atol=1e-4)
+    if len(rig.feet()[0]) > 1:
+        assert_on_the_floor(clearance, f"cmu_walk on {rig_name}")
+        return
+    # a rig with no joint below the ankle (canonical): its ankle lifts with the walker's heel as
+    # much as the walker's own ankle rises over its planted level (scaled to the rig), and never sinks
+    from mocanet_anim.motion.feet import detect_contacts
+
+    assert clearance.min() >= -FLOOR_SINK_TOL
+    x = joints.joints.astype(np.float64)
+    ankles = x[:, [skeleton.R_ANKLE, skeleton.L_ANKLE], 1]
+    rise = anim.meta["scale"] * (ankles[detect_contacts(x, 30.0)] - np.percentile(ankles.min(axis=1), 5))
+    assert np.median(clearance) <= np.median(rise) + 0.01
