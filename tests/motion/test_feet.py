@@ -59,3 +59,19 @@ def test_two_bone_reaches_a_target_in_reach_and_keeps_both_lengths():
 def test_without_contacts_the_feet_are_left_alone(planted_clip):
     j, _ = planted_clip()
     assert np.array_equal(lock_feet(j, np.zeros((len(j), 2), bool), 30.0), j)
+
+
+def test_with_a_floor_every_planted_ankle_stands_at_its_height(planted_clip):
+    j, _ = planted_clip()
+    j[40:, skeleton.L_ANKLE, 1] += 0.03  # the second step lands 3 cm higher (noise of a lifted pose)
+    c = detect_contacts(j, 30.0)
+    assert c[:15, 1].all() and c[45:, 1].all()
+    floor = 0.08
+    locked = lock_feet(j, c, 30.0, floor=floor)
+    for k, (_, _, ankle) in enumerate(LEGS):
+        np.testing.assert_allclose(locked[c[:, k], ankle, 1], floor, atol=1e-9)  # none above, none below
+        # held still horizontally where the contact's own mean put it
+        assert np.abs(np.diff(locked[c[:, k], ankle][:, [0, 2]], axis=0)).max() < 0.3
+    free = lock_feet(j, c, 30.0)
+    assert np.abs(free[45:, skeleton.L_ANKLE, 1] - floor).min() > 0.01  # without it, the step stays lifted
+    np.testing.assert_allclose(free[c[:, 1], skeleton.L_ANKLE][:, [0, 2]], locked[c[:, 1], skeleton.L_ANKLE][:, [0, 2]])

@@ -97,4 +97,7 @@ def test_up_from_the_body_axis_of_a_standing_figure():
 
 @pytest.mark.parametrize("name", list_rigs())
 def test_a_rigs_ankle_height_is_a_small_share_of_its_height(name):
-    assert 0.02 <= rig_ankle_height(load_rig(name)) <= 0.12
+    rig = load_rig(name)
+    assert 0.02 <= rig_ankle_height(rig) <= 0.12
+    # the ankle above the floor the rig stands on at rest (y = 0), not above its lowest bone
+    assert rig_ankle_height(rig) == pytest.approx(rig.rest_ankle_height() / rig.height)

@@ -185,3 +185,60 @@ def test_one_frame_and_array_input(synth):
 def test_bad_input(bad, match):
     with pytest.raises(InputError, match=match):
         solve_ik(bad, "mixamo")
+
+
+@pytest.mark.parametrize("name", RIGS)
+def test_a_rest_pose_anywhere_stands_at_rest_on_the_floor(name):
+    rig = load_rig(name)
+    j = np.broadcast_to(rig.canonical_rest_joints(), (4, 15, 3)) * 0.7 + [1.0, 0.5, 2.0]  # other size and place
+    anim = solve_ik(j, rig)
+    pos, _ = forward_kinematics(anim)
+    np.testing.assert_allclose(pos[..., 1], np.broadcast_to(rig.rest_heights(), pos.shape[:2]), atol=1e-4)
+    np.testing.assert_allclose(pos[:, 0, [0, 2]], np.broadcast_to(np.array([1.0, 2.0]) / 0.7, (4, 2)), atol=1e-9)
+
+
+def _kneel_forward(rig, lean_deg: float, frames: int = 5) -> np.ndarray:
+    """The rig's rest proportions with both shins leaning forward (knees ahead of the ankles) by ``lean_deg``."""
+    j = np.array(np.broadcast_to(rig.canonical_rest_joints(), (frames, 15, 3)))
+    a = np.radians(lean_deg)
+    for knee, ankle in ((skeleton.R_KNEE, skeleton.R_ANKLE), (skeleton.L_KNEE, skeleton.L_ANKLE)):
+        shin = np.linalg.norm(j[0, knee] - j[0, ankle])
+        j[:, knee] = j[:, ankle] + shin * np.array([0.0, np.cos(a), np.sin(a)])
+    return j
+
+
+@pytest.mark.parametrize("name", ["mixamo", "ue5_mannequin", "smpl"])
+def test_a_foot_pitches_up_only_as_far_as_the_floor_needs(name):
+    rig = load_rig(name)
+    rest_h = rig.rest_heights()
+    for lean in (5.0, 35.0):
+        j = _kneel_forward(rig, lean)
+        anim = solve_ik(j, rig)
+        loose = solve_ik(j, rig, ground=False)
+        pos, _ = forward_kinematics(anim)
+        lpos, _ = forward_kinematics(loose)
+        lpos = lpos + [0.0, anim.meta["ground_offset"], 0.0]  # the same place, feet rigid with the shins
+        for chain in rig.feet():
+            ankle, below = chain[0], list(chain[1:])
+            np.testing.assert_allclose(pos[:, ankle], lpos[:, ankle], atol=1e-9)  # the ankle does not move
+            clear = pos[:, below, 1] - rest_h[below]
+            assert clear.min() >= -1e-9  # no toe under the floor
+            sunk = (lpos[:, below, 1] - rest_h[below]).min()
+            if sunk < 0:  # it would have sunk: now the lowest one just touches its rest height
+                np.testing.assert_allclose(clear.min(axis=1), 0.0, atol=1e-6)
+            else:  # nothing to do: the foot keeps its rest rotation relative to the shin
+                np.testing.assert_allclose(pos[:, below], lpos[:, below], atol=1e-9)
+        if lean > 30:
+            assert (lpos[:, list(rig.feet()[0][1:]), 1] - rest_h[list(rig.feet()[0][1:])]).min() < -0.02
+
+
+def test_contacts_give_the_planted_level(motion):
+    rig = load_rig("mixamo")
+    c = np.zeros((150, 2), dtype=bool)
+    c[40:60, 0] = True
+    anim = solve_ik(motion, rig, contacts=c)
+    pos, world = forward_kinematics(anim)
+    ankle = rig.joints_from_pose(pos, world)[40:60, skeleton.R_ANKLE, 1]
+    assert np.percentile(ankle, 10) == pytest.approx(rig.rest_ankle_height(), abs=1e-9)
+    with pytest.raises(InputError, match="contacts"):
+        solve_ik(motion, rig, contacts=c[:10])
