@@ -45,3 +45,19 @@ def walk_track(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("tracks") / "squat.npz"
     track.save(path)
     return path
+
+
+@pytest.fixture(scope="session")
+def sample_track():
+    """The pose track of the repository's sample clip (``samples/clip.mp4``), extracted once in one pass."""
+    from mocanet_anim import api
+
+    return api.extract(Path(__file__).resolve().parents[1] / "samples" / "clip.mp4", workers=1)
+
+
+@pytest.fixture(scope="session")
+def shipped_model():
+    """The packaged default model, as ``export`` loads it."""
+    from mocanet_anim.model.infer import load_export_model
+
+    return load_export_model(None)

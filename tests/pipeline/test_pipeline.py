@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _helpers import assert_on_the_floor, planted_foot_clearance
 from mocanet_anim import render, skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.pipeline import PIPELINE_STAGES, STAGES, PipelineOptions, run_pipeline
-from mocanet_anim.rigs import load_rig
+from mocanet_anim.rigs import forward_kinematics, list_rigs, load_rig
 from mocanet_anim.types import PoseTrack2D
 
 
@@ -93,3 +94,24 @@ def test_ground_and_in_place_root_motion(raw_model):
     inplace = run_pipeline(track, raw_model, rig, PipelineOptions(root_motion="in-place"), ik=False)
     assert np.allclose(inplace.joints[:, skeleton.ROOT][:, [0, 2]], 0.0)
     assert np.all(np.isfinite(ground.joints)) and ground.contacts.shape == (40, 2)
+
+
+@pytest.mark.parametrize("rig_name", list_rigs())
+def test_the_sample_clip_stands_on_the_floor_on_every_rig(sample_track, shipped_model, rig_name, tmp_path):
+    """``export samples/clip.mp4`` with the shipped model and ``--root-motion full``: the planted feet,
+    read back from the written file, stand on the floor (none above it, none under it)."""
+    from mocanet_anim import formats
+
+    rig = load_rig(rig_name)
+    res = run_pipeline(sample_track, shipped_model, rig)
+    assert res.contacts.any(axis=0).all()
+    path = tmp_path / "anim.npz" if rig_name != "smpl" else tmp_path / "anim.glb"
+    formats.write(res.animation, path, rig=rig)
+    anim = formats.read(path)
+    assert_on_the_floor(planted_foot_clearance(anim, rig), f"sample clip on {rig_name}")
+    # the pipeline's own contacts: the planted ankles at the rig's rest ankle height
+    pos, world = forward_kinematics(anim)
+    y = rig.joints_from_pose(pos, world)
+    for k, ankle in enumerate((skeleton.R_ANKLE, skeleton.L_ANKLE)):
+        h = y[res.contacts[:, k], ankle, 1]
+        assert abs(np.median(h) - rig.rest_ankle_height()) < 0.01, (rig_name, k)
