@@ -319,3 +319,22 @@ def test_internal_errors_are_one_line_without_traceback(cli_runner, tmp_path, mo
     src = tmp_path / "x.npz"
     result = invoke(cli_runner, ["convert", src, "--rig", "mixamo", "-o", tmp_path / "o.npz"], exit_code=123)
     assert_clean_error(result, "internal error", "simulated failure")
+
+
+def test_a_converted_cmu_walk_stands_on_the_floor(shared_data, cli_runner, tmp_path):
+    """``convert`` of a real walk onto the UE5 Mannequin (longer legs for its height than the walker):
+    read back from the GLB, the planted feet are on the floor, neither floating nor sinking; in place,
+    at the same heights."""
+    from _helpers import assert_on_the_floor, planted_foot_clearance  # noqa: PLC0415
+    from mocanet_anim.formats import read  # noqa: PLC0415
+    from mocanet_anim.rigs import load_rig  # noqa: PLC0415
+
+    bvh = shared_data / "mocap/cmu/przestr_motion-capture/07/07_01.bvh"
+    anims = {}
+    for mode in ("full", "in-place"):
+        out = tmp_path / f"walk_{mode}.glb"
+        invoke(cli_runner, ["convert", bvh, "--rig", "ue5_mannequin", "--end", "10", "--root-motion", mode, "-o", out])
+        anims[mode] = read(out)
+    assert_on_the_floor(planted_foot_clearance(anims["full"], load_rig("ue5_mannequin")), "convert of the walk")
+    assert np.ptp(anims["full"].root_translation[:, 2]) > 1.0 > np.ptp(anims["in-place"].root_translation[:, 2])
+    np.testing.assert_allclose(anims["in-place"].root_translation[:, 1], anims["full"].root_translation[:, 1])

@@ -19,6 +19,8 @@ from mocanet_anim.preview import preview_source_frames
 from mocanet_anim.rigs import animation_joints, load_rig
 from mocanet_anim.types import Animation, Joints3D
 
+REPO = Path(__file__).resolve().parents[2]
+
 
 def _files(folder: Path) -> set[str]:
     return {p.name for p in folder.iterdir()}
@@ -425,3 +427,13 @@ def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
             verdict = "usd_checker" if ext == ".usda" else "read_back"
             assert q["checks"]["read_back"] == "ok" and q["checks"][verdict] == "ok", q["checks"]
             assert q["upright"] and q["nan_free"] and q["rotation_jumps"] == [], (rel, ext, q["max_rotation_step_deg"])
+
+
+def test_the_sample_clip_exported_stands_on_the_floor(tmp_path, cli_runner):
+    """``export samples/clip.mp4`` (the shipped model, ``--root-motion full``): read back from the GLB,
+    the planted feet are on the floor, neither floating nor sinking."""
+    from _helpers import assert_on_the_floor, planted_foot_clearance  # noqa: PLC0415
+
+    out = tmp_path / "anim.glb"
+    invoke(cli_runner, ["export", REPO / "samples" / "clip.mp4", "--rig", "smpl", "-o", out])
+    assert_on_the_floor(planted_foot_clearance(formats.read(out), load_rig("smpl")), "export of the sample clip")
