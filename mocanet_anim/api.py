@@ -369,7 +369,9 @@ def fit(joints: Joints3D | ArrayIn, rig: Rig | str, fps: float | None = None) ->
 
     Returns:
         An :class:`~mocanet_anim.types.Animation`: ``rotations (T, B, 4)`` local (w, x, y, z),
-        ``root_translation (T, 3)`` metres, the input scaled to the rig's height (``meta["scale"]``).
+        ``root_translation (T, 3)`` metres: the input's root path scaled by the rig's leg length
+        over the input's (``meta["scale"]``), the rig standing on the floor ``y = 0`` (its planted
+        ankles at its rest ankle height, no toe below the floor; ``rigs/README.md``).
 
     Raises:
         InputError: wrong shape, no frames, non-finite values or a zero-height pose.

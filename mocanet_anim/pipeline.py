@@ -26,10 +26,12 @@ so any of them can be called on its own. In the order the chain calls them:
    from ankle speed and height on the unsmoothed joints
    (:func:`~mocanet_anim.motion.feet.detect_contacts`), Savitzky-Golay smoothing in time
    (:func:`~mocanet_anim.motion.smoothing.smooth_joints`), then each planted ankle held at one point
-   (:func:`~mocanet_anim.motion.feet.lock_feet`; after smoothing, so it stays exactly still);
+   (:func:`~mocanet_anim.motion.feet.lock_feet`; after smoothing, so it stays exactly still) at
+   the height of the rig's planted ankle above the ground (on the floor: none above, none below);
    ``in-place`` root motion removes the horizontal root path last
    (:func:`~mocanet_anim.motion.world.apply_root_motion_joints`).
-7. IK on the rig (:func:`mocanet_anim.rigs.solve_ik`); the caller writes the animation
+7. IK on the rig (:func:`mocanet_anim.rigs.solve_ik`, given the contacts: the planted ankles at the
+   rig's rest ankle height on the floor ``y = 0``); the caller writes the animation
    (:mod:`mocanet_anim.formats`) and may measure it (:func:`~mocanet_anim.motion.quality.quality_report`).
 
 The stage names :func:`run_pipeline` reports are :data:`PIPELINE_STAGES`; the whole ``export``

@@ -41,7 +41,8 @@ How a pose is solved (see ``rigs/README.md`` for the rig file that drives it):
    root stays unrotated and carries the whole translation, so it follows the hips horizontally and
    stays near the ground (height 0) while the character stands at its rest height.
 7. Standing on the floor (``ground=True``, the default): the floor is ``y = 0``. The whole clip is
-   raised by one constant so that the *planted* ankle (the 5th percentile over the clip of the lower
+   raised by one constant so that the *planted* ankle (the 10th percentile of the ankle heights in
+   the frames ``contacts`` marks, or without them the 5th percentile over the clip of the lower
    ankle's height) sits at the rig's own rest ankle height (:meth:`Rig.rest_ankle_height`, its
    ankle above the floor its rest pose stands on); the input's vertical motion is kept, scaled like
    the root path. A foot keeps its rest rotation relative to the shin, except where a joint below
