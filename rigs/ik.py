@@ -40,15 +40,10 @@ How a pose is solved (see ``rigs/README.md`` for the rig file that drives it):
    that is the hip position; for a rig with a ground-level root bone (ue5_mannequin's ``root``) the
    root stays unrotated and carries the whole translation, so it follows the hips horizontally and
    stays near the ground (height 0) while the character stands at its rest height.
-7. Standing on the floor (``ground=True``, the default): the floor is ``y = 0``. The whole clip is
-   raised by one constant so that the *planted* ankle (the 10th percentile of the ankle heights in
-   the frames ``contacts`` marks, or without them the 5th percentile over the clip of the lower
-   ankle's height) sits at the rig's own rest ankle height (:meth:`Rig.rest_ankle_height`, its
-   ankle above the floor its rest pose stands on); the input's vertical motion is kept, scaled like
-   the root path. A foot keeps its rest rotation relative to the shin, except where a joint below
-   the ankle (toe, ball, toe end) would go below the floor: there the foot pitches up about the
-   ankle just enough to keep that joint at its rest height above the floor (a toe that rolls on
-   the floor while the heel lifts).
+7. Standing on the floor (``ground=True``, the default; the floor is ``y = 0``): the clip is raised
+   by one constant so that the planted ankle sits at the rig's rest ankle height
+   (:meth:`Rig.rest_ankle_height`), and a foot whose toe joints would sink pitches up about the
+   ankle just enough (:func:`_ground_offset`, :func:`_roll_feet`; ``rigs/README.md``).
 """
 
 from __future__ import annotations
@@ -252,11 +247,10 @@ def _ground_offset(rig: Rig, get, h0, q0, parents, heads, root: np.ndarray, fina
 def _roll_feet(rig: Rig, delta: list, h0: np.ndarray, q0: np.ndarray, root: np.ndarray) -> list[int]:
     """Pitch each foot up about its ankle where a toe joint would go below the floor; the rolled bones.
 
-    A foot keeps its rest rotation relative to the shin unless one of the joints below its ankle
-    would be lower than its rest height above the floor (the floor is ``y = 0``): then the foot
-    turns about its horizontal side axis through the ankle by the smallest angle (up to 75°) that
-    brings those joints to their rest height, or to the ankle's own clearance when the ankle is below
-    its rest height. The bones below the foot keep their rest rotation relative to it.
+    Where a joint below the ankle would be lower than its rest height above the floor ``y = 0``, the
+    foot turns about its horizontal side axis through the ankle by the smallest angle (up to 75°)
+    that lifts those joints to it (to the ankle's own clearance when the ankle is lower than its
+    rest height). The bones below the foot keep their rest rotation relative to it.
     """
     t = root.shape[0]
     parents = rig.parents.tolist()
