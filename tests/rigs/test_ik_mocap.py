@@ -171,3 +171,28 @@ def test_a_walk_on_every_rig_stands_on_the_floor(clips, rig_name, tmp_path):
     ankles = x[:, [skeleton.R_ANKLE, skeleton.L_ANKLE], 1]
     rise = anim.meta["scale"] * (ankles[detect_contacts(x, 30.0)] - np.percentile(ankles.min(axis=1), 5))
     assert np.median(clearance) <= np.median(rise) + 0.01
+
+
+def test_a_long_legged_character_file_stands_on_the_floor(clips, tmp_path):
+    """A character read from a GLB (Mixamo names with a prefix, bone rolls, A-pose, legs 25% longer,
+    rest pose standing on y = 0) under the CMU walk: planted feet on the floor, read back."""
+    from _characters import a_posed_rolled
+
+    from mocanet_anim import formats
+    from mocanet_anim.characters import resolve_rig
+
+    base = load_rig("mixamo")
+    for b, name in enumerate(base.bone_names):
+        if name.endswith(("tLeg", "Foot")):  # Left/RightLeg, Left/RightFoot: the knee and ankle offsets
+            base.offsets[b] *= 1.25
+    base.offsets[0, 1] += 0.25 * 0.85  # the longer legs keep the feet on y = 0
+    base._cache.clear()
+    formats.write(
+        a_posed_rolled(base).to_animation_rest(1), tmp_path / "hero.glb", rig=a_posed_rolled(base), mesh=False
+    )
+    rig = resolve_rig(tmp_path / "hero.glb")
+    assert rig.rest_floor() == 0.0 and rig.rest_ankle_height() == pytest.approx(0.09, abs=1e-4)
+    anim = solve_ik(clips["cmu_walk"], rig)
+    assert anim.meta["scale"] == pytest.approx(1.25 * 0.85 / leg_length(clips["cmu_walk"].joints), rel=1e-3)
+    formats.write(anim, tmp_path / "walk.glb", rig=rig)
+    assert_on_the_floor(planted_foot_clearance(formats.read(tmp_path / "walk.glb"), rig), "cmu_walk on a character")
