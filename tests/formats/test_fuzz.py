@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import struct
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -95,7 +94,12 @@ HOSTILE_JSON = [
     5121,
 ]
 
-_DIR = Path(tempfile.mkdtemp(prefix="mocanet-fuzz-"))
+
+@pytest.fixture(scope="module")
+def fuzz_dir(tmp_path_factory) -> Path:
+    """One folder for every example's file (pytest removes it with its other temporary folders)."""
+    return tmp_path_factory.mktemp("fuzz")
+
 
 SETTINGS = {
     "deadline": None,
@@ -197,11 +201,11 @@ Frame Time: 0.0333333
 @seed(20)
 @settings(max_examples=EXAMPLES["bvh"], **SETTINGS)
 @given(ops=edits)
-def test_bvh_reader(ops):
+def test_bvh_reader(ops, fuzz_dir):
     from mocanet_anim.formats.bvh import read_bvh
     from mocanet_anim.formats.bvh_read import bvh_to_animation
 
-    path = _DIR / "f.bvh"
+    path = fuzz_dir / "f.bvh"
     path.write_text(mutate_tokens(BVH, ops), encoding="utf-8")
 
     def read(p):
@@ -215,12 +219,12 @@ def test_bvh_reader(ops):
 
 
 @pytest.fixture(scope="module")
-def gltf_seed():
+def gltf_seed(tmp_path_factory):
     from _fixtures_formats import synthetic_animation
 
     from mocanet_anim import formats
 
-    folder = Path(tempfile.mkdtemp(prefix="mocanet-fuzz-gltf-"))
+    folder = tmp_path_factory.mktemp("fuzz-gltf")
     anim = synthetic_animation(frames=4)
     formats.write(anim, folder / "a.gltf", mesh=False)
     formats.write(anim, folder / "a.glb", mesh=False)
@@ -254,14 +258,14 @@ def _set(doc, path, value):
 @seed(20)
 @settings(max_examples=EXAMPLES["gltf"], **SETTINGS)
 @given(picks=st.lists(st.tuples(st.integers(0, 10**6), st.sampled_from(HOSTILE_JSON)), min_size=1, max_size=4))
-def test_gltf_reader(gltf_seed, picks):
+def test_gltf_reader(gltf_seed, picks, fuzz_dir):
     from mocanet_anim import formats
 
     doc = json.loads(json.dumps(gltf_seed[0]))
     for pos, value in picks:
         paths = [p for p in _json_paths(doc) if p]
         _set(doc, paths[pos % len(paths)], json.loads(json.dumps(value)))
-    path = _DIR / "f.gltf"
+    path = fuzz_dir / "f.gltf"
     path.write_text(json.dumps(doc))
     _only_mocanet_errors(formats.inspect, path)  # reads the file, then summarises it
 
@@ -273,7 +277,7 @@ def test_gltf_reader(gltf_seed, picks):
     cut=st.one_of(st.none(), st.integers(0, 10**7)),
     header=st.one_of(st.none(), st.tuples(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1))),
 )
-def test_glb_reader(gltf_seed, flips, cut, header):
+def test_glb_reader(gltf_seed, flips, cut, header, fuzz_dir):
     from mocanet_anim import formats
 
     data = bytearray(gltf_seed[1])
@@ -284,7 +288,7 @@ def test_glb_reader(gltf_seed, flips, cut, header):
         struct.pack_into("<I", data, 12, header[1])
     if cut is not None:
         data = data[: cut % (len(data) + 1)]
-    path = _DIR / "f.glb"
+    path = fuzz_dir / "f.glb"
     path.write_bytes(bytes(data))
     _only_mocanet_errors(formats.read, path)
 
@@ -294,12 +298,12 @@ def test_glb_reader(gltf_seed, flips, cut, header):
 
 
 @pytest.fixture(scope="module")
-def usda_seed():
+def usda_seed(tmp_path_factory):
     from _fixtures_formats import synthetic_animation
 
     from mocanet_anim import formats
 
-    folder = Path(tempfile.mkdtemp(prefix="mocanet-fuzz-usd-"))
+    folder = tmp_path_factory.mktemp("fuzz-usd")
     formats.write(synthetic_animation(frames=3), folder / "a.usda", mesh=False)
     return (folder / "a.usda").read_text()
 
@@ -307,13 +311,13 @@ def usda_seed():
 @seed(20)
 @settings(max_examples=EXAMPLES["usda"], **SETTINGS)
 @given(ops=edits)
-def test_usda_reader(usda_seed, ops):
+def test_usda_reader(usda_seed, ops, fuzz_dir):
     from mocanet_anim import formats
 
     text = mutate_tokens(usda_seed, ops)
     if not text.startswith("#usda"):
         text = "#usda 1.0\n" + text
-    path = _DIR / "f.usda"
+    path = fuzz_dir / "f.usda"
     path.write_text(text, encoding="utf-8")
     _only_mocanet_errors(formats.read, path)
 
@@ -364,10 +368,10 @@ def npz_arrays(draw):
 @seed(20)
 @settings(max_examples=EXAMPLES["npz"], **SETTINGS)
 @given(arrays=npz_arrays(), as_bytes=st.one_of(st.none(), st.binary(max_size=64)))
-def test_npz_readers(arrays, as_bytes):
+def test_npz_readers(arrays, as_bytes, fuzz_dir):
     from mocanet_anim.types import Animation, Joints3D, PoseTrack2D, load_any
 
-    path = _DIR / "f.npz"
+    path = fuzz_dir / "f.npz"
     if as_bytes is not None:
         path.write_bytes(as_bytes)
     else:
@@ -392,10 +396,10 @@ def rig_seed():
 @seed(20)
 @settings(max_examples=EXAMPLES["rig_toml"], **SETTINGS)
 @given(ops=edits)
-def test_rig_toml_reader(rig_seed, ops):
+def test_rig_toml_reader(rig_seed, ops, fuzz_dir):
     from mocanet_anim.rigs import load_rig
 
-    path = _DIR / "rig.toml"
+    path = fuzz_dir / "rig.toml"
     path.write_text(mutate_tokens(rig_seed, ops), encoding="utf-8")
     _only_mocanet_errors(load_rig, path)
 
@@ -411,10 +415,10 @@ l_upper_arm = "LeftArm"
 @seed(20)
 @settings(max_examples=EXAMPLES["map_toml"], **SETTINGS)
 @given(ops=edits)
-def test_map_toml_reader(ops):
+def test_map_toml_reader(ops, fuzz_dir):
     from mocanet_anim.rigs.mapping import read_mapping_toml
 
-    path = _DIR / "map.toml"
+    path = fuzz_dir / "map.toml"
     path.write_text(mutate_tokens(MAP, ops), encoding="utf-8")
     _only_mocanet_errors(read_mapping_toml, path)
 
@@ -448,9 +452,9 @@ def safetensors_bytes(draw):
 @seed(20)
 @settings(max_examples=EXAMPLES["model"], **SETTINGS)
 @given(data=safetensors_bytes())
-def test_model_reader(data):
+def test_model_reader(data, fuzz_dir):
     from mocanet_anim.model.net import load_model
 
-    path = _DIR / "m.safetensors"
+    path = fuzz_dir / "m.safetensors"
     path.write_bytes(data)
     _only_mocanet_errors(load_model, path)
