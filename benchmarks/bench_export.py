@@ -4,8 +4,11 @@
 new process each time, on a 4 s and a 60 s 720p 30 fps clip (rendered; the long one the short one
 looped) and, with ``--real``, real footage from the shared data looped to 60 s; wall time, time to
 the first posed frame, per-stage seconds from the ``--json`` events, start-up + everything after
-pose as a share of wall time, peak RSS (main process, and with its pose workers), next to bare
-sequential decode + MediaPipe on the same frames. ``--rss``: peak RSS on a 1080p clip and one 4x
+pose as a share of wall time, peak RSS (main process, and with its pose workers), CPU seconds of
+the whole process tree, next to bare sequential decode + MediaPipe on the same frames. The pose
+workers start before the model and the rig load, so the ``pose`` stage event (its seconds count
+from when the main process comes to collect them) understates the pose; ``fixed %`` counts the
+pose from when its first frame decoder runs (seen in ``/proc``) to the end of the stage instead. ``--rss``: peak RSS on a 1080p clip and one 4x
 longer (flat in length).
 
 **Speed** (default): a 720p 30 fps clip of the cartoon person is rendered, then timed in one run:
@@ -31,6 +34,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_export.py                      # whole processes, 4 s and 60 s
     .venv/bin/python benchmarks/bench_export.py --short --workers 1 2 # the 4 s clip, 1 and 2 workers
+    .venv/bin/python benchmarks/bench_export.py --workers 2 1 --repeat 3  # each run three times
     .venv/bin/python benchmarks/bench_export.py --real               # + real footage
     .venv/bin/python benchmarks/bench_export.py --rss                # peak memory, 10 s and 40 s 1080p
     .venv/bin/python benchmarks/bench_export.py --in-process         # the old in-process stage timing
@@ -146,15 +150,19 @@ def loop_clip(src: Path, out: Path, seconds: float, size: tuple[int, int] | None
     return out
 
 
-def _tree_rss_kb(pid: int) -> int:
+def _tree_rss_kb(pid: int, decoding: list[bool] | None = None) -> int:
     """Memory of a process and all its descendants (kB): the sum of their PSS (shared pages counted
-    once, split between the processes sharing them), from /proc."""
+    once, split between the processes sharing them), from /proc. ``decoding[0]`` is set when one of
+    them is a frame decoder (an ffmpeg writing raw frames: a pose loop has its detector ready)."""
     total, todo = 0, [pid]
     while todo:
         p = todo.pop()
         try:
             with open(f"/proc/{p}/smaps_rollup") as fh:
                 total += next((int(line.split()[1]) for line in fh if line.startswith("Pss:")), 0)
+            if decoding is not None and not decoding[0]:
+                with open(f"/proc/{p}/cmdline", "rb") as fh:
+                    decoding[0] = b"\0rawvideo\0" in fh.read()
             with open(f"/proc/{p}/task/{p}/children") as fh:
                 todo += [int(c) for c in fh.read().split()]
         except (OSError, ValueError):
@@ -162,25 +170,33 @@ def _tree_rss_kb(pid: int) -> int:
     return total
 
 
-def run_export(clip: Path, out: Path, extra: list[str] | None = None) -> dict:
-    """``mocanet-anim export CLIP --rig mixamo -o OUT --json`` as a user runs it: wall, stages, RSS."""
+def run_export(clip: Path, out: Path, extra: list[str] | None = None, exe: list[str] | None = None) -> dict:
+    """``mocanet-anim export CLIP --rig mixamo -o OUT --json`` as a user runs it: wall, CPU, stages, RSS,
+    when the pose loop started (its first frame decoder) and when the pose stage ended.
+
+    ``exe``: the command that runs ``mocanet-anim`` (default: the console script beside this Python).
+    """
     import threading
 
-    exe = Path(sys.executable).with_name("mocanet-anim")
-    cmd = [str(exe), "export", str(clip), "--rig", "mixamo", "-o", str(out), "--json", *(extra or [])]
+    exe = exe or [str(Path(sys.executable).with_name("mocanet-anim"))]
+    cmd = [*exe, "export", str(clip), "--rig", "mixamo", "-o", str(out), "--json", *(extra or [])]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = [0]
+    decoding = [False]
+    pose_start: list[float] = []
     stop = threading.Event()
 
     def sample() -> None:
         while not stop.is_set():
-            peak[0] = max(peak[0], _tree_rss_kb(proc.pid))
-            stop.wait(0.05)
+            peak[0] = max(peak[0], _tree_rss_kb(proc.pid, decoding))
+            if decoding[0] and not pose_start:
+                pose_start.append(time.perf_counter() - t0)
+            stop.wait(0.02 if not pose_start else 0.05)
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
-    first_frame = None
+    first_frame = pose_end = None
     stages: dict[str, float] = {}
     err_tail: list[str] = []
     assert proc.stderr is not None
@@ -194,6 +210,8 @@ def run_export(clip: Path, out: Path, extra: list[str] | None = None) -> dict:
             first_frame = time.perf_counter() - t0
         elif ev.get("event") == "stage":
             stages[ev["stage"]] = float(ev["seconds"])
+            if ev["stage"] == "pose":
+                pose_end = time.perf_counter() - t0
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -205,6 +223,8 @@ def run_export(clip: Path, out: Path, extra: list[str] | None = None) -> dict:
     return {
         "wall": wall,
         "first_frame": first_frame,
+        "pose_start": pose_start[0] if pose_start else None,
+        "pose_end": pose_end,
         "stages": stages,
         "frames": done.get("frames"),
         "cpu": usage.ru_utime + usage.ru_stime,  # the process and every child it waited for (workers, ffmpeg)
@@ -255,14 +275,18 @@ def processes(args) -> None:
                     loop_clip(real, t / "real.mp4", secs, (720, 1280)),
                 )
             )
+        load0 = os.getloadavg()[0]
         for name, clip in clips:
             n_bare, bare_loop, bare_cpu = run_bare(clip)  # the same frames, in the same run
-            for w in args.workers:
-                r = run_export(clip, t / "out.glb", ["--workers", str(w)])
-                rows.append((name, w, r, n_bare, bare_loop, bare_cpu))
-                print(f"  done: {name}, --workers {w}: {r['wall']:.2f} s", file=sys.stderr, flush=True)
+            for _ in range(args.repeat):
+                for w in args.workers:
+                    r = run_export(clip, t / "out.glb", ["--workers", str(w)])
+                    rows.append((name, w, r, n_bare, bare_loop, bare_cpu))
+                    print(f"  done: {name}, --workers {w}: {r['wall']:.2f} s", file=sys.stderr, flush=True)
     print(machine_line())
-    print(f"load average at the end: {os.getloadavg()[0]:.1f} (other processes share the cores)")
+    print(
+        f"load average at the start {load0:.1f}, at the end {os.getloadavg()[0]:.1f} (other processes share the cores)"
+    )
     print(
         "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json --workers N  (a new process each time; "
         "stages from its --json events)"
@@ -270,7 +294,7 @@ def processes(args) -> None:
     hdr = (
         f"{'clip':<44}{'N':>3}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
         f"{'start+after %':>14}{'RSS MB':>8}{'tree MB':>8}{'bare fr/s':>10}{'ours/bare':>10}"
-        f"{'CPU s':>7}{'bare CPU s':>11}"
+        f"{'CPU s':>7}{'bare CPU s':>11}{'pose up':>8}{'fixed %':>8}"
     )
     print(hdr)
     for name, w, r, n_bare, bare_loop, bare_cpu in rows:
@@ -287,15 +311,29 @@ def processes(args) -> None:
             f"{name:<44}{w:>3}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
             f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
             f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
-            f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}"
+            f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}{_opt(r['pose_start']):>8}{_opt(fixed_share(r), '.1f'):>7}%"
         )
     print(
         "N: --workers; x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
         "rest: world + feet + IK + write; start+after: wall - pose; RSS: peak of the main process, tree: peak PSS sum "
         "of it, its pose workers and ffmpeg (sampled every 50 ms); bare: imageio decode + mp.solutions.pose on every frame, one process, loop only "
         "(no start-up); CPU s: user + sys of the whole process tree (this machine is shared: wall times "
-        "grow with the load average, CPU seconds much less)"
+        "grow with the load average, CPU seconds much less); pose up: process start to the first frame decoder "
+        "of a pose loop (its detector is loaded: the first frame is posed next; sampled every 20 ms); "
+        "fixed: start-up + after pose = wall - (end of the pose stage - pose up), the pose workers' own "
+        "start counted as start-up, the model and rig loading while they pose not counted"
     )
+
+
+def fixed_share(r: dict) -> float | None:
+    """Start-up (to the first pose loop) + everything after the pose stage, as a percentage of wall time."""
+    if r.get("pose_start") is None or r.get("pose_end") is None:
+        return None
+    return 100.0 * (r["wall"] - (r["pose_end"] - r["pose_start"])) / r["wall"]
+
+
+def _opt(v: float | None, fmt: str = ".2f") -> str:
+    return "-" if v is None else format(v, fmt)
 
 
 def rss_flat(args) -> None:
@@ -468,6 +506,7 @@ def main() -> None:
     ap.add_argument("--short", action="store_true", help="whole processes: the 4 s clip only")
     ap.add_argument("--real", action="store_true", help="whole processes: also real footage (shared data), looped")
     ap.add_argument("--workers", type=int, nargs="+", default=[2], help="--workers values to run (e.g. 1 2)")
+    ap.add_argument("--repeat", type=int, default=1, help="whole processes: runs of each clip and --workers value")
     ap.add_argument("--accuracy", action="store_true", help="measure MPJPE on rendered test-split mocap clips")
     ap.add_argument("--clips", type=int, default=6, help="test clips for --accuracy")
     ap.add_argument("--seconds", type=float, default=4.0, help="seconds of each accuracy clip")

@@ -58,6 +58,7 @@ from mocanet_anim.export_job import (
     plan_exports,
 )
 from mocanet_anim.pose.chunks import default_workers
+from mocanet_anim.pose.extract import cancel_prefetch
 
 
 class _Display:
@@ -350,18 +351,23 @@ def export_command(
     With --rig canonical and an .npz output, writes the 3D joints; otherwise an animation .npz or a
     .bvh/.gltf/.glb/.usda/.usdc/.usdz file chosen by the extension of -o.
     """
-    from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415
-
     check_span(job_options["start"], job_options["end"])
     _check_batch_options(jobs, cluster, retry_failed, force)
-    opts = PipelineOptions(
-        root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth, pose3d_weight=pose3d_weight
-    )
-    plan = plan_exports(expand_inputs(inputs), out, fmt, preview, report_path)
-    _check_plan(plan, out, cluster, retry_failed, force, job_options)
-    if not out.is_dir() and plan[0].source.suffix.lower() != ".npz" and job_options["person"] is None:
-        _prefetch_pose(plan[0].source, job_options, workers)
-    spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
+    sources = expand_inputs(inputs)
+    if len(sources) == 1 and not out.is_dir() and sources[0].suffix.lower() != ".npz" and job_options["person"] is None:
+        _prefetch_pose(sources[0], job_options, workers)  # first: the imports below take half a CPU second
+    try:
+        from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415 - scipy and the rigs
+
+        opts = PipelineOptions(
+            root_motion=root_motion, foot_lock=not no_foot_lock, smooth=smooth, pose3d_weight=pose3d_weight
+        )
+        plan = plan_exports(sources, out, fmt, preview, report_path)
+        _check_plan(plan, out, cluster, retry_failed, force, job_options)
+        spec, job = _job(plan=plan, as_json=as_json, options=opts, mesh=not no_mesh, **job_options)
+    except BaseException:
+        cancel_prefetch()  # a run that stops before its pose is collected stops its pose workers
+        raise
     workers = workers if workers is not None else default_workers()  # resolved once: the same in every worker
     spec, job = dataclasses.replace(spec, pose_workers=workers), dataclasses.replace(job, workers=workers)
     shown = _Display(as_json)

@@ -49,6 +49,7 @@ __all__ = [
     "ExtractReport",
     "PathLike",
     "ProgressFn",
+    "cancel_prefetch",
     "default_workers",
     "extract_track",
     "prefetch",
@@ -199,6 +200,16 @@ def prefetch(video: PathLike, options: ExtractOptions | None = None) -> bool:
         return False
     _PENDING[_key(video, opts)] = _start_workers(info, opts, subsample, scale, workers, first=0)
     return True
+
+
+def cancel_prefetch() -> None:
+    """Stop the workers of every :func:`prefetch` no :func:`extract_track` collected (a run that failed first)."""
+    while _PENDING:
+        _, run = _PENDING.popitem()
+        for p in run.procs:
+            p.terminate()
+        for p in run.procs:
+            p.join(timeout=10.0)
 
 
 def extract_track(

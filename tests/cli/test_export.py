@@ -425,3 +425,44 @@ def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
             verdict = "usd_checker" if ext == ".usda" else "read_back"
             assert q["checks"]["read_back"] == "ok" and q["checks"][verdict] == "ok", q["checks"]
             assert q["upright"] and q["nan_free"] and q["rotation_jumps"] == [], (rel, ext, q["max_rotation_step_deg"])
+
+
+_SPY_START = """
+import sys
+from mocanet_anim.pose import extract
+start = extract._start_workers
+HEAVY = ("scipy", "pygltflib", "onnxruntime", "cv2", "mocanet_anim.formats", "mocanet_anim.pipeline")
+def spy(*args, **kwargs):
+    print("loaded when the pose workers start:", sorted(m for m in HEAVY if m in sys.modules))
+    return start(*args, **kwargs)
+extract._start_workers = spy
+from mocanet_anim.cli import main
+main(sys.argv[1:])
+"""
+
+
+def test_pose_workers_start_before_the_heavy_imports(tmp_path, walk_video):
+    """A video's pose workers are started before the formats, the rigs (scipy) and onnxruntime load:
+    that second of imports overlaps with posing instead of coming before it."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "walk.glb"
+    cmd = [sys.executable, "-c", _SPY_START, "export", str(walk_video[0]), "--rig", "mixamo", "-o", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "loaded when the pose workers start: []" in proc.stdout, proc.stdout
+    assert formats.read(out).num_frames == 60
+
+
+def test_a_run_that_fails_after_the_pose_started_stops_its_workers(tmp_path, cli_runner, walk_video, monkeypatch):
+    """-o is checked after the pose workers start: a bad one stops them (none left running or pending)."""
+    import multiprocessing
+
+    from mocanet_anim.pose import extract
+
+    monkeypatch.chdir(tmp_path)
+    res = invoke(cli_runner, ["export", walk_video[0], "--rig", "mixamo", "-o", "a.abc"], exit_code=1)
+    assert_clean_error(res, "unsupported output extension")
+    assert extract._PENDING == {} and multiprocessing.active_children() == []
+    no_new_files(tmp_path, set())
