@@ -31,8 +31,9 @@ validator
       }),
   })
   .then((report) => {
+    // exitCode, not exit(): exit() would cut a piped report longer than the pipe's buffer
+    process.exitCode = report.issues.numErrors + report.issues.numWarnings > 0 ? 1 : 0;
     process.stdout.write(JSON.stringify(report, null, 2) + '\n');
-    process.exit(report.issues.numErrors + report.issues.numWarnings > 0 ? 1 : 0);
   })
   .catch((err) => {
     process.stderr.write(`validator failed on ${file}: ${err}\n`);
