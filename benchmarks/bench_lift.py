@@ -21,7 +21,7 @@ degrees (looking down). Inputs, each view:
   gaps in 30 % of windows, left/right swaps in 10 %). These rates are set by hand (about
   MediaPipe's size of error on the rendered clips, not fitted to it).
 
-Rows: ``zero depth`` (the 2D with z = 0), the supervised ``lifter`` (``--lifter``), and each
+Rows: ``zero depth`` (the 2D with z = 0), each supervised lifter (``--lifter [NAME=]PATH``), and each
 ``--model NAME=PATH`` (raw model output, :func:`mocanet_anim.model.infer.retarget` batched: the
 input's own view and body). Metrics, per window then averaged:
 
@@ -35,6 +35,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_lift.py --quick
     .venv/bin/python benchmarks/bench_lift.py --model shipped=builtin --model new=/work/runs/sup3d/model.safetensors
+    .venv/bin/python benchmarks/bench_lift.py --model shipped=builtin --lifter "lifter 1k=/path/lifter_step_1000.safetensors"
 """
 
 from __future__ import annotations
@@ -149,6 +150,14 @@ def model_lift(path: str):
     return lift
 
 
+def lifter_spec(spec: str) -> tuple[str, Path]:
+    """``(row name, path)`` of a ``--lifter`` value: ``NAME=PATH``, or a bare ``PATH`` (row ``lifter``)."""
+    name, eq, path = spec.partition("=")
+    if not eq or Path(spec).is_file():
+        return "lifter", Path(spec)
+    return name, Path(path)
+
+
 def zero_depth(x2d: np.ndarray) -> np.ndarray:
     return np.concatenate((x2d, np.zeros_like(x2d[..., :1])), axis=-1)
 
@@ -164,7 +173,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME=PATH",
         help="a model row ('builtin' = the shipped model); repeatable [default: shipped=builtin]",
     )
-    ap.add_argument("--lifter", type=Path, default=None, help="the supervised lifter (.safetensors) as a row")
+    ap.add_argument(
+        "--lifter",
+        action="append",
+        default=[],
+        metavar="[NAME=]PATH",
+        help="a supervised lifter (.safetensors) as a row (named 'lifter' without NAME=); repeatable",
+    )
     ap.add_argument("--windows", type=int, default=4, help="at most this many 64-frame windows per clip")
     ap.add_argument("--quick", action="store_true", help="1 window per clip, elevations 0 and 30, 2 inputs")
     ap.add_argument("--seed", type=int, default=0)
@@ -181,10 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     elevs = [0, 30] if args.quick else ELEVATIONS
     inputs = ["ortho", "persp+det"] if args.quick else INPUTS
     rows: dict[str, object] = {"zero depth": zero_depth}
-    if args.lifter is not None:
+    for spec in args.lifter:
         from mocanet_anim.eval import lifter as lf
 
-        rows["lifter"] = lf.lift_fn(lf.load_lifter(args.lifter)[0])
+        name, path = lifter_spec(spec)
+        rows[name] = lf.lift_fn(lf.load_lifter(path)[0])
     for spec in args.model or ["shipped=builtin"]:
         name, _, path = spec.partition("=")
         rows[name] = model_lift(path or name)

@@ -128,6 +128,34 @@ class TrainRecord:
     seconds: float
 
 
+CKPT = "lifter_ckpt.pt"
+
+
+def training_clips(train_cfg) -> list:
+    """The mocap training clips of a :class:`~mocanet_anim.train.config.TrainConfig`: ``data`` split by
+    ``split`` the way ``mocanet-anim train`` splits it (a file the split does not list goes with its
+    group, else to train).
+
+    Raises:
+        InputError: no mocap clip, or the split leaves none for training.
+    """
+    from mocanet_anim.train import data as tdata
+
+    clips = tdata.load_mocap_clips(list(train_cfg.data), train_cfg.fps, train_cfg.seq_len)
+    if train_cfg.split == "auto":
+        table = tdata.make_split(
+            {c.name: c.joints.shape[0] for c in clips}, train_cfg.val_fraction, train_cfg.test_fraction
+        )
+    else:
+        table = tdata.read_split(tdata.BUILTIN_SPLIT if train_cfg.split == "builtin" else train_cfg.split)
+    where = {rel: name for name, files in table["files"].items() for rel in files}
+    groups = table.get("groups", {})
+    train = [c for c in clips if where.get(c.name, groups.get(c.group, "train")) == "train"]
+    if not train:
+        raise InputError("no mocap training clip in the config's data and split; check 'data' and 'split'")
+    return train
+
+
 def train_lifter(
     clips,
     train_cfg,
@@ -137,13 +165,28 @@ def train_lifter(
     seed: int = 123,
     cfg: LifterConfig = LifterConfig(),
     log=None,
+    run_dir: str | os.PathLike[str] | None = None,
+    ckpt_every: int = 250,
+    snapshots: tuple[int, ...] = (),
+    schedule_steps: int | None = None,
 ) -> tuple[TemporalLifter, TrainRecord, list[float]]:
     """Train a lifter on mocap clips (deterministic for a seed on one thread).
+
+    The 2D inputs are :class:`mocanet_anim.train.data.BatchSource` batches of ``train_cfg``: its
+    window length, augmentation, views, and its video-like options (``persp_prob``, ``noise_std``,
+    ``gap_prob``, ``swap_prob``, ``speed``), the same distribution the model trains on.
 
     Args:
         clips: training clips (:class:`mocanet_anim.train.data.Clip`, 3D).
         train_cfg: a :class:`mocanet_anim.train.config.TrainConfig` (window length, augmentation, views).
         log: ``log(step, loss)`` called every 50 steps.
+        run_dir: when given, a resumable run: ``lifter_ckpt.pt`` (weights, optimizer, schedule, RNG,
+            losses) and ``lifter.safetensors`` are written there every ``ckpt_every`` steps and at the
+            end, and training resumes from ``lifter_ckpt.pt`` when it exists (the same result as an
+            uninterrupted run).
+        snapshots: steps at which ``lifter_step_<N>.safetensors`` is also kept in ``run_dir``.
+        schedule_steps: length of the cosine learning-rate schedule (default ``steps``); a longer one
+            lets a run stop early and resume to the full schedule.
 
     Returns:
         ``(lifter in eval mode, record, losses per step)``.
@@ -157,11 +200,44 @@ def train_lifter(
     source = BatchSource(clips, train_cfg, seed)
     net = TemporalLifter(cfg)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(schedule_steps or steps, 1))
     losses: list[float] = []
+    start, spent = 0, 0.0
+    run = Path(run_dir) if run_dir is not None else None
+    if run is not None and (run / CKPT).is_file():
+        state = torch.load(run / CKPT, weights_only=True)
+        net.load_state_dict(state["net"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        torch.set_rng_state(state["rng"])
+        losses, start, spent = list(state["losses"]), int(state["step"]), float(state["seconds"])
     t0 = time.perf_counter()
+
+    def record(done: int) -> TrainRecord:
+        last = float(np.mean(losses[-50:])) if losses else float("nan")
+        return TrainRecord(done, batch_size, lr, seed, len(clips), last, spent + time.perf_counter() - t0)
+
+    def checkpoint(done: int) -> None:
+        assert run is not None
+        import io
+
+        from mocanet_anim._fsutil import write_bytes_atomic
+
+        run.mkdir(parents=True, exist_ok=True)
+        rec = record(done)
+        net.eval()
+        save_lifter(run / "lifter.safetensors", net, rec)
+        if done in snapshots:
+            save_lifter(run / f"lifter_step_{done}.safetensors", net, rec)
+        net.train()
+        buf = io.BytesIO()
+        state = {"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict()}
+        state.update(rng=torch.get_rng_state(), losses=losses, step=done, seconds=rec.seconds)
+        torch.save(state, buf)
+        write_bytes_atomic(run / CKPT, buf.getvalue())
+
     net.train()
-    for step in range(steps):
+    for step in range(start, steps):
         b = source.batch(step, batch_size, stream=5)
         loss = mpjpe_loss(net(torch.from_numpy(b["x2d"])), torch.from_numpy(b["x3d"]))
         opt.zero_grad()
@@ -171,17 +247,12 @@ def train_lifter(
         losses.append(loss.item())
         if log is not None and (step + 1) % 50 == 0:
             log(step + 1, float(np.mean(losses[-50:])))
+        if run is not None and ((step + 1) % ckpt_every == 0 or step + 1 in snapshots):
+            checkpoint(step + 1)
+    if run is not None and steps > start and not (steps % ckpt_every == 0 or steps in snapshots):
+        checkpoint(steps)
     net.eval()
-    rec = TrainRecord(
-        steps,
-        batch_size,
-        lr,
-        seed,
-        len(clips),
-        float(np.mean(losses[-50:])) if losses else float("nan"),
-        time.perf_counter() - t0,
-    )
-    return net, rec, losses
+    return net, record(steps), losses
 
 
 def save_lifter(path: str | os.PathLike[str], net: TemporalLifter, record: TrainRecord | None = None) -> Path:
@@ -235,3 +306,41 @@ def lift_fn(net: TemporalLifter, batch: int = 256):
         return np.concatenate(out).astype(np.float64)
 
     return lift
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train a lifter on a training config's data, split and inputs into a resumable run folder."""
+    import argparse
+
+    from mocanet_anim.train.config import load_config
+
+    ap = argparse.ArgumentParser(prog="python -m mocanet_anim.eval.lifter", description=main.__doc__)
+    ap.add_argument("--config", required=True, help="training config (data, split, inputs, batch size, seed)")
+    ap.add_argument("--steps", type=int, required=True)
+    ap.add_argument("-o", "--run-dir", required=True, help="run folder (resumed when it holds a checkpoint)")
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--snapshots", default="", help="comma-separated steps whose lifter is kept")
+    ap.add_argument("--ckpt-every", type=int, default=250)
+    args = ap.parse_args(argv)
+    tcfg = load_config(args.config)
+    torch.set_num_threads(1)
+    clips = training_clips(tcfg)
+    print(f"lifter: {len(clips)} training clips, batch {tcfg.batch_size}, seed {tcfg.seed}", flush=True)
+    _, rec, _ = train_lifter(
+        clips,
+        tcfg,
+        steps=args.steps,
+        batch_size=tcfg.batch_size,
+        lr=args.lr,
+        seed=tcfg.seed,
+        log=lambda s, loss: print(f"step {s} mpjpe {loss:.4f} t {time.strftime('%H:%M:%S')}", flush=True),
+        run_dir=args.run_dir,
+        ckpt_every=args.ckpt_every,
+        snapshots=tuple(int(x) for x in args.snapshots.split(",") if x),
+    )
+    print(f"done: {rec}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

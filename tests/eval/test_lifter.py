@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -82,3 +83,27 @@ def test_bad_files(tmp_path):
     save_model(tmp_path / "m.safetensors", make_test_model())  # a model file is not a lifter file
     with pytest.raises(InputError, match="not a lifter file"):
         lf.load_lifter(tmp_path / "m.safetensors")
+
+
+def test_video_like_inputs_and_a_killed_run_resumes_to_the_same_lifter(tmp_path):
+    torch.set_num_threads(1)
+    cfg = TrainConfig(seq_len=32, persp_prob=0.5, noise_std=0.02, gap_prob=0.3, swap_prob=0.1, speed=(0.8, 1.25))
+    kw = dict(batch_size=8, lr=3e-3, cfg=SMALL)
+    net, rec, losses = lf.train_lifter(walking_clips(), cfg, steps=30, **kw)
+    # stopped at step 20 of a 30-step schedule (as a kill after the step-20 checkpoint leaves it), then resumed
+    run = tmp_path / "run"
+    _, rec20, _ = lf.train_lifter(walking_clips(), cfg, steps=20, schedule_steps=30, run_dir=run, ckpt_every=10, **kw)
+    assert rec20.steps == 20 and (run / lf.CKPT).is_file()
+    assert json.loads(lf.load_lifter(run / "lifter.safetensors")[1]["train"])["steps"] == 20
+    net2, rec2, losses2 = lf.train_lifter(
+        walking_clips(), cfg, steps=30, run_dir=run, ckpt_every=10, snapshots=(25,), **kw
+    )
+    assert losses2 == losses and rec2.steps == 30
+    for a, b in zip(net.state_dict().values(), net2.state_dict().values()):
+        assert torch.equal(a, b)
+    assert (run / "lifter_step_25.safetensors").is_file()
+    x = np.random.default_rng(1).normal(size=(2, 32, 15, 2)).astype(np.float32)
+    np.testing.assert_array_equal(lf.lift_fn(lf.load_lifter(run / "lifter.safetensors")[0])(x), lf.lift_fn(net)(x))
+    # the inputs are the video-like ones, not the orthographic x, y of their 3D
+    b = tdata.BatchSource(walking_clips(), cfg, 123).batch(0, 32, stream=5)
+    assert np.abs(b["x2d"] - b["x3d"][..., :2]).mean() > 1e-3
