@@ -21,8 +21,11 @@ and semi-supervised training", scaled down for CPU training):
 
 Training: windows of the training split's mocap from
 :class:`mocanet_anim.train.data.BatchSource` (``x2d`` and its camera-frame 3D ``x3d``, the same
-augmentation as the model's), MPJPE loss on root-relative joints, Adam, seed 123, one CPU thread.
-Saved as ``.safetensors`` with its architecture and training record in the metadata.
+augmentation and video-like inputs as the model's training config), MPJPE loss on root-relative
+joints, Adam, seed 123, one CPU thread. Saved as ``.safetensors`` with its architecture and
+training record in the metadata. A resumable run on a training config's data, split and inputs::
+
+    python -m mocanet_anim.eval.lifter --config configs/sup3d.toml --steps 12500 -o RUN --snapshots 1000
 """
 
 from __future__ import annotations
