@@ -36,20 +36,33 @@ def _extract_people(video: Path, output: Path, preview: Path | None, opts, perso
     bar = Progress("pose", as_json)
     people = extract_people(video, opts, progress=bar)
     bar.finish()
+    chosen = select_people(people, person)
+    if person == "all":  # no person's file may be the video (nor overwrite it)
+        check_outputs_not_inputs(
+            [
+                (f"person {int(t.meta['person'])}", person_path(x, int(t.meta["person"])))
+                for t, _ in chosen
+                for x in (output, preview)
+                if x is not None
+            ],
+            [("input video", video)],
+        )
     written = []
-    for track, report in select_people(people, person):
-        number = int(track.meta["person"])
-        out = person_path(output, number) if person == "all" else output
-        prev = (person_path(preview, number) if person == "all" else preview) if preview is not None else None
-        if prev is not None:
-            pbar = Progress("preview", as_json)
-            write_preview(video, track, prev, opts, progress=pbar)
-            pbar.finish()
-        track.meta["warnings"] = report.warnings()
-        track.save(out)
-        for w in track.meta["warnings"]:
+    with staged_outputs():  # every person's track and preview: one commit
+        for track, report in chosen:
+            number = int(track.meta["person"])
+            out = person_path(output, number) if person == "all" else output
+            prev = (person_path(preview, number) if person == "all" else preview) if preview is not None else None
+            if prev is not None:
+                pbar = Progress("preview", as_json)
+                write_preview(video, track, prev, opts, progress=pbar)
+                pbar.finish()
+            track.meta["warnings"] = report.warnings()
+            track.save(out)
+            written.append((number, out, prev, report, track.meta["warnings"]))
+    for number, _, _, _, warnings in written:
+        for w in warnings:
             warn(f"person {number}: {w}")
-        written.append((number, out, prev, report, track.meta["warnings"]))
     if as_json:
         items = [
             {"person": n, "output": str(o), "preview": str(p) if p else None}

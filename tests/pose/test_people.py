@@ -183,3 +183,14 @@ def test_export_person_animates_that_person(crossing_clip, tmp_path, cli_runner,
         res = cli_runner.invoke(main, ["export", *args, "-o", str(out), *common])
         assert res.exit_code != 0 and text in res.output + (res.stderr or ""), res.output
         assert not out.exists()
+
+
+def test_cli_person_all_commits_every_file_or_none(crossing_clip, tmp_path, cli_runner):
+    """One person's file cannot be written: no person's track or preview is committed."""
+    from mocanet_anim.cli import cli as main
+
+    (tmp_path / "p.person2.mp4").mkdir()  # person 2's preview cannot be written there
+    args = ["extract", str(crossing_clip[0]), "-o", str(tmp_path / "t.npz"), "--person", "all"]
+    res = cli_runner.invoke(main, [*args, "--preview", str(tmp_path / "p.mp4"), "--workers", "1"])
+    assert res.exit_code == 1, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.person2.mp4"]
