@@ -39,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from mocanet_anim import formats, pipeline, render
     from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.motion.world import facing_yaw, rot_y
     from mocanet_anim.pose.extract import extract_track
     from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
     from mocanet_anim.types import Joints3D, PoseTrack2D
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         track = PoseTrack2D.load(key.with_suffix(".track.npz"))
         base = np.load(key.with_suffix(".base.npy"))
         gtj = gt3.joints.astype(np.float64)
-        gtj = gtj @ pipeline._rot_y(pipeline.facing_yaw(gtj, 15)).T
+        gtj = gtj @ rot_y(facing_yaw(gtj, 15)).T
         gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
         clips.append((bvh.name, track, gt_rig, base))
         print(f"  clip {bvh.name} yaw {yaw:.0f}: {gt3.num_frames} frames", flush=True)
@@ -92,7 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     for spec in args.model or ["shipped=builtin"]:
         name, _, path = spec.partition("=")
-        model = pipeline.load_export_model(None if path in ("", "builtin") else path)
+        from mocanet_anim.model.infer import load_export_model
+        from mocanet_anim.model.lifter import is_lifter_file, load_export_lifter
+
+        if path == "lifter" or (path and Path(path).is_file() and is_lifter_file(path)):
+            model = load_export_lifter(None if path == "lifter" else path)
+        else:
+            model = load_export_model(None if path in ("", "builtin") else path)
         cells = []
         for w in weights:
             errs, angs = [], []

@@ -18,12 +18,19 @@ degrees (looking down). Inputs, each view:
   (:func:`mocanet_anim.train.data.perspective`);
 * ``ortho+det`` / ``persp+det``: the same with detector-like errors
   (:func:`mocanet_anim.train.data.corrupt_2d`: noise with a per-window std ~ U(0, 0.03 m), filled
-  gaps in 30 % of windows, left/right swaps in 10 %). These rates are set by hand (about
-  MediaPipe's size of error on the rendered clips, not fitted to it).
+  gaps in 30 % of windows, left/right swaps in 10 %). These rates are set by hand.
+* ``persp+mp``: pinhole 2D with errors shaped like MediaPipe's on rendered clips, as
+  ``benchmarks/bench_detector.py`` measures them (:data:`MP_ERROR`): slowly varying error (std
+  ~ U(0, 0.06 m), smoothed over 2 frames: frame-to-frame correlation 0.93), frame noise ~ U(0,
+  0.02 m), gaps in 30 % of windows, left/right swaps of up to 32 frames in 30 %.
 
 Rows: ``zero depth`` (the 2D with z = 0), each supervised lifter (``--lifter [NAME=]PATH``), and each
 ``--model NAME=PATH`` (raw model output, :func:`mocanet_anim.model.infer.retarget` batched: the
-input's own view and body). Metrics, per window then averaged:
+input's own view and body). With ``--chain``, every row but zero depth again ``+ export chain``:
+the 2D as a pose track (200 pixels per metre) through :func:`mocanet_anim.pipeline.run_pipeline` as
+``export`` runs it (the lifter or the ONNX model, root path, world frame, foot lock, smoothing; no
+IK, no MediaPipe 3D), scored in the world frame (the best yaw fitted for MPJPE too, and the
+prediction scaled to the true height), for the inputs in ``--chain-inputs``. Metrics, per window then averaged:
 
 * ``limb``: mean angle (degrees) between predicted and true directions of 8 limbs (upper arms,
   forearms, thighs, shins) and the spine (hips -> neck), after the one rotation about the true
@@ -68,7 +75,9 @@ LIMBS = [
 ]
 YAWS = list(range(0, 360, 45))
 ELEVATIONS = [0, 15, 30]
-INPUTS = ["ortho", "persp", "ortho+det", "persp+det"]
+#: corrupt_2d arguments (noise_std, gap_prob, swap_prob, swap_frames, drift_std, drift_frames) of ``+mp``
+MP_ERROR = (0.02, 0.3, 0.3, 32, 0.06, 2.0)
+INPUTS = ["ortho", "persp", "ortho+det", "persp+det", "persp+mp"]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "mocap"
 if not DEFAULT_DATA.is_dir():
     DEFAULT_DATA = Path("/work/shared/data/mocap")
@@ -150,6 +159,34 @@ def model_lift(path: str):
     return lift
 
 
+def through_chain(net, x2d: np.ndarray) -> np.ndarray:
+    """World-frame joints ``(T, 15, 3)`` of 2D ``(T, 15, 2)`` (metres, y up) through ``export``'s chain (no IK)."""
+    from mocanet_anim.pipeline import PipelineOptions, run_pipeline
+    from mocanet_anim.rigs import load_rig
+    from mocanet_anim.types import PoseTrack2D
+
+    px = np.stack((256.0 + 200.0 * x2d[..., 0], 256.0 - 200.0 * x2d[..., 1]), axis=-1)
+    track = PoseTrack2D(px.astype(np.float32), np.ones(px.shape[:2], np.float32), 30.0, (512, 512))
+    rig = _CANONICAL.setdefault("rig", load_rig("canonical"))
+    return run_pipeline(track, net, rig, PipelineOptions(pose3d_weight=0.0), ik=False).joints
+
+
+_CANONICAL: dict[str, object] = {}
+
+
+def world_mpjpe(pred: np.ndarray, true: np.ndarray) -> float:
+    """:func:`mpjpe` after scaling ``pred`` to the true height and the best rotation about the vertical."""
+    p = pred - pred[:, J["mid_hip"] : J["mid_hip"] + 1]
+    p = p * (skeleton.height(true) / max(skeleton.height(pred), 1e-9))
+    t = true - true[:, J["mid_hip"] : J["mid_hip"] + 1]
+    best = np.inf
+    for deg in np.arange(0.0, 360.0, 2.0):
+        c, s_ = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        R = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+        best = min(best, float(np.linalg.norm(p @ R.T - t, axis=-1).mean()))
+    return best / skeleton.height(true)
+
+
 def lifter_spec(spec: str) -> tuple[str, Path]:
     """``(row name, path)`` of a ``--lifter`` value: ``NAME=PATH``, or a bare ``PATH`` (row ``lifter``)."""
     name, eq, path = spec.partition("=")
@@ -184,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="1 window per clip, elevations 0 and 30, 2 inputs")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown here")
+    ap.add_argument("--chain", action="store_true", help="also score each row after the export chain")
+    ap.add_argument("--chain-inputs", default="persp,persp+mp", help="inputs of the export-chain rows")
     args = ap.parse_args(argv)
 
     import torch
@@ -196,14 +235,20 @@ def main(argv: list[str] | None = None) -> int:
     elevs = [0, 30] if args.quick else ELEVATIONS
     inputs = ["ortho", "persp+det"] if args.quick else INPUTS
     rows: dict[str, object] = {"zero depth": zero_depth}
+    chained: dict[str, object] = {}  # row -> the network export runs
     for spec in args.lifter:
         from mocanet_anim.eval import lifter as lf
+        from mocanet_anim.model.lifter import load_export_lifter
 
         name, path = lifter_spec(spec)
         rows[name] = lf.lift_fn(lf.load_lifter(path)[0])
+        chained[name] = load_export_lifter(path)
     for spec in args.model or ["shipped=builtin"]:
+        from mocanet_anim.model.infer import load_export_model
+
         name, _, path = spec.partition("=")
         rows[name] = model_lift(path or name)
+        chained[name] = load_export_model(None if (path or name) == "builtin" else path)
     rng = np.random.default_rng(args.seed)
 
     # cases: (window index, yaw, elevation, input) -> 2D, true camera 3D, up
@@ -223,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
                     x2d = perspective(cam[None], dist, off)[0] if inp.startswith("persp") else cam[..., :2].copy()
                     if inp.endswith("+det"):
                         x2d = corrupt_2d(det_rng, x2d[None, None], 0.03, 0.3, 0.1)[0, 0]
+                    elif inp.endswith("+mp"):  # MediaPipe's error as measured (benchmarks/bench_detector.py)
+                        x2d = corrupt_2d(det_rng, x2d[None, None], *MP_ERROR)[0, 0]
                     by_len.setdefault(cam.shape[0], []).append((wi, yaw, el, inp, x2d, cam, up))
     # results[row][(yaw, el, inp)] -> list of (limb, mpjpe)
     results: dict[str, dict[tuple, list[tuple[float, float]]]] = {r: {} for r in rows}
@@ -232,6 +279,21 @@ def main(argv: list[str] | None = None) -> int:
             pred = fn(x2d)
             for c, p in zip(cases, pred):
                 results[rname].setdefault((c[1], c[2], c[3]), []).append((limb_error(p, c[5], c[6]), mpjpe(p, c[5])))
+    if args.chain:
+        chain_inputs = [i for i in args.chain_inputs.split(",") if i in inputs]
+        for rname, net in chained.items():
+            key = f"{rname} + export chain"
+            results[key] = {}
+            for cases in by_len.values():
+                for c in cases:
+                    if c[3] in chain_inputs:
+                        world = windows[c[0]][1]
+                        pred = through_chain(net, c[4])
+                        up = np.array([0.0, 1.0, 0.0])
+                        results[key].setdefault((c[1], c[2], c[3]), []).append(
+                            (limb_error(pred, world, up), world_mpjpe(pred, world))
+                        )
+        rows.update({f"{r} + export chain": None for r in chained})
     elapsed = time.perf_counter() - t0
 
     lines = [
@@ -242,6 +304,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def agg(rname: str, pred) -> tuple[float, float]:
         vals = [v for key, vs in results[rname].items() if pred(key) for v in vs]
+        if not vals:
+            return float("nan"), float("nan")
         return float(np.mean([v[0] for v in vals])), float(np.mean([v[1] for v in vals]))
 
     for inp in inputs:
@@ -255,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
             lines.append("| " + " | ".join(head) + " |")
             lines.append("|" + "---|" * len(head))
             for rname in rows:
+                if not any(k[2] == inp for k in results[rname]):
+                    continue
                 cells = [fmt.format(agg(rname, lambda k, y=y, inp=inp: k[0] == y and k[2] == inp)[idx]) for y in YAWS]
                 cells += [fmt.format(agg(rname, lambda k, e=e, inp=inp: k[1] == e and k[2] == inp)[idx]) for e in elevs]
                 cells.append("**" + fmt.format(agg(rname, lambda k, inp=inp: k[2] == inp)[idx]) + "**")
@@ -268,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for inp in inputs:
             a, b = agg(rname, lambda k, i=inp: k[2] == i)
-            cells.append(f"{a:.1f} / {b:.3f}")
+            cells.append("-" if math.isnan(a) else f"{a:.1f} / {b:.3f}")
         lines.append("| " + " | ".join([rname] + cells) + " |")
     text = "\n".join(lines)
     print(text)

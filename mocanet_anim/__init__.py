@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # the names as type checkers see them ("X as X": explicitly r
     from mocanet_anim.api import fit as fit
     from mocanet_anim.api import inspect as inspect
     from mocanet_anim.api import lift as lift
+    from mocanet_anim.api import load_lifter as load_lifter
     from mocanet_anim.api import load_mocap as load_mocap
     from mocanet_anim.api import load_model as load_model
     from mocanet_anim.api import load_rig as load_rig
@@ -57,6 +58,7 @@ _EXPORTS: dict[str, str] = {
             "fit",
             "inspect",
             "lift",
+            "load_lifter",
             "load_mocap",
             "load_model",
             "load_rig",

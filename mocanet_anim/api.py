@@ -21,7 +21,7 @@ The stages and their data (``docs/api.md`` has runnable examples):
 * :func:`write` / :func:`read` / :func:`inspect`: BVH, glTF/GLB and USD files.
 * :func:`author` / :func:`add_animation_layer`: USD stage authoring (takes as variants, shot
   time codes); see :mod:`mocanet_anim.formats.usd_author`.
-* :func:`load_rig`, :func:`load_mocap`, :func:`load_model`.
+* :func:`load_rig`, :func:`load_mocap`, :func:`load_model`, :func:`load_lifter`.
 * :func:`canonicalize`, :func:`retarget`: the model's canonical views and motion retargeting on
   camera-frame 2D joints (``(T, 15, 2)`` metres, y up).
 
@@ -54,6 +54,7 @@ from mocanet_anim.formats.usd_author import add_animation_layer, author
 from mocanet_anim.mocap import load_mocap as _load_mocap
 from mocanet_anim.model.infer import canonical_form, load_export_model, track_to_model_space
 from mocanet_anim.model.infer import retarget as _retarget
+from mocanet_anim.model.lifter import NumpyLifter, is_lifter_file, load_export_lifter, load_for_export, resolve_lift
 from mocanet_anim.model.onnx import OnnxModel
 from mocanet_anim.pipeline import PipelineOptions, PipelineResult, run_pipeline
 from mocanet_anim.pose import ExtractOptions, extract_track
@@ -85,6 +86,7 @@ __all__ = [
     "fit",
     "inspect",
     "lift",
+    "load_lifter",
     "load_mocap",
     "load_model",
     "load_rig",
@@ -157,35 +159,74 @@ def load_model(path: PathLike | None = None) -> MoCaNet:
     return model
 
 
-def _model(model: MoCaNet | OnnxModel | PathLike | None) -> MoCaNet | OnnxModel:
-    """A loaded model as it is; a path (or None: the packaged default) through
-    :func:`~mocanet_anim.model.infer.load_export_model` (onnxruntime when possible, no torch)."""
+def load_lifter(path: PathLike | None = None) -> NumpyLifter:
+    """Load the supervised 2D -> 3D lifter ``export`` lifts with (numpy, no torch).
+
+    Args:
+        path: a lifter ``.safetensors`` (``python -m mocanet_anim.eval.lifter``); the packaged one when ``None``.
+
+    Returns:
+        The :class:`~mocanet_anim.model.lifter.NumpyLifter`, callable on ``(N, T, 15, 2)`` 2D windows.
+
+    Raises:
+        InputError: ``path`` does not exist. ModelError: not a lifter file, or damaged.
+    """
+    return load_export_lifter(path)
+
+
+def _model(
+    model: MoCaNet | OnnxModel | NumpyLifter | PathLike | None, mocanet: bool = False
+) -> MoCaNet | OnnxModel | NumpyLifter:
+    """A loaded model as it is; a path through :func:`~mocanet_anim.model.lifter.load_for_export` (a
+    lifter file or a MoCaNet model, no torch); ``None``: the packaged lifter, or the packaged MoCaNet
+    model when ``mocanet`` (a body from another person's track, the canonical view or structure:
+    only MoCaNet does those)."""
+    if isinstance(model, NumpyLifter):
+        if mocanet:
+            raise InputError(f"{model.path} is a lifter; another body or the canonical form needs a MoCaNet model")
+        return model
     if isinstance(model, OnnxModel):
         return model
     net = sys.modules.get("mocanet_anim.model.net")  # a MoCaNet exists only once torch is imported
     if net is not None and isinstance(model, net.MoCaNet):
         model.eval()
         return cast("MoCaNet", model)
-    return load_export_model(cast("PathLike | None", model))
+    path = cast("PathLike | None", model)
+    if mocanet and path is not None and is_lifter_file(path):
+        raise InputError(f"{path} is a lifter; another body or the canonical form needs a MoCaNet model")
+    return cast(
+        "MoCaNet | OnnxModel | NumpyLifter",
+        load_for_export(resolve_lift("mocanet" if mocanet else None, path, False), path),
+    )
+
+
+def _mocanet(model: MoCaNet | OnnxModel | NumpyLifter | PathLike | None) -> MoCaNet | OnnxModel:
+    """:func:`_model` for what only MoCaNet does (another body, the canonical view or structure)."""
+    net = _model(model, mocanet=True)
+    assert not isinstance(net, NumpyLifter)  # refused by _model
+    return net
 
 
 def lift(
     track: PoseTrack2D,
-    model: MoCaNet | OnnxModel | PathLike | None = None,
+    model: MoCaNet | OnnxModel | NumpyLifter | PathLike | None = None,
     target: Rig | str | PoseTrack2D | None = None,
     **options: Any,
 ) -> Joints3D:
     """Lift a 2D pose track to 3D joints in the world frame with the trained model.
 
-    The model's motion and per-frame view come from ``track``, the body (structure) from
-    ``target``; when the track has MediaPipe's 3D landmarks (``landmarks_3d``, as ``extract``
+    By default the packaged supervised lifter lifts ``track`` (:mod:`mocanet_anim.model.lifter`);
+    with a MoCaNet model (or when ``target`` is another person's track, which only MoCaNet can
+    use) the model's motion and per-frame view come from ``track``, the body (structure) from
+    ``target``. When the track has MediaPipe's 3D landmarks (``landmarks_3d``, as ``extract``
     writes), each bone's direction is blended with theirs (``pose3d_weight=0.5``; 0 for the model
     alone); the root path is recovered from the 2D hip track, the ground and facing are
     found, planted feet are held and the result is smoothed (:mod:`mocanet_anim.pipeline`).
 
     Args:
         track: the source's pose track (pixels, x right, y down).
-        model: a loaded model, a model path, or ``None`` for the packaged default.
+        model: a loaded model or lifter, a ``.safetensors`` path (lifter or MoCaNet model), or
+            ``None`` for the packaged lifter (the packaged MoCaNet model when ``target`` is a track).
         target: whose body proportions to use: a rig (:class:`~mocanet_anim.rigs.Rig` or rig name)
             or another person's pose track; the ``canonical`` rig when ``None``.
         **options: fields of :class:`mocanet_anim.pipeline.PipelineOptions` (``root_motion``,
@@ -213,7 +254,7 @@ def lift(
         rig = target
     else:
         rig = load_rig("canonical" if target is None or isinstance(target, PoseTrack2D) else target)
-    net = _model(model)
+    net = _model(model, mocanet=other is not None)
     result = run_pipeline(track, net, rig, opts, target=other, ik=False)
     joints = np.asarray(result.joints, dtype=np.float32)
     return Joints3D(
@@ -224,7 +265,7 @@ def lift(
 def animate(
     track: PoseTrack2D,
     rig: Rig | str,
-    model: MoCaNet | OnnxModel | PathLike | None = None,
+    model: MoCaNet | OnnxModel | NumpyLifter | PathLike | None = None,
     target: PoseTrack2D | None = None,
     ik: bool = True,
     stage: Callable[[str, float], None] | None = None,
@@ -238,8 +279,10 @@ def animate(
     Args:
         track: the source's pose track (pixels, x right, y down).
         rig: the rig (or its name / file) to animate.
-        model: a loaded model, a model path, or ``None`` for the packaged default.
-        target: another person's pose track whose body to use instead of the rig's proportions.
+        model: a loaded model or lifter, a ``.safetensors`` path (lifter or MoCaNet model), or
+            ``None`` for the packaged lifter (the packaged MoCaNet model when ``target`` is given).
+        target: another person's pose track whose body to use instead of the rig's proportions
+            (MoCaNet only).
         ik: ``False`` stops before the IK (``animation`` is then ``None``).
         stage: called with (stage name, seconds) after each stage, for progress and timing.
         **options: fields of :class:`mocanet_anim.pipeline.PipelineOptions`.
@@ -257,7 +300,8 @@ def animate(
         target.validate("animate target")
     _check_options(PipelineOptions, "animate", options)
     the_rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    return run_pipeline(track, _model(model), the_rig, PipelineOptions(**options), target=target, stage=stage, ik=ik)
+    net = _model(model, mocanet=target is not None)
+    return run_pipeline(track, net, the_rig, PipelineOptions(**options), target=target, stage=stage, ik=ik)
 
 
 def _model_input(joints2d: PoseTrack2D | ArrayIn, what: str) -> FloatArray:
@@ -304,7 +348,7 @@ def canonicalize(
     if mode not in ("view", "structure", "dual"):
         raise ConfigError(f"canonicalize: unknown mode '{mode}'; use view, structure or dual")
     src = _model_input(joints2d, "canonicalize")
-    net = _model(model)
+    net = _mocanet(model)
     num_frames = src.shape[0]
     if num_frames < 2:
         raise InputError(f"canonicalize: a sequence of {num_frames} frame(s) is too short; give at least 2 frames")
@@ -338,7 +382,7 @@ def retarget(
     """
     src = _model_input(source, "retarget source")
     tgt = None if target is None else _model_input(target, "retarget target")
-    out = _retarget(_model(model), src, tgt, canonical_view=canonical_view, canonical_structure=canonical_structure)
+    out = _retarget(_mocanet(model), src, tgt, canonical_view=canonical_view, canonical_structure=canonical_structure)
     return np.asarray(out, dtype=np.float32)
 
 

@@ -57,6 +57,7 @@ from mocanet_anim.model.infer import (
     structure_code,
     track_to_model_space,
 )
+from mocanet_anim.model.lifter import NumpyLifter, lift_windows
 from mocanet_anim.motion.feet import detect_contacts, lock_feet
 from mocanet_anim.motion.repairs import blend_pose3d, fix_depth_flips
 from mocanet_anim.motion.smoothing import smooth_joints
@@ -183,15 +184,20 @@ def run_pipeline(
 
     fps = float(track.fps)
     src2d, _ = track_to_model_space(track.keypoints)
-    if target is not None:
-        tgt2d, _ = track_to_model_space(target.keypoints)
-    else:
-        tgt2d = rig_structure_sequence(src2d, rig.canonical_rest_joints())
     model_fps = float(getattr(model, "fps", 30.0))
-    s_tgt = structure_code(
-        model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window
-    )
-    cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
+    if isinstance(model, NumpyLifter):
+        if target is not None:
+            raise InputError("a body from another video needs the MoCaNet model; add --lift mocanet")
+        cam = lift_windows(model, at_model_rate(src2d, fps, model_fps), opts.window, opts.overlap)
+    else:
+        if target is not None:
+            tgt2d, _ = track_to_model_space(target.keypoints)
+        else:
+            tgt2d = rig_structure_sequence(src2d, rig.canonical_rest_joints())
+        s_tgt = structure_code(
+            model, at_model_rate(tgt2d, target.fps if target is not None else fps, model_fps), opts.window
+        )
+        cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
     cam = from_model_rate(cam, model_fps, fps, src2d.shape[0])
     pose3d = opts.pose3d_weight if track.landmarks_3d is not None else 0.0
     if pose3d > 0:

@@ -38,14 +38,17 @@ def options_doc(spec: JobSpec, fmt: str) -> dict[str, Any]:
     """Everything that changes the bytes of an output of ``spec`` written as ``fmt`` (the options hash's content)."""
     from mocanet_anim import __version__  # noqa: PLC0415
     from mocanet_anim.model.infer import DEFAULT_MODEL  # noqa: PLC0415
+    from mocanet_anim.model.lifter import DEFAULT_LIFTER  # noqa: PLC0415
 
-    model = Path(spec.model_path) if spec.model_path is not None else DEFAULT_MODEL
+    default = DEFAULT_LIFTER if spec.lift == "lifter" else DEFAULT_MODEL
+    model = Path(spec.model_path) if spec.model_path is not None else default
     rig_file = Path(spec.rig)
     return {
         "schema": SCHEMA,
         "mocanet_anim": __version__,
         "model_sha256": file_sha256(model) if model.is_file() else None,
         "backend": spec.backend,
+        "lift": spec.lift,
         "pose_workers": spec.pose_workers,
         "rig": spec.rig if not rig_file.is_file() else rig_file.name,
         "rig_sha256": file_sha256(rig_file) if rig_file.is_file() else None,

@@ -46,8 +46,10 @@ class JobSpec:
     mesh: bool = True
     embed: bool = False
     preset: str | None = None
-    #: "onnx" or "torch": the runtime the driver's model loaded with (the bytes depend on it)
+    #: "onnx", "torch" or "numpy" (the lifter): the runtime the driver's model loaded with (the bytes depend on it)
     backend: str | None = None
+    #: ``export --lift`` as the driver resolved it: "lifter" or "mocanet"
+    lift: str = "mocanet"
     #: pose processes per video, as the driver resolved ``--workers`` (the track's chunks, so the bytes,
     #: depend on it): every worker and node poses the same way
     pose_workers: int | None = None
@@ -56,11 +58,12 @@ class JobSpec:
 
     def build(self) -> ExportJob:
         from mocanet_anim.characters import resolve_rig  # noqa: PLC0415
-        from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
+        from mocanet_anim.model.lifter import load_for_export  # noqa: PLC0415
         from mocanet_anim.pipeline import PipelineOptions  # noqa: PLC0415
 
         rig = resolve_rig(self.rig, None if self.map_file is None else Path(self.map_file))
-        model = load_export_model(None if self.model_path is None else Path(self.model_path), backend=self.backend)
+        path = None if self.model_path is None else Path(self.model_path)
+        model = load_for_export(self.lift, path, backend=None if self.lift == "lifter" else self.backend)
         # the driver's pose processes per video (the bytes depend on the chunks, so every worker poses alike)
         return ExportJob(
             model=model,

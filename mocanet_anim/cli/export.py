@@ -145,6 +145,7 @@ def _job(
     rig_name: str,
     map_file: Path | None,
     model_path: Path | None,
+    lift: str | None,
     target_video: Path | None,
     as_json: bool,
     plan: list[Planned],
@@ -154,13 +155,14 @@ def _job(
 ) -> tuple[JobSpec, ExportJob]:
     """The job as plain values (what a worker process receives), and built here (checks the rig and model)."""
     from mocanet_anim.characters import check_embed, resolve_rig  # noqa: PLC0415
-    from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
+    from mocanet_anim.model.lifter import load_for_export, resolve_lift  # noqa: PLC0415
 
     rig = resolve_rig(rig_name, map_file)
     if embed:
         for p in plan:
             check_embed(rig, p.output)
-    model = load_export_model(model_path)  # onnxruntime: no torch
+    lift = resolve_lift(lift, model_path, target_video is not None)
+    model = load_for_export(lift, model_path)  # numpy or onnxruntime: no torch
     target = None
     if target_video is not None:
         bar = Progress("pose", as_json)
@@ -173,7 +175,8 @@ def _job(
         options=dataclasses.asdict(options),
         target=target,
         embed=embed,
-        backend="onnx" if type(model).__name__ == "OnnxModel" else "torch",
+        lift=lift,
+        backend={"OnnxModel": "onnx", "NumpyLifter": "numpy"}.get(type(model).__name__, "torch"),
         **settings,
     )
     return spec, ExportJob(model=model, rig=rig, target=target, embed=embed, options=options, **settings)
@@ -257,6 +260,14 @@ def _print_batch(run: Iterator[dict[str, Any]], inputs: int, as_json: bool) -> N
     help="Output file (.glb .gltf .bvh .usda .usdc .usdz .npz), or a folder for several inputs.",
 )
 @model_option()
+@click.option(
+    "--lift",
+    type=click.Choice(["lifter", "mocanet"]),
+    default=None,
+    help="The network that lifts 2D to 3D: lifter (the supervised temporal lifter, the most accurate) or mocanet "
+    "(MoCaNet; needed for --target-video). Default: the kind of the --model file, else lifter, else mocanet "
+    "with --target-video.",
+)
 @click.option(
     "--target-video",
     type=PATH,

@@ -42,19 +42,9 @@ from torch import nn
 
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
+from mocanet_anim.model.lifter import FORMAT, LifterConfig
 
 J = skeleton.NUM_JOINTS
-FORMAT = "mocanet-anim-lifter"
-
-
-@dataclass(frozen=True)
-class LifterConfig:
-    """Architecture of :class:`TemporalLifter`."""
-
-    channels: int = 128
-    blocks: int = 2
-    kernel: int = 3
-    dropout: float = 0.1
 
 
 class TemporalLifter(nn.Module):
@@ -172,6 +162,7 @@ def train_lifter(
     ckpt_every: int = 250,
     snapshots: tuple[int, ...] = (),
     schedule_steps: int | None = None,
+    init: str | os.PathLike[str] | None = None,
 ) -> tuple[TemporalLifter, TrainRecord, list[float]]:
     """Train a lifter on mocap clips (deterministic for a seed on one thread).
 
@@ -190,6 +181,7 @@ def train_lifter(
         snapshots: steps at which ``lifter_step_<N>.safetensors`` is also kept in ``run_dir``.
         schedule_steps: length of the cosine learning-rate schedule (default ``steps``); a longer one
             lets a run stop early and resume to the full schedule.
+        init: a lifter file to start from (a fine-tune; its architecture replaces ``cfg``).
 
     Returns:
         ``(lifter in eval mode, record, losses per step)``.
@@ -201,7 +193,10 @@ def train_lifter(
         raise InputError("the lifter needs mocap (3D) training clips")
     torch.manual_seed(seed)
     source = BatchSource(clips, train_cfg, seed)
-    net = TemporalLifter(cfg)
+    if init is not None:
+        net = load_lifter(init)[0]
+    else:
+        net = TemporalLifter(cfg)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(schedule_steps or steps, 1))
     losses: list[float] = []
@@ -229,9 +224,9 @@ def train_lifter(
         run.mkdir(parents=True, exist_ok=True)
         rec = record(done)
         net.eval()
-        save_lifter(run / "lifter.safetensors", net, rec)
+        save_lifter(run / "lifter.safetensors", net, rec, train_cfg.fps)
         if done in snapshots:
-            save_lifter(run / f"lifter_step_{done}.safetensors", net, rec)
+            save_lifter(run / f"lifter_step_{done}.safetensors", net, rec, train_cfg.fps)
         net.train()
         buf = io.BytesIO()
         state = {"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict()}
@@ -258,13 +253,15 @@ def train_lifter(
     return net, record(steps), losses
 
 
-def save_lifter(path: str | os.PathLike[str], net: TemporalLifter, record: TrainRecord | None = None) -> Path:
-    """Write the lifter as ``.safetensors`` (atomic), its architecture and record in the metadata."""
+def save_lifter(
+    path: str | os.PathLike[str], net: TemporalLifter, record: TrainRecord | None = None, fps: float = 30.0
+) -> Path:
+    """Write the lifter as ``.safetensors`` (atomic), its architecture, training rate and record in the metadata."""
     from safetensors.torch import save as st_save
 
     from mocanet_anim._fsutil import write_bytes_atomic
 
-    meta = {"format": FORMAT, "config": json.dumps(asdict(net.cfg))}
+    meta = {"format": FORMAT, "config": json.dumps(asdict(net.cfg)), "fps": repr(float(fps))}
     if record is not None:
         meta["train"] = json.dumps(asdict(record))
     tensors = {k: v.detach().contiguous() for k, v in net.state_dict().items()}
@@ -324,6 +321,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--snapshots", default="", help="comma-separated steps whose lifter is kept")
     ap.add_argument("--ckpt-every", type=int, default=250)
+    ap.add_argument("--init", default=None, help="a lifter file to fine-tune (keeps its architecture)")
+    ap.add_argument("--channels", type=int, default=LifterConfig.channels, help="convolution channels")
+    ap.add_argument(
+        "--blocks", type=int, default=LifterConfig.blocks, help="residual blocks (receptive field 3^(blocks+1) frames)"
+    )
     args = ap.parse_args(argv)
     tcfg = load_config(args.config)
     torch.set_num_threads(1)
@@ -340,6 +342,8 @@ def main(argv: list[str] | None = None) -> int:
         run_dir=args.run_dir,
         ckpt_every=args.ckpt_every,
         snapshots=tuple(int(x) for x in args.snapshots.split(",") if x),
+        cfg=LifterConfig(channels=args.channels, blocks=args.blocks),
+        init=args.init,
     )
     print(f"done: {rec}", flush=True)
     return 0

@@ -70,6 +70,10 @@ def two_bone(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.nd
     return new_knee, new_ankle
 
 
+#: longest ease into or out of a contact, seconds (a large correction eases over more frames, up to this)
+EASE_MAX_S = 0.15
+
+
 def lock_feet(
     joints: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1, floor: float | None = None
 ) -> np.ndarray:
@@ -77,9 +81,12 @@ def lock_feet(
 
     In every contact the ankle's target is its mean position during the contact (with ``floor``,
     its height is ``floor``: every planted foot stands on the floor, none above it, none below);
-    ``blend`` seconds before and after, the target is cross-faded with the free motion. Where a
-    target is out of the leg's reach the whole body is lowered just enough (as an animator drops the
-    pelvis), then the knees are re-solved (:func:`two_bone`) so thigh and shin keep their lengths.
+    ``blend`` seconds before and after (longer for a large correction: the goal moves at most 1 % of
+    the body height per frame, up to :data:`EASE_MAX_S`), the target is cross-faded with the free
+    motion. Where a target is out of the leg's reach the whole body is lowered just enough (as an
+    animator drops the pelvis), then the knees are re-solved (:func:`two_bone`) so thigh and shin
+    keep their lengths, toward goals whose free part moves with the lowered body (a foot easing out
+    of a contact does not spring back up by the drop).
 
     Args:
         joints: ``(T, 15, 3)`` world frame. contacts: ``(T, 2)`` bool (right, left).
@@ -93,7 +100,9 @@ def lock_feet(
     out = np.array(joints, dtype=np.float64, copy=True)
     T = out.shape[0]
     nb = max(1, int(round(blend * fps)))
-    goals, masks = [], []
+    step = 0.01 * skeleton.height(out)
+    cap = max(nb, int(round(EASE_MAX_S * fps)))
+    targets, weights = [], []
     for k, (_hip_j, _knee_j, ankle_j) in enumerate(LEGS):
         target = out[:, ankle_j].copy()
         weight = np.zeros(T)
@@ -101,21 +110,30 @@ def lock_feet(
             p = out[s:e, ankle_j].mean(axis=0)
             if floor is not None:
                 p[1] = floor
-            for t in range(max(0, s - nb), min(T, e + nb)):
+            # a large correction eases in (out) over more frames: the goal moves at most 1 % of the
+            # body height per frame, up to EASE_MAX_S
+            n_in, n_out = (
+                int(min(max(nb, np.ceil(np.linalg.norm(p - out[f, ankle_j]) / step)), cap)) for f in (s, e - 1)
+            )
+            for t in range(max(0, s - n_in), min(T, e + n_out)):
                 if s <= t < e:
                     wt = 1.0
                 elif t < s:
-                    wt = 1.0 - (s - t) / (nb + 1)
+                    wt = 1.0 - (s - t) / (n_in + 1)
                 else:
-                    wt = 1.0 - (t - e + 1) / (nb + 1)
+                    wt = 1.0 - (t - e + 1) / (n_out + 1)
                 if wt > weight[t]:
                     weight[t] = wt
                     target[t] = p
-        goals.append(out[:, ankle_j] + weight[:, None] * (target - out[:, ankle_j]))
-        masks.append(weight > 0)
+        targets.append(target)
+        weights.append(weight)
+
+    def goals_of(free: np.ndarray) -> list[np.ndarray]:
+        return [free[:, a] + w[:, None] * (g - free[:, a]) for (_h, _k, a), g, w in zip(LEGS, targets, weights)]
+
     # lower the body where a goal is out of reach: |goal - (hip - d*Y)| <= reach, smallest d >= 0
     drop = np.zeros(T)
-    for (hip_j, knee_j, ankle_j), goal, m in zip(LEGS, goals, masks):
+    for (hip_j, knee_j, ankle_j), goal, w in zip(LEGS, goals_of(out), weights):
         reach = (
             np.linalg.norm(out[:, knee_j] - out[:, hip_j], axis=-1)
             + np.linalg.norm(out[:, ankle_j] - out[:, knee_j], axis=-1)
@@ -125,10 +143,12 @@ def lock_feet(
         c = (g**2).sum(-1) - reach**2
         disc = np.maximum(g[:, 1] ** 2 - c, 0.0)
         d = -g[:, 1] - np.sqrt(disc)  # the root nearer zero when the hip is above the goal
-        need = m & (c > 0)
+        need = (w > 0) & (c > 0)
         drop[need] = np.maximum(drop[need], np.maximum(d[need], 0.0))
     out[..., 1] -= drop[:, None]
-    for (hip_j, knee_j, ankle_j), goal, m in zip(LEGS, goals, masks):
+    # the goals again from the lowered body, so the free part of an eased goal moves with it
+    for (hip_j, knee_j, ankle_j), goal, w in zip(LEGS, goals_of(out), weights):
+        m = w > 0
         if m.any():
             knee, ankle = two_bone(out[m, hip_j], out[m, knee_j], out[m, ankle_j], goal[m])
             out[m, knee_j] = knee

@@ -51,7 +51,13 @@ class TrainConfig:
     noise_std: float = 0.0  # 2D detector noise: per window std ~ U(0, noise_std) metres, per joint and frame
     gap_prob: float = 0.0  # per window: probability of missed detections (1-3 spans of 2-12 frames, joint or whole
     #                        frame) filled by linear interpolation, as the pose cleaner fills them
-    swap_prob: float = 0.0  # per window: probability of a left/right swap (arms, legs or both) over 1-8 frames
+    swap_prob: float = (
+        0.0  # per window: probability of a left/right swap (arms, legs or both) over 1-swap_frames frames
+    )
+    swap_frames: int = 8  # longest swap, frames
+    drift_std: float = 0.0  # slowly varying detector error: per window std ~ U(0, drift_std) metres, per joint
+    drift_frames: float = 2.0  # ... white noise smoothed by a Gaussian of this many frames (time correlation)
+    corrupt_prob: float = 1.0  # share of the mocap windows that get the detector errors above (the rest stay clean)
     speed: list[float] = field(default_factory=lambda: [1.0, 1.0])  # playback speed factor ~ U(range) (log-uniform)
     # ---- losses (paper weights; rec_aux: the official code's extra reconstructions of x_s and x_r)
     K: int = 3  # random smooth rotations per sample
@@ -219,14 +225,15 @@ def validate(cfg: TrainConfig) -> None:
         "keep_checkpoints",
         "lr_step",
         "rot_knots",
+        "swap_frames",
     ):
         if getattr(cfg, key) < (2 if key == "rot_knots" else 1):
             bad(f"{key} must be at least {2 if key == 'rot_knots' else 1}, got {getattr(cfg, key)}")
-    for key in ("persp_prob", "gap_prob", "swap_prob"):
+    for key in ("persp_prob", "gap_prob", "swap_prob", "corrupt_prob"):
         if not 0.0 <= getattr(cfg, key) <= 1.0:
             bad(f"{key} must be in [0, 1], got {getattr(cfg, key)}")
-    if cfg.noise_std < 0 or cfg.persp_offset < 0:
-        bad("noise_std and persp_offset must be >= 0")
+    if cfg.noise_std < 0 or cfg.persp_offset < 0 or cfg.drift_std < 0 or cfg.drift_frames <= 0:
+        bad("noise_std, drift_std and persp_offset must be >= 0, drift_frames > 0")
     for key in ("aug_scale", "limb_scale", "betas", "persp_dist", "speed"):
         val = getattr(cfg, key)
         if len(val) != 2 or (key != "betas" and not 0 < val[0] <= val[1]):

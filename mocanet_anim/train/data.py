@@ -372,13 +372,24 @@ _LEG_PAIRS = ((9, 12), (10, 13), (11, 14))
 
 
 def corrupt_2d(
-    rng: np.random.Generator, xy: np.ndarray, noise_std: float, gap_prob: float, swap_prob: float
+    rng: np.random.Generator,
+    xy: np.ndarray,
+    noise_std: float,
+    gap_prob: float,
+    swap_prob: float,
+    swap_frames: int = 8,
+    drift_std: float = 0.0,
+    drift_frames: float = 2.0,
 ) -> np.ndarray:
     """Detector-like errors on 2D windows ``(n, k, T, 15, 2)`` (the k twins of a window share them).
 
-    Left/right swaps (arms, legs or both, 1-8 frames), missed detections (1-3 spans of 2-12 frames
-    of one joint or of the whole body, linearly interpolated between the frames around them, held
-    at the window's ends), then Gaussian noise with a per-window std ~ U(0, ``noise_std``).
+    Left/right swaps (arms, legs or both, 1-``swap_frames`` frames), missed detections (1-3 spans
+    of 2-12 frames of one joint or of the whole body, linearly interpolated between the frames
+    around them, held at the window's ends), then Gaussian noise with a per-window std ~ U(0,
+    ``noise_std``) independent per frame, and a slowly varying error (``drift_std`` > 0): per-joint
+    white noise smoothed in time by a Gaussian of ``drift_frames`` frames, scaled to a per-window
+    std ~ U(0, ``drift_std``). MediaPipe's error on rendered clips is mostly of the second kind
+    (frame-to-frame correlation 0.93 at 30 fps; docs/RESULTS_lift.md).
     """
     out = xy.copy()
     n, _, T = xy.shape[:3]
@@ -386,7 +397,7 @@ def corrupt_2d(
         if swap_prob > 0 and rng.uniform() < swap_prob:
             kind = rng.integers(0, 3)
             pairs = (_ARM_PAIRS, _LEG_PAIRS, _ARM_PAIRS + _LEG_PAIRS)[kind]
-            L = int(rng.integers(1, 9))
+            L = int(rng.integers(1, min(swap_frames, T) + 1))
             t0 = int(rng.integers(0, T - L + 1))
             a = [p[0] for p in pairs]
             b = [p[1] for p in pairs]
@@ -414,6 +425,13 @@ def corrupt_2d(
     if noise_std > 0:
         sigma = rng.uniform(0.0, noise_std, size=(n, 1, 1, 1, 1))
         out = out + sigma * rng.standard_normal(out.shape[:1] + (1,) + out.shape[2:])  # the same noise on the twins
+    if drift_std > 0:
+        from scipy.ndimage import gaussian_filter1d  # noqa: PLC0415
+
+        white = rng.standard_normal(out.shape[:1] + (1,) + out.shape[2:])
+        slow = gaussian_filter1d(white, drift_frames, axis=2, mode="reflect")
+        slow /= np.sqrt((slow**2).mean(axis=(2, 3, 4), keepdims=True)) + 1e-12
+        out = out + rng.uniform(0.0, drift_std, size=(n, 1, 1, 1, 1)) * slow
     return out
 
 
@@ -499,11 +517,23 @@ class BatchSource:
             getattr(cfg, "noise_std", 0.0) > 0
             or getattr(cfg, "gap_prob", 0.0) > 0
             or getattr(cfg, "swap_prob", 0.0) > 0
+            or getattr(cfg, "drift_std", 0.0) > 0
         ):
-            both = corrupt_2d(
-                rng, np.stack((x2d[:n_mocap], x2d_s[:n_mocap]), axis=1), cfg.noise_std, cfg.gap_prob, cfg.swap_prob
-            )
-            x2d[:n_mocap], x2d_s[:n_mocap] = both[:, 0], both[:, 1]
+            pick = np.arange(n_mocap)
+            if getattr(cfg, "corrupt_prob", 1.0) < 1.0:
+                pick = np.flatnonzero(rng.uniform(size=n_mocap) < cfg.corrupt_prob)
+            if pick.size:
+                both = corrupt_2d(
+                    rng,
+                    np.stack((x2d[pick], x2d_s[pick]), axis=1),
+                    cfg.noise_std,
+                    cfg.gap_prob,
+                    cfg.swap_prob,
+                    getattr(cfg, "swap_frames", 8),
+                    getattr(cfg, "drift_std", 0.0),
+                    getattr(cfg, "drift_frames", 2.0),
+                )
+                x2d[pick], x2d_s[pick] = both[:, 0], both[:, 1]
         x3d_s = skeleton.scale_limbs(x3d, scales[:n_mocap, None, :])  # the 3D of x2d_s (scaling commutes with o)
         return {
             "x2d": x2d.astype(np.float32),

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from _helpers import assert_clean_error, invoke, no_new_files
 from mocanet_anim import formats, render, skeleton
 from mocanet_anim.model import infer
+from mocanet_anim.model import lifter as mlifter
 from mocanet_anim.motion._common import ANKLES
 from mocanet_anim.preview import preview_source_frames
 from mocanet_anim.rigs import animation_joints, load_rig
@@ -268,8 +269,36 @@ def test_bad_model_files(tmp_path, cli_runner, walk_track, model_file, kind):
 
 def test_no_default_model_asks_for_model(tmp_path, cli_runner, walk_track, monkeypatch):
     monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "none.safetensors")
+    args = ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb", "--lift", "mocanet"]
+    assert_clean_error(invoke(cli_runner, args, exit_code=1), "--model")
+    monkeypatch.setattr(mlifter, "DEFAULT_LIFTER", tmp_path / "none.safetensors")
     res = invoke(cli_runner, ["export", walk_track, "--rig", "mixamo", "-o", tmp_path / "a.glb"], exit_code=1)
-    assert_clean_error(res, "--model")
+    assert_clean_error(res, "--lift mocanet")
+    assert not (tmp_path / "a.glb").exists()
+
+
+def test_lift_chooses_the_network(tmp_path, cli_runner, walk_track, walk_video):
+    """The packaged lifter by default, MoCaNet with --lift mocanet, a lifter file by its kind; the
+    combinations that cannot work are refused before anything is written."""
+    out = {k: tmp_path / f"{k}.glb" for k in ("default", "lifter", "mocanet", "file")}
+    base = ["export", walk_track, "--rig", "mixamo", "-o"]
+    invoke(cli_runner, [*base, out["default"]])
+    invoke(cli_runner, [*base, out["lifter"], "--lift", "lifter"])
+    invoke(cli_runner, [*base, out["mocanet"], "--lift", "mocanet"])
+    invoke(cli_runner, [*base, out["file"], "--model", mlifter.DEFAULT_LIFTER])
+    data = {k: p.read_bytes() for k, p in out.items()}
+    assert data["default"] == data["lifter"] == data["file"]
+    assert data["mocanet"] != data["lifter"]
+    before = _files(tmp_path)
+    res = invoke(
+        cli_runner, [*base, tmp_path / "t.glb", "--lift", "lifter", "--target-video", walk_video[0]], exit_code=1
+    )
+    assert_clean_error(res, "--lift mocanet")
+    res = invoke(
+        cli_runner, [*base, tmp_path / "t.glb", "--lift", "mocanet", "--model", mlifter.DEFAULT_LIFTER], exit_code=1
+    )
+    assert_clean_error(res, "is a lifter file")
+    assert _files(tmp_path) == before
 
 
 def test_rig_lacking_bones_ik_needs(tmp_path, cli_runner, model_file, walk_track):

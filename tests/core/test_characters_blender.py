@@ -356,6 +356,7 @@ def rendered_clip(tmp_path_factory, shared_data):
     from mocanet_anim.mocap import iter_mocap_files, load_mocap
     from mocanet_anim.motion.world import facing_yaw, rot_y
     from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
+    from mocanet_anim.types import PoseTrack2D
 
     root = shared_data / "mocap"
     groups = read_split(BUILTIN_SPLIT)["groups"]
@@ -371,8 +372,11 @@ def rendered_clip(tmp_path_factory, shared_data):
     render.render_video(truth, video, cam, 30.0)
     track = folder / "clip.npz"
     extract(video).save(track)
+    clean = folder / "clean.npz"  # the same view's exact 2D (what a perfect detector would give)
+    px = render.project(truth, cam)
+    PoseTrack2D(px.astype(np.float32), np.ones(px.shape[:2], np.float32), 30.0, (384, 384)).save(clean)
     j = truth.joints.astype(np.float64)
-    return track, j @ rot_y(facing_yaw(j, 15)).T
+    return track, clean, j @ rot_y(facing_yaw(j, 15)).T
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -385,7 +389,7 @@ def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cl
     known 3D onto the character (< 5° above, < 2° on arms and legs); the bar catches a mapping,
     rest-pose or axis error, which shows as tens of degrees.
     """
-    track, truth = rendered_clip
+    track, _, truth = rendered_clip
     _build(bpy_module, **CASES[case])
     char = tmp_path / "char.glb"
     _export(bpy_module, char)
@@ -399,3 +403,25 @@ def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cl
     err = bone_direction_errors(got, truth)[:, 1:]  # the nose is a point on the head, not a joint
     print(f"{case}: median limb direction error {np.median(err):.1f} deg")
     assert np.median(err) < 20.0, np.median(err, axis=0).round(1)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_clean_2d_of_held_out_motion_drives_a_blender_character_within_10_degrees(
+    tmp_path, bpy_module, cli_runner, rendered_clip, case
+):
+    """``export`` of the held-out clip's exact 2D (no detector error) with the shipped lifter onto each
+    Blender-made character (A-pose, bone rolls), imported into Blender: median bone direction error
+    at most 10 degrees against the clip's known 3D."""
+    _, clean, truth = rendered_clip
+    _build(bpy_module, **CASES[case])
+    char = tmp_path / "char.glb"
+    _export(bpy_module, char)
+    out = tmp_path / "anim.glb"
+    res = invoke(
+        cli_runner, ["export", clean, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"]
+    )
+    frames = json.loads(res.stdout)["frames"]
+    got = _imported_joints(bpy_module, out, resolve_rig(char), frames)
+    err = bone_direction_errors(got, truth)[:, 1:]
+    print(f"{case}: median bone direction error from clean 2D {np.median(err):.1f} deg")
+    assert np.median(err) <= 10.0, np.median(err, axis=0).round(1)

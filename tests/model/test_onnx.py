@@ -146,7 +146,8 @@ def test_commands_never_import_torch(tmp_path, walk_track, command):
     assert proc.returncode == 0, proc.stderr[-3000:]
     loaded = [line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")]
     assert loaded and not [m for m in loaded if m.split(".")[0] == "torch"]
-    assert "onnxruntime" in loaded
+    # export lifts with the numpy lifter; the MoCaNet commands run on onnxruntime
+    assert ("mocanet_anim.model.lifter" if command == "export" else "onnxruntime") in loaded
     assert any(tmp_path.iterdir())
 
 

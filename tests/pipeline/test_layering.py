@@ -25,6 +25,7 @@ def _loaded(module: str) -> list[str]:
         "mocanet_anim.pipeline",
         "mocanet_anim.api",
         "mocanet_anim.model.infer",
+        "mocanet_anim.model.lifter",
         "mocanet_anim.motion",
         *(f"mocanet_anim.motion.{m}" for m in MOTION),
     ],

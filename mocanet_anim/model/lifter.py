@@ -1,0 +1,236 @@
+"""The supervised 2D -> 3D lifter without torch: its file format and a numpy forward pass.
+
+``export`` lifts the 2D track to 3D with this network by default (``--lift lifter``): on motion of
+performers no model trained on it is about 2.5x more accurate than the MoCaNet decoder, in every
+view (docs/RESULTS_lift.md). MoCaNet stays for what only it does: a body swapped for another
+(``--target-video``, ``retarget``), the canonical view (``canonicalize``), and motion codes.
+
+Network (after Pavllo et al. 2019, "3D human pose estimation in video with temporal convolutions
+and semi-supervised training", scaled down for CPU training; trained by
+:mod:`mocanet_anim.eval.lifter`):
+
+* input: a ``(T, 15, 2)`` camera-frame 2D window (y up), made root-relative (mid-hip subtracted
+  per frame) and divided by its scale (the mean joint-to-root distance over the window), as 30
+  channels;
+* an expanding 1D convolution (kernel 3), then ``blocks`` residual blocks, block ``i`` a dilated
+  convolution (kernel 3, dilation ``3^(i+1)``) and a 1x1 convolution, each followed by batch
+  norm and ReLU (dropout in training), added to the block's input; "same" padding that repeats
+  the edge frames (the receptive field is ``3^(blocks+1)`` frames);
+* a 1x1 convolution to 45 channels: root-relative 3D per frame, times the input's scale, x and y
+  predicted as corrections to the input's own x and y, z (depth, toward the viewer) in full.
+
+The file is a ``.safetensors`` with the torch module's state dict and metadata ``format =
+mocanet-anim-lifter``, ``config`` (:class:`LifterConfig` as JSON), ``fps`` (the training frame
+rate) and ``train`` (how it was trained). :class:`NumpyLifter` reads it with safetensors' numpy
+loader (no pickle, no torch), folds each batch norm into its convolution and runs in float64,
+so the same input gives the same output bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError, ModelError
+
+PathLike = str | os.PathLike[str]
+
+J = skeleton.NUM_JOINTS
+FORMAT = "mocanet-anim-lifter"
+DEFAULT_FPS = 30.0
+BN_EPS = 1e-5
+#: The packaged lifter ``export`` uses by default.
+DEFAULT_LIFTER = Path(__file__).resolve().parents[1] / "data" / "lifter_default.safetensors"
+
+
+@dataclass(frozen=True)
+class LifterConfig:
+    """Architecture of the lifter (``mocanet_anim.eval.lifter.TemporalLifter``)."""
+
+    channels: int = 128
+    blocks: int = 2
+    kernel: int = 3
+    dropout: float = 0.1
+
+    @property
+    def receptive_field(self) -> int:
+        """Frames one output frame sees."""
+        return self.kernel ** (self.blocks + 1)
+
+
+def read_metadata(path: PathLike) -> dict[str, str]:
+    """The safetensors metadata of a file (its JSON header; nothing is executed)."""
+    from mocanet_anim.model.onnx import safetensors_metadata  # noqa: PLC0415
+
+    return safetensors_metadata(path)
+
+
+def is_lifter_file(path: PathLike) -> bool:
+    """Whether a ``.safetensors`` file is a lifter (not a MoCaNet model)."""
+    try:
+        return read_metadata(path).get("format") == FORMAT
+    except ModelError:
+        return False
+
+
+def _conv(x: np.ndarray, w: np.ndarray, b: np.ndarray | None, dilation: int = 1) -> np.ndarray:
+    """1D convolution ``(B, C, T)`` -> ``(B, O, T)`` with weights ``(O, C, k)``, "same" edge-repeat padding."""
+    k = w.shape[-1]
+    T = x.shape[-1]
+    pad = dilation * (k - 1) // 2
+    xp = np.pad(x, ((0, 0), (0, 0), (pad, pad)), mode="edge") if pad else x
+    out = np.zeros((x.shape[0], w.shape[0], T))
+    for j in range(k):
+        out += np.matmul(w[:, :, j], xp[:, :, j * dilation : j * dilation + T])
+    if b is not None:
+        out += b[None, :, None]
+    return out
+
+
+class NumpyLifter:
+    """A lifter file run in numpy: ``(N, T, 15, 2)`` camera-frame 2D -> ``(N, T, 15, 3)`` root-relative 3D.
+
+    Attributes:
+        path: the ``.safetensors`` file. cfg: its :class:`LifterConfig`. fps: the rate it was trained at.
+        meta: the file's metadata.
+    """
+
+    def __init__(self, path: PathLike) -> None:
+        from safetensors import SafetensorError  # noqa: PLC0415
+        from safetensors.numpy import load_file  # noqa: PLC0415
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"lifter file '{self.path}' not found; check the path")
+        meta = read_metadata(self.path)
+        if meta.get("format") != FORMAT:
+            raise ModelError(f"'{self.path}' is not a lifter file (format '{meta.get('format', 'none')}')")
+        try:
+            t = {k: v.astype(np.float64) for k, v in load_file(str(self.path)).items()}
+            self.cfg = LifterConfig(**json.loads(meta["config"]))
+            self.meta = meta
+            self.fps = float(meta.get("fps", DEFAULT_FPS))
+            self.expand = self._folded(t, "expand.0", "expand.1")
+            self.blocks = [
+                (self._folded(t, f"blocks.{i}.0", f"blocks.{i}.1"), self._folded(t, f"blocks.{i}.4", f"blocks.{i}.5"))
+                for i in range(self.cfg.blocks)
+            ]
+            self.shrink = (t["shrink.weight"], t["shrink.bias"])
+        except (SafetensorError, KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"lifter file '{self.path}' is damaged or incomplete ({exc})") from None
+
+    def __repr__(self) -> str:
+        return f"NumpyLifter({str(self.path)!r})"
+
+    @staticmethod
+    def _folded(t: dict[str, np.ndarray], conv: str, bn: str) -> tuple[np.ndarray, np.ndarray]:
+        """A bias-free convolution followed by batch norm (eval) as one convolution's weights and bias."""
+        g = t[f"{bn}.weight"] / np.sqrt(t[f"{bn}.running_var"] + BN_EPS)
+        return t[f"{conv}.weight"] * g[:, None, None], t[f"{bn}.bias"] - t[f"{bn}.running_mean"] * g
+
+    def __call__(self, x2d: np.ndarray) -> np.ndarray:
+        """``(N, T, 15, 2)`` -> ``(N, T, 15, 3)`` float64, root-relative, in the input's units."""
+        x = np.asarray(x2d, dtype=np.float64)
+        rel = x - x[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+        scale = np.maximum(np.linalg.norm(rel, axis=-1).mean(axis=(1, 2)), 1e-6)[:, None, None, None]
+        rel = rel / scale
+        n, T = rel.shape[:2]
+        h = np.maximum(_conv(rel.reshape(n, T, 2 * J).transpose(0, 2, 1), *self.expand), 0.0)
+        for i, (a, b) in enumerate(self.blocks):
+            y = np.maximum(_conv(h, *a, dilation=self.cfg.kernel ** (i + 1)), 0.0)
+            h = h + np.maximum(_conv(y, *b), 0.0)
+        out = _conv(h, *self.shrink).transpose(0, 2, 1).reshape(n, T, J, 3)
+        out[..., :2] += rel
+        out = out - out[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+        return out * scale
+
+
+def load_export_lifter(path: PathLike | None = None) -> NumpyLifter:
+    """The lifter ``export`` runs: ``path``, or the packaged :data:`DEFAULT_LIFTER`.
+
+    Raises:
+        ModelError: the packaged lifter is missing (a broken install) or a file is not a lifter.
+        InputError: ``path`` does not exist.
+    """
+    if path is None:
+        if not DEFAULT_LIFTER.is_file():
+            raise ModelError(
+                f"the packaged lifter is missing ({DEFAULT_LIFTER}); reinstall mocanet-anim, or pass --lift mocanet"
+            )
+        return NumpyLifter(DEFAULT_LIFTER)
+    return NumpyLifter(path)
+
+
+def lift_windows(lifter: NumpyLifter, source2d: np.ndarray, window: int = 64, overlap: int = 32) -> np.ndarray:
+    """Lift a clip of any length in overlapping windows (the length the lifter trained on), cross-faded.
+
+    Args:
+        lifter: a :class:`NumpyLifter`.
+        source2d: ``(T, 15, 2)`` camera-frame 2D (y up), at the lifter's frame rate.
+
+    Returns:
+        ``(T, 15, 3)`` float64 camera-frame joints: the root at the input's 2D root, depth 0;
+        the other joints around it.
+    """
+    from mocanet_anim.model.infer import blend_weights, window_layout, windows  # noqa: PLC0415
+
+    src = np.asarray(source2d, dtype=np.float64)
+    T = src.shape[0]
+    W, starts = window_layout(T, window, overlap)
+    rel = lifter(windows(src, W, starts))
+    w = blend_weights(W, overlap if len(starts) > 1 else 0)
+    acc = np.zeros((T, J, 3))
+    wsum = np.zeros(T)
+    for b, s in enumerate(starts):
+        n = min(W, T - s)
+        acc[s : s + n] += rel[b, :n] * w[:n, None, None]
+        wsum[s : s + n] += w[:n]
+    out = acc / wsum[:, None, None]
+    out[..., :2] += src[:, skeleton.ROOT : skeleton.ROOT + 1]
+    if not np.all(np.isfinite(out)):
+        raise ModelError("the lifter produced NaN or infinite joints; the lifter file is damaged")
+    return out
+
+
+#: The lifting stages ``export --lift`` chooses between.
+LIFTS = ("lifter", "mocanet")
+
+
+def resolve_lift(lift: str | None, model_path: PathLike | None, target: bool) -> str:
+    """Which network lifts: ``--lift`` if given, else the kind of ``--model``'s file, else the
+    lifter (MoCaNet when the body comes from another video, which only MoCaNet can swap).
+
+    Raises:
+        InputError: ``--lift`` contradicts ``--model``'s file, or the lifter with another video's body.
+    """
+    if lift is not None and lift not in LIFTS:
+        raise InputError(f"--lift must be one of {', '.join(LIFTS)}, got {lift!r}")
+    if model_path is not None and Path(model_path).is_file():
+        kind = "lifter" if is_lifter_file(model_path) else "mocanet"
+        if lift is not None and lift != kind:
+            raise InputError(
+                f"--model '{model_path}' is a {'lifter' if kind == 'lifter' else 'MoCaNet model'} file but "
+                f"--lift is {lift}; drop --lift or give a {lift} file"
+            )
+        lift = kind
+    if lift is None:
+        lift = "mocanet" if target else "lifter"
+    if lift == "lifter" and target:
+        raise InputError("a body from another video (--target-video) needs the MoCaNet model; add --lift mocanet")
+    return lift
+
+
+def load_for_export(lift: str, path: PathLike | None = None, backend: str | None = None) -> Any:
+    """The network ``export`` lifts with: a :class:`NumpyLifter` (``lift="lifter"``) or the MoCaNet
+    model of :func:`mocanet_anim.model.infer.load_export_model` (onnxruntime when possible)."""
+    if lift == "lifter":
+        return load_export_lifter(path)
+    from mocanet_anim.model.infer import load_export_model  # noqa: PLC0415
+
+    return load_export_model(path, backend=backend)

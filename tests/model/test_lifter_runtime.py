@@ -1,0 +1,112 @@
+"""The lifter ``export`` lifts with, in numpy: equal to the torch network, windowed, chosen by --lift."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from mocanet_anim import skeleton
+from mocanet_anim.errors import InputError, ModelError
+from mocanet_anim.eval import lifter as lf
+from mocanet_anim.model import lifter as ml
+from mocanet_anim.model.infer import DEFAULT_MODEL
+
+
+def _trained_like(cfg: ml.LifterConfig, seed: int = 0) -> lf.TemporalLifter:
+    """A lifter with random weights and batch-norm statistics far from the identity (eval mode)."""
+    torch.manual_seed(seed)
+    net = lf.TemporalLifter(cfg)
+    with torch.no_grad():
+        for mod in net.modules():
+            if isinstance(mod, torch.nn.BatchNorm1d):
+                mod.running_mean.uniform_(-0.5, 0.5)
+                mod.running_var.uniform_(0.5, 2.0)
+                mod.weight.uniform_(0.5, 1.5)
+                mod.bias.uniform_(-0.2, 0.2)
+    return net.eval()
+
+
+@pytest.mark.parametrize("blocks", [1, 2, 3])
+def test_the_numpy_forward_equals_the_torch_network(tmp_path, blocks):
+    net = _trained_like(ml.LifterConfig(channels=24, blocks=blocks))
+    path = lf.save_lifter(tmp_path / "l.safetensors", net)
+    x = np.random.default_rng(1).normal(0, 0.3, (3, 71, 15, 2)).astype(np.float32) + 2.0
+    with torch.no_grad():
+        want = net(torch.from_numpy(x)).numpy()
+    got = ml.NumpyLifter(path)(x)
+    assert got.shape == (3, 71, 15, 3)
+    assert np.abs(got - want).max() < 1e-4
+    assert np.all(got[:, :, skeleton.ROOT] == 0)
+
+
+def test_the_packaged_lifter_equals_its_torch_network():
+    net, meta = lf.load_lifter(ml.DEFAULT_LIFTER)
+    x = np.random.default_rng(2).normal(0, 0.3, (2, 64, 15, 2)).astype(np.float32)
+    with torch.no_grad():
+        want = net(torch.from_numpy(x)).numpy()
+    lifter = ml.load_export_lifter()
+    assert np.abs(lifter(x) - want).max() < 1e-4
+    assert lifter.fps == 30.0 and meta["format"] == ml.FORMAT
+
+
+def test_the_packaged_lifter_loads_and_lifts_without_torch():
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "import numpy as np\n"
+        "from mocanet_anim.model.lifter import load_export_lifter, lift_windows\n"
+        "x = np.random.default_rng(0).normal(0, 0.3, (100, 15, 2))\n"
+        "print(lift_windows(load_export_lifter(), x).shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "(100, 15, 3)"
+
+
+def test_windows_cover_any_length_and_keep_the_2d_root(tmp_path):
+    lifter = ml.NumpyLifter(lf.save_lifter(tmp_path / "l.safetensors", _trained_like(ml.LifterConfig(16, 2))))
+    rng = np.random.default_rng(3)
+    for T in (2, 30, 64, 65, 200):
+        x = rng.normal(0, 0.3, (T, 15, 2))
+        out = ml.lift_windows(lifter, x)
+        assert out.shape == (T, 15, 3) and np.all(np.isfinite(out))
+        np.testing.assert_allclose(out[:, skeleton.ROOT, :2], x[:, skeleton.ROOT])
+        assert np.all(out[:, skeleton.ROOT, 2] == 0)
+    x = rng.normal(0, 0.3, (64, 15, 2))  # one window: the network's own output, around the 2D root
+    want = lifter(x[None])[0]
+    want[..., :2] += x[:, skeleton.ROOT : skeleton.ROOT + 1]
+    np.testing.assert_allclose(ml.lift_windows(lifter, x), want, atol=1e-12)
+    x = rng.normal(0, 0.3, (300, 15, 2))
+    assert np.array_equal(ml.lift_windows(lifter, x), ml.lift_windows(lifter, x.copy()))  # deterministic
+
+
+def test_bad_lifter_files(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        ml.NumpyLifter(tmp_path / "missing.safetensors")
+    with pytest.raises(ModelError, match="not a lifter"):
+        ml.NumpyLifter(DEFAULT_MODEL)  # a MoCaNet model
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}")
+    with pytest.raises(ModelError):
+        ml.NumpyLifter(junk)
+
+
+def test_which_network_lifts(tmp_path):
+    lifter_file = lf.save_lifter(tmp_path / "l.safetensors", _trained_like(ml.LifterConfig(8, 1)))
+    assert ml.resolve_lift(None, None, target=False) == "lifter"
+    assert ml.resolve_lift(None, None, target=True) == "mocanet"
+    assert ml.resolve_lift("mocanet", None, target=False) == "mocanet"
+    assert ml.resolve_lift(None, DEFAULT_MODEL, target=False) == "mocanet"
+    assert ml.resolve_lift(None, lifter_file, target=False) == "lifter"
+    with pytest.raises(InputError, match="--lift mocanet"):
+        ml.resolve_lift("lifter", None, target=True)
+    with pytest.raises(InputError, match="is a lifter file"):
+        ml.resolve_lift("mocanet", lifter_file, target=False)
+    with pytest.raises(InputError, match="MoCaNet model file"):
+        ml.resolve_lift("lifter", DEFAULT_MODEL, target=False)
+    with pytest.raises(InputError, match="needs the MoCaNet model"):
+        ml.resolve_lift(None, lifter_file, target=True)
+    assert isinstance(ml.load_for_export("lifter", lifter_file), ml.NumpyLifter)
