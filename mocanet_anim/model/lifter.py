@@ -80,17 +80,22 @@ def is_lifter_file(path: PathLike) -> bool:
 
 
 def _conv(x: np.ndarray, w: np.ndarray, b: np.ndarray | None, dilation: int = 1) -> np.ndarray:
-    """1D convolution ``(B, C, T)`` -> ``(B, O, T)`` with weights ``(O, C, k)``, "same" edge-repeat padding."""
+    """1D convolution ``(B, T, C)`` -> ``(B, T, O)`` with weights ``(O, C, k)``, "same" edge-repeat padding.
+
+    Channels last, and one matrix product for the whole batch (the ``k`` shifted copies side by side).
+    """
     k = w.shape[-1]
-    T = x.shape[-1]
-    pad = dilation * (k - 1) // 2
-    xp = np.pad(x, ((0, 0), (0, 0), (pad, pad)), mode="edge") if pad else x
-    out = np.zeros((x.shape[0], w.shape[0], T))
-    for j in range(k):
-        out += np.matmul(w[:, :, j], xp[:, :, j * dilation : j * dilation + T])
+    n, T, C = x.shape
+    if k == 1:
+        out = x.reshape(n * T, C) @ w[:, :, 0].T
+    else:
+        pad = dilation * (k - 1) // 2
+        xp = np.pad(x, ((0, 0), (pad, pad), (0, 0)), mode="edge")
+        cols = np.concatenate([xp[:, j * dilation : j * dilation + T] for j in range(k)], axis=-1)
+        out = cols.reshape(n * T, k * C) @ w.transpose(2, 1, 0).reshape(k * C, -1)
     if b is not None:
-        out += b[None, :, None]
-    return out
+        out += b
+    return out.reshape(n, T, -1)
 
 
 class NumpyLifter:
@@ -141,11 +146,11 @@ class NumpyLifter:
         scale = np.maximum(np.linalg.norm(rel, axis=-1).mean(axis=(1, 2)), 1e-6)[:, None, None, None]
         rel = rel / scale
         n, T = rel.shape[:2]
-        h = np.maximum(_conv(rel.reshape(n, T, 2 * J).transpose(0, 2, 1), *self.expand), 0.0)
+        h = np.maximum(_conv(rel.reshape(n, T, 2 * J), *self.expand), 0.0)
         for i, (a, b) in enumerate(self.blocks):
             y = np.maximum(_conv(h, *a, dilation=self.cfg.kernel ** (i + 1)), 0.0)
             h = h + np.maximum(_conv(y, *b), 0.0)
-        out = _conv(h, *self.shrink).transpose(0, 2, 1).reshape(n, T, J, 3)
+        out = _conv(h, *self.shrink).reshape(n, T, J, 3)
         out[..., :2] += rel
         out = out - out[:, :, skeleton.ROOT : skeleton.ROOT + 1]
         return out * scale
