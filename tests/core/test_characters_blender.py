@@ -379,6 +379,22 @@ def rendered_clip(tmp_path_factory, shared_data):
     return track, clean, j @ rot_y(facing_yaw(j, 15)).T
 
 
+def _export_onto_character(bpy_module, cli_runner, tmp_path, case, track, truth):
+    """``export`` of ``track`` onto the ``case`` character built in Blender, imported back into Blender:
+    the bone direction errors (degrees, ``(T, 13)``, the nose left out) against ``truth``."""
+    _build(bpy_module, **CASES[case])
+    char = tmp_path / "char.glb"
+    _export(bpy_module, char)
+    out = tmp_path / "anim.glb"
+    res = invoke(
+        cli_runner, ["export", track, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"]
+    )
+    frames = json.loads(res.stdout)["frames"]
+    assert frames == len(truth)
+    got = _imported_joints(bpy_module, out, resolve_rig(char), frames)
+    return bone_direction_errors(got, truth)[:, 1:]  # the nose is a point on the head, not a joint
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cli_runner, rendered_clip, case):
     """``export`` of a rendered clip with the shipped model onto each character, imported into Blender.
@@ -390,17 +406,7 @@ def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cl
     rest-pose or axis error, which shows as tens of degrees.
     """
     track, _, truth = rendered_clip
-    _build(bpy_module, **CASES[case])
-    char = tmp_path / "char.glb"
-    _export(bpy_module, char)
-    out = tmp_path / "anim.glb"
-    res = invoke(
-        cli_runner, ["export", track, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"]
-    )
-    frames = json.loads(res.stdout)["frames"]
-    assert frames == len(truth)
-    got = _imported_joints(bpy_module, out, resolve_rig(char), frames)
-    err = bone_direction_errors(got, truth)[:, 1:]  # the nose is a point on the head, not a joint
+    err = _export_onto_character(bpy_module, cli_runner, tmp_path, case, track, truth)
     print(f"{case}: median limb direction error {np.median(err):.1f} deg")
     assert np.median(err) < 20.0, np.median(err, axis=0).round(1)
 
@@ -414,15 +420,6 @@ def test_clean_2d_of_held_out_motion_drives_a_blender_character(tmp_path, bpy_mo
     that figure plus a margin, so a regression of the lift, the chain or the mapping fails it; the
     10 degrees the product aims at is not reached yet (docs/RESULTS_lift.md)."""
     _, clean, truth = rendered_clip
-    _build(bpy_module, **CASES[case])
-    char = tmp_path / "char.glb"
-    _export(bpy_module, char)
-    out = tmp_path / "anim.glb"
-    res = invoke(
-        cli_runner, ["export", clean, "--rig", char, "-o", out, "--no-mesh", "--root-motion", "in-place", "--json"]
-    )
-    frames = json.loads(res.stdout)["frames"]
-    got = _imported_joints(bpy_module, out, resolve_rig(char), frames)
-    err = bone_direction_errors(got, truth)[:, 1:]
+    err = _export_onto_character(bpy_module, cli_runner, tmp_path, case, clean, truth)
     print(f"{case}: median bone direction error from clean 2D {np.median(err):.1f} deg")
     assert np.median(err) <= 12.5, np.median(err, axis=0).round(1)
