@@ -9,10 +9,13 @@ so any of them can be called on its own. In the order the chain calls them:
 2. :func:`~mocanet_anim.model.infer.rig_structure_sequence` /
    :func:`~mocanet_anim.model.infer.structure_code` -- the target body: the rig's proportions drawn
    into a 2D sequence with the source's motion (or another person's track) and encoded, ``(256,)``.
-3. :func:`~mocanet_anim.model.infer.retarget_windows` -- motion and per-frame view from the source,
-   structure from the target: ``(T, 15, 3)`` joints in the source camera frame (x image right, y up,
-   z toward the viewer), model units, at the model's frame rate and back
-   (:func:`~mocanet_anim.model.infer.at_model_rate`, :func:`~mocanet_anim.model.infer.from_model_rate`).
+3. The lift to ``(T, 15, 3)`` joints in the source camera frame (x image right, y up, z toward the
+   viewer), model units, at the network's frame rate and back
+   (:func:`~mocanet_anim.model.infer.at_model_rate`, :func:`~mocanet_anim.model.infer.from_model_rate`):
+   :func:`~mocanet_anim.model.lifter.lift_windows` with the supervised lifter (``export``'s default;
+   stage 2 is skipped, IK gives the rig's proportions), or
+   :func:`~mocanet_anim.model.infer.retarget_windows` with MoCaNet: motion and per-frame view from
+   the source, structure from the target.
 4. :mod:`mocanet_anim.motion.repairs` -- the pose estimator's 3D landmarks blended in
    (:func:`~mocanet_anim.motion.repairs.blend_pose3d`), depth flips undone
    (:func:`~mocanet_anim.motion.repairs.fix_depth_flips`).
@@ -159,11 +162,13 @@ def run_pipeline(
 
     Args:
         track: the source's pose track (pixels).
-        model: a loaded :class:`~mocanet_anim.model.MoCaNet`.
+        model: the network that lifts: a :class:`~mocanet_anim.model.lifter.NumpyLifter`, or a
+            MoCaNet model (:class:`~mocanet_anim.model.MoCaNet` or its ONNX runner).
         rig: a :class:`~mocanet_anim.rigs.Rig`; its proportions are the target structure unless
             ``target`` is given.
         options: see :class:`PipelineOptions`.
-        target: another person's pose track whose body is used instead of the rig's proportions.
+        target: another person's pose track whose body is used instead of the rig's proportions
+            (MoCaNet only: the lifter raises :class:`~mocanet_anim.errors.InputError`).
         stage: called with (stage name, seconds) after each stage.
         ik: run IK on the rig (off: ``animation`` is None; for the 3D-joints output).
 
