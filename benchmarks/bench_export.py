@@ -19,7 +19,7 @@ longer (flat in length).
   end-to-end frames/s, the ratio to the baseline, and the share of wall time after pose estimation
   (targets on the 2-core machine: >= 30 frames/s, <= 5 %).
 
-**Accuracy** (``--accuracy --model M``): clips rendered from test-split motions of the shared mocap
+**Accuracy** (``--accuracy [--model M]``; the default export's lifter when ``--model`` is omitted): clips rendered from test-split motions of the shared mocap
 (several views) are exported on ``mixamo`` (the default export, and the model alone with
 ``--pose3d-weight 0``) and read back from the written GLB; MPJPE of the rig's
 15 joints against the ground truth put through the same IK, hip-aligned (per frame) and divided by
@@ -38,7 +38,8 @@ Usage::
     .venv/bin/python benchmarks/bench_export.py --real               # + real footage
     .venv/bin/python benchmarks/bench_export.py --rss                # peak memory, 10 s and 40 s 1080p
     .venv/bin/python benchmarks/bench_export.py --in-process         # the old in-process stage timing
-    .venv/bin/python benchmarks/bench_export.py --accuracy --model M.safetensors [--clips 6]
+    .venv/bin/python benchmarks/bench_export.py --accuracy [--model M.safetensors] [--clips 6]
+    .venv/bin/python benchmarks/bench_export.py --lifts lifter mocanet  # both lifts, in one run
 """
 
 from __future__ import annotations
@@ -280,24 +281,25 @@ def processes(args) -> None:
             n_bare, bare_loop, bare_cpu = run_bare(clip)  # the same frames, in the same run
             for _ in range(args.repeat):
                 for w in args.workers:
-                    r = run_export(clip, t / "out.glb", ["--workers", str(w)])
-                    rows.append((name, w, r, n_bare, bare_loop, bare_cpu))
-                    print(f"  done: {name}, --workers {w}: {r['wall']:.2f} s", file=sys.stderr, flush=True)
+                    for lift in args.lifts:
+                        r = run_export(clip, t / "out.glb", ["--workers", str(w), "--lift", lift])
+                        rows.append((name, w, lift, r, n_bare, bare_loop, bare_cpu))
+                        print(f"  done: {name}, --workers {w} --lift {lift}: {r['wall']:.2f} s", file=sys.stderr)
     print(machine_line())
     print(
         f"load average at the start {load0:.1f}, at the end {os.getloadavg()[0]:.1f} (other processes share the cores)"
     )
     print(
-        "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json --workers N  (a new process each time; "
+        "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json --workers N --lift L  (a new process each time; "
         "stages from its --json events)"
     )
     hdr = (
-        f"{'clip':<44}{'N':>3}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
+        f"{'clip':<44}{'N':>3}{'lift':>8}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
         f"{'start+after %':>14}{'RSS MB':>8}{'tree MB':>8}{'bare fr/s':>10}{'ours/bare':>10}"
         f"{'CPU s':>7}{'bare CPU s':>11}{'pose up':>8}{'fixed %':>8}"
     )
     print(hdr)
-    for name, w, r, n_bare, bare_loop, bare_cpu in rows:
+    for name, w, lift, r, n_bare, bare_loop, bare_cpu in rows:
         st = r["stages"]
         pose = st.get("pose", 0.0)
         model = st.get("model", 0.0)
@@ -308,7 +310,7 @@ def processes(args) -> None:
         bare_fps = n_bare / bare_loop
         dur = n / 30.0
         print(
-            f"{name:<44}{w:>3}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
+            f"{name:<44}{w:>3}{lift:>8}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
             f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
             f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
             f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}{_opt(r['pose_start']):>8}{_opt(fixed_share(r), '.1f'):>7}%"
@@ -418,15 +420,13 @@ def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
 def accuracy(args) -> None:
     from mocanet_anim import formats, pipeline, render
     from mocanet_anim.mocap import load_mocap
-    from mocanet_anim.model.infer import load_export_model
+    from mocanet_anim.model.lifter import load_for_export, resolve_lift
     from mocanet_anim.motion.world import camera_to_world, facing_yaw, rig_ankle_height, rot_y
     from mocanet_anim.pose.extract import extract_track
     from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
     from mocanet_anim.types import Joints3D
 
-    if not args.model:
-        raise SystemExit("--accuracy needs --model PATH")
-    model = load_export_model(args.model)
+    model = load_for_export(resolve_lift(None, args.model, False), args.model)  # export's default: the lifter
     rig = load_rig("mixamo")
     views = [(20.0, 8.0), (-60.0, 15.0), (120.0, 5.0)]
     rows = []
@@ -506,6 +506,9 @@ def main() -> None:
     ap.add_argument("--short", action="store_true", help="whole processes: the 4 s clip only")
     ap.add_argument("--real", action="store_true", help="whole processes: also real footage (shared data), looped")
     ap.add_argument("--workers", type=int, nargs="+", default=[2], help="--workers values to run (e.g. 1 2)")
+    ap.add_argument(
+        "--lifts", nargs="+", default=["lifter"], choices=["lifter", "mocanet"], help="--lift values to run"
+    )
     ap.add_argument("--repeat", type=int, default=1, help="whole processes: runs of each clip and --workers value")
     ap.add_argument("--accuracy", action="store_true", help="measure MPJPE on rendered test-split mocap clips")
     ap.add_argument("--clips", type=int, default=6, help="test clips for --accuracy")
