@@ -90,6 +90,7 @@ def _pose_frames(
 
 def _chunk_worker(info, seek, end, opts, fps, scale, counts, i, results) -> None:
     """One chunk in a worker process: its frames (times from the seek point) onto ``results``."""
+    _quiet_signals()
     try:
 
         def tick(n: int) -> None:
@@ -101,6 +102,16 @@ def _chunk_worker(info, seek, end, opts, fps, scale, counts, i, results) -> None
         results.put((i, out))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which falls back
         results.put((i, exc))
+
+
+def _quiet_signals() -> None:
+    """A forked worker keeps the parent's signal handlers, and the CLI's raise an exception, which
+    printed a traceback when the parent stopped its workers (Ctrl-C, a failed run, an unused
+    prefetch). A worker has nothing to clean up: SIGINT, SIGTERM and SIGHUP end it at once, quietly."""
+    import signal  # noqa: PLC0415
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _fork_is_safe() -> bool:
@@ -167,6 +178,7 @@ def _subprocess_main(progress_fd: int) -> None:
     import pickle  # noqa: PLC0415
     import sys  # noqa: PLC0415
 
+    _quiet_signals()
     info, seek, end, opts, fps, scale = pickle.loads(sys.stdin.buffer.read())
     with os.fdopen(progress_fd, "w", buffering=1) as prog:
 

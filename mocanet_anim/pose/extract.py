@@ -178,7 +178,9 @@ _PENDING: dict[tuple[str, ExtractOptions], _Workers] = {}
 
 
 def _key(video: PathLike, opts: ExtractOptions) -> tuple[str, ExtractOptions]:
-    return (str(Path(video).resolve()), opts)
+    # workers=None means the usable cores: the same run as asking for that number
+    workers = default_workers() if opts.workers is None else max(1, int(opts.workers))
+    return (str(Path(video).resolve()), dataclasses.replace(opts, workers=workers))
 
 
 def prefetch(video: PathLike, options: ExtractOptions | None = None) -> bool:

@@ -470,21 +470,26 @@ def test_the_sample_clip_exported_stands_on_the_floor(tmp_path, cli_runner):
 
 _SPY_START = """
 import sys
-from mocanet_anim.pose import extract
+from mocanet_anim.pose import chunks, extract
 start = extract._start_workers
 HEAVY = ("scipy", "pygltflib", "onnxruntime", "cv2", "mocanet_anim.formats", "mocanet_anim.pipeline")
 def spy(*args, **kwargs):
     print("loaded when the pose workers start:", sorted(m for m in HEAVY if m in sys.modules))
     return start(*args, **kwargs)
-extract._start_workers = spy
+extract._start_workers = chunks._start_workers = spy
 from mocanet_anim.cli import main
-main(sys.argv[1:])
+try:
+    main(sys.argv[1:])
+finally:
+    print("pose runs never collected:", len(extract._PENDING))
 """
 
 
 def test_pose_workers_start_before_the_heavy_imports(tmp_path, walk_video):
     """A video's pose workers are started before the formats, the rigs (scipy) and onnxruntime load:
-    that second of imports overlaps with posing instead of coming before it."""
+    that second of imports overlaps with posing instead of coming before it. Without ``--workers``
+    (the usable cores) the run collects them: they are not left to be stopped, with a traceback,
+    while a second set poses the video again."""
     import subprocess
     import sys
 
@@ -492,7 +497,11 @@ def test_pose_workers_start_before_the_heavy_imports(tmp_path, walk_video):
     cmd = [sys.executable, "-c", _SPY_START, "export", str(walk_video[0]), "--rig", "mixamo", "-o", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    # once: the run collects the workers it started first (none started again after the imports)
+    assert proc.stdout.count("loaded when the pose workers start:") == 1, proc.stdout
     assert "loaded when the pose workers start: []" in proc.stdout, proc.stdout
+    assert "pose runs never collected: 0" in proc.stdout, proc.stdout
+    assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
     assert formats.read(out).num_frames == 60
 
 

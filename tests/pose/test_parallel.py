@@ -54,6 +54,23 @@ def test_short_clips_use_one_process(long_walk, monkeypatch):
     assert track.num_frames == 60 and not calls
 
 
+def test_a_prefetch_is_collected_whether_workers_is_given_or_defaulted(long_walk, monkeypatch):
+    """``workers=None`` means the usable cores: a prefetch made with it is the run an extraction
+    asking for that number collects, and the other way round (no second set of workers)."""
+    n = pose_extract.default_workers()
+    if n < 2:
+        pytest.skip("one usable core: a prefetch starts no worker")
+    started = []
+    real = pose_extract._start_workers
+    monkeypatch.setattr(pose_extract, "_start_workers", lambda *a, **k: started.append(a) or real(*a, **k))
+    for made, asked in ((None, n), (n, None)):
+        started.clear()
+        assert pose_extract.prefetch(long_walk.path, ExtractOptions(workers=made))
+        track, _ = extract_track(long_walk.path, ExtractOptions(workers=asked))
+        assert len(started) == 1 and pose_extract._PENDING == {}, (made, asked, len(started))
+        assert track.num_frames == long_walk.truth.num_frames
+
+
 def test_default_workers_are_the_usable_cores():
     import os
 
