@@ -24,7 +24,9 @@ degrees (looking down). Inputs, each view:
   ~ U(0, 0.06 m), smoothed over 2 frames: frame-to-frame correlation 0.93), frame noise ~ U(0,
   0.02 m), gaps in 30 % of windows, left/right swaps of up to 32 frames in 30 %.
 
-Rows: ``zero depth`` (the 2D with z = 0), each supervised lifter (``--lifter [NAME=]PATH``), and each
+Rows: ``zero depth`` (the 2D with z = 0), each supervised lifter (``--lifter [NAME=]PATH``, run as
+``export`` runs it, in numpy; ``--mirror on``: averaged with the lift of the mirror image instead,
+``both``: a row of each), and each
 ``--model NAME=PATH`` (raw model output, :func:`mocanet_anim.model.infer.retarget` batched: the
 input's own view and body). With ``--chain``, every row but zero depth again ``+ export chain``:
 the 2D as a pose track (200 pixels per metre) through :func:`mocanet_anim.pipeline.run_pipeline` as
@@ -223,6 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown here")
     ap.add_argument("--chain", action="store_true", help="also score each row after the export chain")
     ap.add_argument("--chain-inputs", default="persp,persp+mp", help="inputs of the export-chain rows")
+    ap.add_argument(
+        "--mirror",
+        choices=("on", "off", "both"),
+        default="off",
+        help="lifter rows: the network alone as export runs it (off), averaged with the mirror image's lift (on), or both",
+    )
     args = ap.parse_args(argv)
 
     import torch
@@ -237,12 +245,15 @@ def main(argv: list[str] | None = None) -> int:
     rows: dict[str, object] = {"zero depth": zero_depth}
     chained: dict[str, object] = {}  # row -> the network export runs
     for spec in args.lifter:
-        from mocanet_anim.eval import lifter as lf
-        from mocanet_anim.model.lifter import load_export_lifter
+        from mocanet_anim.model.lifter import lift_mirrored, load_export_lifter
 
         name, path = lifter_spec(spec)
-        rows[name] = lf.lift_fn(lf.load_lifter(path)[0])
-        chained[name] = load_export_lifter(path)
+        net = load_export_lifter(path)
+        if args.mirror in ("off", "both"):
+            rows[name] = net
+            chained[name] = net
+        if args.mirror in ("on", "both"):  # (export's chain runs the network alone: no chain row)
+            rows[name if args.mirror == "on" else f"{name} + mirror average"] = lambda x, net=net: lift_mirrored(net, x)
     for spec in args.model or ["shipped=builtin"]:
         from mocanet_anim.model.infer import load_export_model
 

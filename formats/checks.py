@@ -25,6 +25,57 @@ class ValidatorUnavailable(RuntimeError):
     """node or the npm package is not installed."""
 
 
+class GltfValidator:
+    """The Khronos validator started ahead of the file it checks: node and the validator load (about
+    0.2 s) while the file is still being made, then :meth:`validate` hands it the path. One file
+    per instance; :meth:`close` (or leaving a ``with`` block) stops one that was never used.
+
+    Raises:
+        ValidatorUnavailable: node or ``formats/conformance/node_modules`` is missing.
+    """
+
+    def __init__(self, node: str | None = None) -> None:
+        node = node or shutil.which("node")
+        if node is None:
+            raise ValidatorUnavailable("node is not on PATH")
+        if not (CONFORMANCE_DIR / "node_modules" / "gltf-validator").is_dir():
+            raise ValidatorUnavailable(f"gltf-validator is not installed: run npm ci --prefix {CONFORMANCE_DIR}")
+        self._proc: subprocess.Popen[str] | None = subprocess.Popen(
+            [node, str(VALIDATOR_SCRIPT), "-"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+
+    def validate(self, path: str | Path, timeout: float = 120.0) -> dict[str, Any]:
+        """The JSON report on ``path`` (a ``.gltf``'s buffers are read from beside it)."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            raise RuntimeError("this validator has already been used; start another")
+        try:
+            out, err = proc.communicate(str(Path(path).resolve()) + "\n", timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise RuntimeError(f"validator timed out on {path} after {timeout:g} s") from None
+        if proc.returncode not in (0, 1):
+            raise RuntimeError(f"validator failed on {path}: {err.strip()}")
+        return json.loads(out)
+
+    def close(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            proc.kill()
+            proc.communicate()
+
+    def __enter__(self) -> GltfValidator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def validate_gltf(path: str | Path, node: str | None = None, timeout: float = 120.0) -> dict[str, Any]:
     """Validate a ``.gltf``/``.glb`` with the Khronos validator.
 
@@ -39,17 +90,8 @@ def validate_gltf(path: str | Path, node: str | None = None, timeout: float = 12
     Raises:
         ValidatorUnavailable: node or ``formats/conformance/node_modules`` is missing.
     """
-    node = node or shutil.which("node")
-    if node is None:
-        raise ValidatorUnavailable("node is not on PATH")
-    if not (CONFORMANCE_DIR / "node_modules" / "gltf-validator").is_dir():
-        raise ValidatorUnavailable(f"gltf-validator is not installed: run npm ci --prefix {CONFORMANCE_DIR}")
-    proc = subprocess.run(
-        [node, str(VALIDATOR_SCRIPT), str(path)], capture_output=True, text=True, timeout=timeout, check=False
-    )
-    if proc.returncode not in (0, 1):
-        raise RuntimeError(f"validator failed on {path}: {proc.stderr.strip()}")
-    return json.loads(proc.stdout)
+    with GltfValidator(node) as v:
+        return v.validate(path, timeout)
 
 
 def gltf_messages(report: dict[str, Any], severity: int | None = None) -> list[tuple[str, str, str]]:

@@ -8,6 +8,7 @@ and prints what these return; a Python caller gets the same job.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import time
@@ -293,13 +294,20 @@ def _write_animation(result, job: ExportJob, src: Path, out: Path) -> tuple[list
 
 
 def _quality(
-    result, job: ExportJob, track: PoseTrack2D, out: Path, written_anim, ext_report: dict, warnings: list[str]
+    result,
+    job: ExportJob,
+    track: PoseTrack2D,
+    out: Path,
+    written_anim,
+    ext_report: dict,
+    warnings: list[str],
+    validator=None,
 ) -> dict[str, Any]:
     from mocanet_anim.motion.quality import quality_report  # noqa: PLC0415
     from mocanet_anim.readback import check_written  # noqa: PLC0415
 
     quality = quality_report(result, job.rig, track)
-    quality["checks"] = check_written(out, written_anim)
+    quality["checks"] = check_written(out, written_anim, validator)
     quality["warnings"] = warnings
     keys = ("frames", "frames_detected", "gaps", "short_gaps", "jumps", "truncated")
     quality["extraction"] = {k: ext_report.get(k) for k in keys if k in ext_report}
@@ -316,8 +324,9 @@ def export_one(
     The summary is the ``{"event": "done", ...}`` object of ``export --json``: input, output,
     files, preview, report, rig, frames, fps, source_fps, seconds and the quality report.
     """
-    from mocanet_anim import api  # noqa: PLC0415
-    from mocanet_anim.preview import write_preview  # noqa: PLC0415
+    # loaded now, while a prefetched video is being posed
+    from mocanet_anim import api  # noqa: F401, PLC0415
+    from mocanet_anim.preview import write_preview  # noqa: F401, PLC0415
 
     seconds: dict[str, float] = {}
 
@@ -341,6 +350,19 @@ def export_one(
         workers=job.workers,
         pose_fps=model_fps,
     )
+    from mocanet_anim.readback import start_validator  # noqa: PLC0415
+
+    # the posing is done: the validator loads on the free core while the animation is made
+    with start_validator(out) or contextlib.nullcontext() as validator:
+        return _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds, t_all, validator)
+
+
+def _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds, t_all, validator) -> dict[str, Any]:
+    """:func:`export_one` after the pose: animate the track and commit every output of the run."""
+    from mocanet_anim import api  # noqa: PLC0415
+    from mocanet_anim.preview import write_preview  # noqa: PLC0415
+
+    src, out = item.source, item.output
     source_fps = float(track.fps)
     fps = output_fps(source_fps, job.model, job.fps)
     if fps is not None:
@@ -363,7 +385,7 @@ def export_one(
         t0 = time.perf_counter()
         written, written_anim = _write_animation(result, job, src, out)
         on_stage("write", time.perf_counter() - t0)
-        quality = _quality(result, job, track, staging.path(out), written_anim, ext_report, warnings)
+        quality = _quality(result, job, track, staging.path(out), written_anim, ext_report, warnings, validator)
         if item.preview is not None:
             t0 = time.perf_counter()
             write_preview(item.preview, src, track, result, start=job.start)

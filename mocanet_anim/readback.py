@@ -11,8 +11,22 @@ from mocanet_anim.formats import checks
 from mocanet_anim.types import Animation
 
 
-def check_written(path: Path, anim: Animation | None) -> dict[str, Any]:
-    """Validators' verdicts on a written file: read back, and the glTF / USD validators when installed."""
+def start_validator(out: Path) -> checks.GltfValidator | None:
+    """The glTF validator started now for the ``.gltf``/``.glb`` ``out`` will be (None for other
+    formats, or when it is not installed), so that it has loaded when :func:`check_written` needs it."""
+    if out.suffix.lower() not in (".gltf", ".glb"):
+        return None
+    try:
+        return checks.GltfValidator()
+    except (checks.ValidatorUnavailable, OSError):
+        return None
+
+
+def check_written(path: Path, anim: Animation | None, validator: checks.GltfValidator | None = None) -> dict[str, Any]:
+    """Validators' verdicts on a written file: read back, and the glTF / USD validators when installed.
+
+    ``validator``: one from :func:`start_validator`, used for a glTF file (else one is started now).
+    """
     verdict: dict[str, Any] = {}
     ext = path.suffix.lower()
     if anim is not None and ext != ".npz":
@@ -23,7 +37,7 @@ def check_written(path: Path, anim: Animation | None) -> dict[str, Any]:
             verdict["read_back"] = f"failed: {exc}"
     if ext in (".gltf", ".glb"):
         try:
-            rep = checks.validate_gltf(path)
+            rep = validator.validate(path) if validator is not None else checks.validate_gltf(path)
             n_err = int(rep.get("issues", {}).get("numErrors", 0))
             verdict["gltf_validator"] = "ok" if n_err == 0 else f"{n_err} errors"
         except Exception as exc:  # noqa: BLE001

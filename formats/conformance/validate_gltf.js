@@ -1,15 +1,19 @@
 #!/usr/bin/env node
 // Validate one .gltf or .glb file with the Khronos glTF validator and print its JSON report.
 // Usage: node validate_gltf.js FILE
+//        node validate_gltf.js -   (the file's path on stdin: the validator loads while it is written)
 // Exit status: 0 = no errors and no warnings, 1 = errors or warnings, 2 = the file could not be read.
 'use strict';
 const fs = require('fs');
 const path = require('path');
 const validator = require('gltf-validator');
 
-const file = process.argv[2];
+let file = process.argv[2];
+if (file === '-') {
+  file = fs.readFileSync(0, 'utf8').trim();
+}
 if (!file) {
-  process.stderr.write('usage: node validate_gltf.js FILE\n');
+  process.stderr.write('usage: node validate_gltf.js FILE (or - and the path on stdin)\n');
   process.exit(2);
 }
 let data;

@@ -166,5 +166,42 @@ def cli(ctx: click.Context, verbose: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point."""
-    cli.main(args=argv, prog_name="mocanet-anim")
+    """Console-script entry point.
+
+    As the ``mocanet-anim`` command, the process ends as soon as the command has finished and its
+    files are committed: other threads are waited for, the exit handlers run (temporary folders,
+    worker processes), the output streams are flushed, and the interpreter's teardown (freeing
+    every module and object: 0.1-0.2 s after an export) is skipped. Elsewhere (``python -m``, an
+    embedding program) it returns or raises ``SystemExit`` as usual.
+    """
+    try:
+        cli.main(args=argv, prog_name="mocanet-anim")
+    except SystemExit as exc:
+        if argv is not None or os.path.basename(sys.argv[0]) != "mocanet-anim":
+            raise
+        _exit_now_cleanly(exc.code)
+        raise
+
+
+def _exit_now_cleanly(code: object) -> None:
+    """:func:`os._exit` with ``code`` (``SystemExit``'s meaning) after what a normal exit does for the program."""
+    import atexit  # noqa: PLC0415
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:
+        with contextlib.suppress(Exception):
+            print(code, file=sys.stderr)
+        status = 1
+    for t in threading.enumerate():
+        if t is not threading.current_thread() and not t.daemon:
+            t.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status & 0xFF)

@@ -172,12 +172,37 @@ def load_export_lifter(path: PathLike | None = None) -> NumpyLifter:
     return NumpyLifter(path)
 
 
-def lift_windows(lifter: NumpyLifter, source2d: np.ndarray, window: int = 64, overlap: int = 32) -> np.ndarray:
+def mirror_2d(x: np.ndarray) -> np.ndarray:
+    """The left/right mirror image of 2D or 3D joints ``(..., 15, D)``: x negated, left and right swapped."""
+    out = np.asarray(x)[..., list(skeleton.MIRROR), :].copy()
+    out[..., 0] *= -1.0
+    return out
+
+
+def lift_mirrored(lifter: NumpyLifter, x2d: np.ndarray) -> np.ndarray:
+    """``lifter(x2d)`` averaged with the lift of the mirror-image input, mirrored back.
+
+    Test-time flip augmentation (Pavllo et al. 2019): a person and their mirror image are equally
+    likely, so the two lifts err differently. The mean is exactly mirror-symmetric (the mirrored
+    input gives the mirrored output). Both halves run as one batch. ``export`` does not use it: on
+    held-out mocap it lowers the limb-direction error by 0.3-0.4 degrees, but on rendered clips
+    through MediaPipe the MPJPE rises by 1 % (docs/RESULTS_lift.md, "Mirror average").
+    """
+    x = np.asarray(x2d, dtype=np.float64)
+    both = lifter(np.concatenate((x, mirror_2d(x))))
+    return 0.5 * (both[: len(x)] + mirror_2d(both[len(x) :]))
+
+
+def lift_windows(
+    lifter: NumpyLifter, source2d: np.ndarray, window: int = 64, overlap: int = 32, mirror: bool = False
+) -> np.ndarray:
     """Lift a clip of any length in overlapping windows (the length the lifter trained on), cross-faded.
 
     Args:
         lifter: a :class:`NumpyLifter`.
         source2d: ``(T, 15, 2)`` camera-frame 2D (y up), at the lifter's frame rate.
+        mirror: average each window's lift with its mirror image's (:func:`lift_mirrored`; not
+            what ``export`` does); False: the network's output alone.
 
     Returns:
         ``(T, 15, 3)`` float64 camera-frame joints: the root at the input's 2D root, depth 0;
@@ -188,7 +213,8 @@ def lift_windows(lifter: NumpyLifter, source2d: np.ndarray, window: int = 64, ov
     src = np.asarray(source2d, dtype=np.float64)
     T = src.shape[0]
     W, starts = window_layout(T, window, overlap)
-    rel = lifter(windows(src, W, starts))
+    wins = windows(src, W, starts)
+    rel = lift_mirrored(lifter, wins) if mirror else lifter(wins)
     w = blend_weights(W, overlap if len(starts) > 1 else 0)
     acc = np.zeros((T, J, 3))
     wsum = np.zeros(T)

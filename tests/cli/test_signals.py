@@ -8,6 +8,7 @@ encoded (its staged file has appeared).
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -76,3 +77,32 @@ def test_a_signal_during_export_leaves_every_existing_file_as_it_was(tmp_path, w
     assert proc.returncode == 128 + signum, err
     assert "Traceback" not in err and "Internal error" not in err
     assert _snapshot(work) == before, "an existing file changed or a temporary file remained"
+
+
+@pytest.mark.skipif(not EXE.exists() or os.name != "posix", reason="needs the installed console script on POSIX")
+def test_the_command_ends_with_its_status_its_whole_output_and_its_file(tmp_path, walk_track):
+    """The console script skips the interpreter's teardown once a command is done: its exit status,
+    everything it printed and the file it wrote are all there, success or failure."""
+    out = tmp_path / "squat.glb"
+    proc = subprocess.run(
+        [str(EXE), "export", str(walk_track), "--rig", "mixamo", "-o", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    done = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert done["event"] == "done" and done["frames"] == 70 and Path(done["output"]) == out
+    assert done["quality"]["checks"]["read_back"] == "ok"
+    assert out.is_file() and not list(tmp_path.glob(".mocanet-stage-*"))
+    bad = subprocess.run(
+        [str(EXE), "export", str(tmp_path / "none.mp4"), "--rig", "mixamo", "-o", str(tmp_path / "n.glb")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert bad.returncode == 1 and bad.stdout == ""
+    lines = bad.stderr.strip().splitlines()
+    assert len(lines) == 1 and "file not found" in lines[0], bad.stderr

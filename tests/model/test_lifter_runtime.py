@@ -79,8 +79,25 @@ def test_windows_cover_any_length_and_keep_the_2d_root(tmp_path):
     want = lifter(x[None])[0]
     want[..., :2] += x[:, skeleton.ROOT : skeleton.ROOT + 1]
     np.testing.assert_allclose(ml.lift_windows(lifter, x), want, atol=1e-12)
+    # mirror=True: averaged with the lift of the mirror image, mirrored back
+    flipped = ml.mirror_2d(lifter(ml.mirror_2d(x)[None])[0])
+    want[..., :2] -= x[:, skeleton.ROOT : skeleton.ROOT + 1]
+    mean = 0.5 * (want + flipped)
+    mean[..., :2] += x[:, skeleton.ROOT : skeleton.ROOT + 1]
+    np.testing.assert_allclose(ml.lift_windows(lifter, x, mirror=True), mean, atol=1e-12)
+    assert not np.allclose(mean, ml.lift_windows(lifter, x), atol=1e-6)
     x = rng.normal(0, 0.3, (300, 15, 2))
     assert np.array_equal(ml.lift_windows(lifter, x), ml.lift_windows(lifter, x.copy()))  # deterministic
+
+
+def test_the_lift_of_a_mirror_image_is_the_mirror_image_of_the_lift():
+    """With the mirror average the packaged lifter is exactly left/right symmetric (the network alone is not)."""
+    lifter = ml.load_export_lifter()
+    x = np.random.default_rng(5).normal(0, 0.3, (150, 15, 2))
+    out, out_m = ml.lift_windows(lifter, x, mirror=True), ml.lift_windows(lifter, ml.mirror_2d(x), mirror=True)
+    np.testing.assert_allclose(out_m, ml.mirror_2d(out), atol=1e-9)
+    raw, raw_m = ml.lift_windows(lifter, x), ml.lift_windows(lifter, ml.mirror_2d(x))
+    assert np.abs(raw_m - ml.mirror_2d(raw)).max() > 1e-3
 
 
 def test_bad_lifter_files(tmp_path):
