@@ -29,6 +29,15 @@ from mocanet_anim.errors import InputError
 STAGE_PREFIX = ".mocanet-stage-"
 
 
+def cache_root() -> Path:
+    """The user's cache folder for mocanet-anim: ``$MOCANET_CACHE``, else ``$XDG_CACHE_HOME/mocanet-anim``,
+    else ``~/.cache/mocanet-anim``. Only things that can be made again are kept there."""
+    base = os.environ.get("MOCANET_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "mocanet-anim"
+    )
+    return Path(base)
+
+
 def check_output_path(path: str | os.PathLike[str], option: str = "-o") -> Path:
     """Check that ``path`` can be written: its folder exists and is writable, it is not a folder.
 

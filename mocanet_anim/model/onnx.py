@@ -49,10 +49,9 @@ THREADS = 1
 
 def cache_dir() -> Path:
     """Where converted user models are cached when their own folder is not writable."""
-    base = os.environ.get("MOCANET_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "mocanet-anim"
-    )
-    return Path(base) / "onnx"
+    from mocanet_anim._fsutil import cache_root  # noqa: PLC0415
+
+    return cache_root() / "onnx"
 
 
 def safetensors_metadata(path: PathLike) -> dict[str, str]:

@@ -40,10 +40,13 @@ Steps 2 to 4 (anchors, decoding, NMS, the ROI and the crops) are in
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -175,17 +178,76 @@ def _session(path: Path, threads: int | None):
         raise ImportError("the ONNX pose backend needs onnxruntime (pip install onnxruntime)") from exc
     if not path.is_file():
         raise FileNotFoundError(f"{path}: BlazePose ONNX model missing (run tools/convert_blazepose.py)")
-    so = ort.SessionOptions()
     n = threads if threads is not None else int(os.environ.get("MOCANET_POSE_THREADS", "0") or 0)
     if n <= 0:  # half the cores (1 to 4): the rest decode the video; on 2 cores 1 thread was fastest
         n = max(1, min(4, (os.cpu_count() or 2) // 2))
-    so.intra_op_num_threads = n
-    so.inter_op_num_threads = 1
-    # no busy-waiting between the small kernels: on a loaded machine spinning threads only compete
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.log_severity_level = 3
-    return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+
+    def options(level) -> Any:
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = n
+        so.inter_op_num_threads = 1
+        # no busy-waiting between the small kernels: on a loaded machine spinning threads only compete
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        so.graph_optimization_level = level
+        so.log_severity_level = 3
+        return so
+
+    providers = ["CPUExecutionProvider"]
+    cached = _optimized_path(path, ort.__version__)
+    if cached is not None and cached.is_file():
+        try:  # the graph optimised on this machine before: loads in a fifth of the time, same kernels
+            return ort.InferenceSession(
+                str(cached), sess_options=options(ort.GraphOptimizationLevel.ORT_DISABLE_ALL), providers=providers
+            )
+        except Exception:  # noqa: BLE001 - a damaged cache entry: optimise again, below
+            pass
+    so = options(ort.GraphOptimizationLevel.ORT_ENABLE_ALL)
+    tmp = None
+    if cached is not None:
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{cached.name}.", suffix=".tmp", dir=cached.parent)
+            os.close(fd)
+            so.optimized_model_filepath = tmp
+        except OSError:  # no writable cache: optimise every time
+            tmp = None
+    try:
+        sess = ort.InferenceSession(str(path), sess_options=so, providers=providers)
+        if tmp is not None and cached is not None and os.path.getsize(tmp) > 0:
+            os.replace(tmp, cached)
+            tmp = None
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+    return sess
+
+
+def _optimized_path(path: Path, ort_version: str) -> Path | None:
+    """Where the graph of ``path``, as onnxruntime ``ort_version`` optimises it for this CPU, is cached
+    (``<cache>/ort``, :func:`mocanet_anim._fsutil.cache_root`); None when the model cannot be read.
+
+    onnxruntime's full optimisation (fused and re-laid-out kernels) takes about 0.08 s per network
+    at every start and its result depends on the CPU, so the key is the model's bytes, the
+    onnxruntime version and the CPU's model and feature flags."""
+    import hashlib  # noqa: PLC0415
+    import platform  # noqa: PLC0415
+
+    from mocanet_anim._fsutil import cache_root  # noqa: PLC0415
+
+    try:
+        h = hashlib.sha256(path.read_bytes())
+    except OSError:
+        return None
+    h.update(f"|{ort_version}|{platform.machine()}|".encode())
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo", "rb") as fh:
+            for line in fh:
+                if line.startswith((b"model name", b"flags")):
+                    h.update(line)
+                if line.startswith(b"flags"):
+                    break
+    return cache_root() / "ort" / f"{path.stem}-{h.hexdigest()[:20]}.onnx"
 
 
 class Networks:

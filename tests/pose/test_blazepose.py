@@ -153,6 +153,37 @@ def test_batched_landmarks_equal_single(rendered_frames):
     assert np.allclose(both[1][0], one[0][0], atol=1e-4) and np.allclose(both[1][1], one[0][1], atol=1e-5)
 
 
+def _pose_of(nets, image):
+    res = bp.BlazePose(networks=nets).process(image)
+    assert res is not None
+    return res
+
+
+def test_the_optimised_graphs_are_cached_and_give_the_same_pose(tmp_path, monkeypatch, rendered_frames):
+    """The first start optimises both networks and keeps the result in ``<cache>/ort``; later starts
+    load it (no optimisation) and pose every frame to the same bits. A damaged entry is made again;
+    an unwritable cache folder only means optimising at every start."""
+    monkeypatch.setenv("MOCANET_CACHE", str(tmp_path / "cache"))
+    first = bp.Networks()
+    entries = sorted((tmp_path / "cache" / "ort").glob("*.onnx"))
+    assert [p.name.split("-")[0] for p in entries] == ["pose_detection", "pose_landmark_full"]
+    stamps = [p.stat().st_mtime_ns for p in entries]
+    again = bp.Networks()
+    assert [p.stat().st_mtime_ns for p in entries] == stamps  # loaded, not written again
+    assert again.detector.get_session_options().graph_optimization_level.name == "ORT_DISABLE_ALL"
+    for img in rendered_frames[:3]:
+        a, b = _pose_of(first, img), _pose_of(again, img)
+        assert np.array_equal(a.landmarks, b.landmarks) and np.array_equal(a.world, b.world)
+    entries[1].write_bytes(b"not a model")
+    remade = bp.Networks()
+    assert entries[1].stat().st_size > 1_000_000  # made again
+    assert np.array_equal(_pose_of(remade, rendered_frames[0]).landmarks, _pose_of(first, rendered_frames[0]).landmarks)
+    monkeypatch.setenv("MOCANET_CACHE", str(tmp_path / "a_file"))
+    (tmp_path / "a_file").write_text("a file where the cache folder would be")
+    plain = bp.Networks()
+    assert np.array_equal(_pose_of(plain, rendered_frames[0]).landmarks, _pose_of(first, rendered_frames[0]).landmarks)
+
+
 def test_onnx_backend_runs_without_mediapipe(tmp_path, rendered_frames):
     """In a process where ``import mediapipe`` fails, the ONNX backend still finds the person."""
     np.save(tmp_path / "f.npy", rendered_frames[0])
