@@ -8,7 +8,6 @@ and prints what these return; a Python caller gets the same job.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import time
@@ -340,21 +339,35 @@ def export_one(
     # a video is posed at the model's rate at most (a 60 fps clip: every other frame) and its track
     # interpolated back to the video's rate; the model resamples to its rate anyway
     model_fps = float(getattr(job.model, "fps", 30.0))
-    track, ext_report, warnings = load_track(
-        src,
-        job.start,
-        job.end,
-        progress=progress,
-        stage=on_stage,
-        person=job.person,
-        workers=job.workers,
-        pose_fps=model_fps,
-    )
     from mocanet_anim.readback import start_validator  # noqa: PLC0415
 
-    # the posing is done: the validator loads on the free core while the animation is made
-    with start_validator(out) or contextlib.nullcontext() as validator:
-        return _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds, t_all, validator)
+    # the glTF validator (node) takes 0.2 s to load: it starts when the pose is 80 % done, as the
+    # first pose workers finish, and has loaded by the time the file is written
+    validator: list[Any] = []
+
+    def posing(done: int, total: int, secs: float) -> None:
+        if not validator and total and done >= 0.8 * total:
+            validator.append(start_validator(out))
+        if progress is not None:
+            progress(done, total, secs)
+
+    try:
+        track, ext_report, warnings = load_track(
+            src,
+            job.start,
+            job.end,
+            progress=posing,
+            stage=on_stage,
+            person=job.person,
+            workers=job.workers,
+            pose_fps=model_fps,
+        )
+        if not validator:
+            validator.append(start_validator(out))
+        return _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds, t_all, validator[0])
+    finally:
+        if validator and validator[0] is not None:
+            validator[0].close()
 
 
 def _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds, t_all, validator) -> dict[str, Any]:

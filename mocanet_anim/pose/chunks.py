@@ -224,14 +224,27 @@ class _Workers:
     results: Any
 
 
+def chunk_layout(s0: float, e0: float, workers: int, rate: float) -> tuple[list[float], list[float]]:
+    """Where each of ``workers`` chunks of ``[s0, e0)`` (seconds) starts decoding and stops.
+
+    Chunk ``i > 0`` starts :data:`SETTLE` s before its share so the tracker has settled when the
+    share begins (the stitch drops those frames); the shares are set so that every chunk decodes
+    the same span, so the workers finish together. Seek points are on the range's frame grid at
+    ``rate``; each chunk but the last runs 2 frames past its share (the last one to ``e0``).
+    """
+    span = ((e0 - s0) + (workers - 1) * SETTLE) / workers
+    bounds = [s0] + [s0 + span + k * (span - SETTLE) for k in range(workers - 1)] + [e0]
+    seeks = [s0] + [s0 + max(0.0, np.floor((b - SETTLE - s0) * rate + 1e-6) / rate) for b in bounds[1:-1]]
+    ends = [bounds[i + 1] + 2.0 / rate for i in range(workers - 1)] + [e0]
+    return seeks, ends
+
+
 def _start_workers(info, opts, fps, scale, workers: int, first: int) -> _Workers:
     rate = fps or info.fps
     s0 = float(opts.start or 0.0)
     e0 = min(opts.end, info.duration) if opts.end is not None else info.duration
-    bounds = [s0 + (e0 - s0) * i / workers for i in range(workers + 1)]
-    # seek points on the frame grid of the range, so every chunk's frames (and fps grid) line up
-    seeks = [s0] + [s0 + max(0.0, np.floor((b - SETTLE - s0) * rate + 1e-6) / rate) for b in bounds[1:-1]]
-    ends: list[float | None] = [bounds[i + 1] + 2.0 / rate for i in range(workers - 1)] + [opts.end]
+    seeks, shares_end = chunk_layout(s0, e0, workers, rate)
+    ends: list[float | None] = [*shares_end[:-1], opts.end]
     procs: list[Any] = []
     if _fork_is_safe():
         import multiprocessing as mp  # noqa: PLC0415

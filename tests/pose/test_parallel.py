@@ -46,6 +46,25 @@ def test_two_workers_give_the_sequential_track(long_walk, kit, monkeypatch):
     assert not rep2.gaps and not rep2.jumps
 
 
+@pytest.mark.parametrize("workers", [2, 3, 4])
+@pytest.mark.parametrize(("s0", "e0"), [(0.0, 4.0), (0.0, 60.0), (1.5, 11.0)])
+def test_every_worker_decodes_the_same_span(workers, s0, e0):
+    """Chunks after the first start SETTLE s early; their shares are shorter by as much, so the
+    workers finish together, the chunks still cover the range and each overlaps the one before it."""
+    from mocanet_anim.pose import chunks
+
+    rate = 30.0
+    seeks, ends = chunks.chunk_layout(s0, e0, workers, rate)
+    spans = [e - s for s, e in zip(seeks, ends)]
+    assert max(spans) - min(spans) <= 3.0 / rate, spans
+    assert seeks[0] == s0 and ends[-1] == e0
+    for i in range(1, workers):
+        assert seeks[i] < ends[i - 1] - chunks.SETTLE + 0.5 / rate  # the settling frames overlap the previous chunk
+        assert abs(seeks[i] * rate - round(seeks[i] * rate)) < 1e-6  # on the frame grid
+    even = [(e0 - s0) / workers + (chunks.SETTLE if i else 0.0) for i in range(workers)]
+    assert max(spans) < max(even)  # the last worker no longer poses SETTLE s more than the first
+
+
 def test_short_clips_use_one_process(long_walk, monkeypatch):
     """Fewer frames than two chunks' worth: no worker is started."""
     calls = []
