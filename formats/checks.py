@@ -27,8 +27,9 @@ class ValidatorUnavailable(RuntimeError):
 
 class GltfValidator:
     """The Khronos validator started ahead of the file it checks: node and the validator load (about
-    0.2 s) while the file is still being made, then :meth:`validate` hands it the path. One file
-    per instance; :meth:`close` (or leaving a ``with`` block) stops one that was never used.
+    0.2 s) while the file is still being made, then :meth:`validate` (or :meth:`submit`, then
+    :meth:`result`) hands it the path. One file per instance; :meth:`close` (or leaving a ``with``
+    block) stops one that was not waited for.
 
     Raises:
         ValidatorUnavailable: node or ``formats/conformance/node_modules`` is missing.
@@ -40,6 +41,7 @@ class GltfValidator:
             raise ValidatorUnavailable("node is not on PATH")
         if not (CONFORMANCE_DIR / "node_modules" / "gltf-validator").is_dir():
             raise ValidatorUnavailable(f"gltf-validator is not installed: run npm ci --prefix {CONFORMANCE_DIR}")
+        self._path: Path | None = None
         self._proc: subprocess.Popen[str] | None = subprocess.Popen(
             [node, str(VALIDATOR_SCRIPT), "-"],
             stdin=subprocess.PIPE,
@@ -48,13 +50,31 @@ class GltfValidator:
             text=True,
         )
 
-    def validate(self, path: str | Path, timeout: float = 120.0) -> dict[str, Any]:
-        """The JSON report on ``path`` (a ``.gltf``'s buffers are read from beside it)."""
-        proc, self._proc = self._proc, None
-        if proc is None:
+    @property
+    def pending(self) -> bool:
+        """True until a file has been handed over."""
+        return self._proc is not None and self._path is None
+
+    def submit(self, path: str | Path) -> None:
+        """Hand over the file: it is validated while the caller does other work; :meth:`result` waits."""
+        proc = self._proc
+        if proc is None or proc.stdin is None or self._path is not None:
             raise RuntimeError("this validator has already been used; start another")
+        self._path = Path(path)
         try:
-            out, err = proc.communicate(str(Path(path).resolve()) + "\n", timeout=timeout)
+            proc.stdin.write(str(self._path.resolve()) + "\n")
+            proc.stdin.close()
+        except OSError:  # it died: result() reports how
+            pass
+        proc.stdin = None  # closed: communicate() only reads
+
+    def result(self, timeout: float = 120.0) -> dict[str, Any]:
+        """The JSON report on the submitted file."""
+        proc, self._proc, path = self._proc, None, self._path
+        if proc is None or path is None:
+            raise RuntimeError("no file was submitted to this validator" if proc else "this validator has been used")
+        try:
+            out, err = proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.communicate()
@@ -62,6 +82,11 @@ class GltfValidator:
         if proc.returncode not in (0, 1):
             raise RuntimeError(f"validator failed on {path}: {err.strip()}")
         return json.loads(out)
+
+    def validate(self, path: str | Path, timeout: float = 120.0) -> dict[str, Any]:
+        """The JSON report on ``path`` (a ``.gltf``'s buffers are read from beside it)."""
+        self.submit(path)
+        return self.result(timeout)
 
     def close(self) -> None:
         proc, self._proc = self._proc, None

@@ -16,14 +16,23 @@ def two_state_path(step: np.ndarray, unary: np.ndarray) -> np.ndarray:
         ``(N,)`` int64 states (0 or 1) of the cheapest path; ties go to state 0.
     """
     n = step.shape[0] + 1
-    cost = np.array(unary, dtype=np.float64)
-    back = np.zeros((n, 2), dtype=np.int64)
-    for k in range(1, n):
-        total = cost[:, None] + step[k - 1]  # from state i to state j
-        back[k] = np.argmin(total, axis=0)
-        cost = total[back[k], [0, 1]] + unary
+    # plain floats: a numpy operation per frame costs more than the arithmetic (7x slower on a
+    # 60 s clip's 14 chains); the same IEEE double sums in the same order, so the same path
+    u0, u1 = (float(v) for v in unary)
+    c0, c1 = u0, u1
+    back = [(0, 0)] * n
+    for k, ((s00, s01), (s10, s11)) in enumerate(np.asarray(step, dtype=np.float64).tolist(), start=1):
+        a0, b0 = c0 + s00, c1 + s10  # into state 0 from 0 / from 1
+        a1, b1 = c0 + s01, c1 + s11  # into state 1
+        f0 = 0 if a0 <= b0 else 1
+        f1 = 0 if a1 <= b1 else 1
+        back[k] = (f0, f1)
+        c0 = (a0 if f0 == 0 else b0) + u0
+        c1 = (a1 if f1 == 0 else b1) + u1
     state = np.zeros(n, dtype=np.int64)
-    state[-1] = int(np.argmin(cost))
+    cur = 0 if c0 <= c1 else 1
+    state[-1] = cur
     for k in range(n - 1, 0, -1):
-        state[k - 1] = back[k, state[k]]
+        cur = back[k][cur]
+        state[k - 1] = cur
     return state

@@ -25,8 +25,11 @@ def start_validator(out: Path) -> checks.GltfValidator | None:
 def check_written(path: Path, anim: Animation | None, validator: checks.GltfValidator | None = None) -> dict[str, Any]:
     """Validators' verdicts on a written file: read back, and the glTF / USD validators when installed.
 
-    ``validator``: one from :func:`start_validator`, used for a glTF file (else one is started now).
+    ``validator``: one from :func:`start_validator`, used for a glTF file (else one is started now);
+    it validates while the file is read back (the path is handed over first unless the caller did).
     """
+    if validator is not None and validator.pending:
+        validator.submit(path)
     verdict: dict[str, Any] = {}
     ext = path.suffix.lower()
     if anim is not None and ext != ".npz":
@@ -37,7 +40,7 @@ def check_written(path: Path, anim: Animation | None, validator: checks.GltfVali
             verdict["read_back"] = f"failed: {exc}"
     if ext in (".gltf", ".glb"):
         try:
-            rep = validator.validate(path) if validator is not None else checks.validate_gltf(path)
+            rep = validator.result() if validator is not None else checks.validate_gltf(path)
             n_err = int(rep.get("issues", {}).get("numErrors", 0))
             verdict["gltf_validator"] = "ok" if n_err == 0 else f"{n_err} errors"
         except Exception as exc:  # noqa: BLE001

@@ -37,6 +37,11 @@ def test_a_validator_started_ahead_reports_what_a_fresh_one_does(tmp_path, node_
     assert [m["code"] for m in report["issues"]["messages"]] == [m["code"] for m in fresh["issues"]["messages"]]
     with pytest.raises(RuntimeError, match="already been used"):
         v.validate(path)
+    w = checks.GltfValidator(node_exe)  # handed the path, then waited for while other work runs
+    assert w.pending
+    w.submit(path)
+    assert not w.pending
+    assert w.result()["issues"]["numErrors"] == report["issues"]["numErrors"]
     unused = checks.GltfValidator(node_exe)
     proc = unused._proc
     unused.close()

@@ -73,3 +73,43 @@ def test_depth_flips_leave_short_clips_alone():
     cam = _camera_frame_walk()[:2]
     out = fix_depth_flips(cam)
     assert np.array_equal(out, cam) and out is not cam
+
+
+def _two_state_reference(step: np.ndarray, unary: np.ndarray) -> np.ndarray:
+    """The dynamic programme written with numpy per frame, to check the plain-float one against."""
+    n = step.shape[0] + 1
+    cost = np.array(unary, dtype=np.float64)
+    back = np.zeros((n, 2), dtype=np.int64)
+    for k in range(1, n):
+        total = cost[:, None] + step[k - 1]
+        back[k] = np.argmin(total, axis=0)
+        cost = total[back[k], [0, 1]] + unary
+    state = np.zeros(n, dtype=np.int64)
+    state[-1] = int(np.argmin(cost))
+    for k in range(n - 1, 0, -1):
+        state[k - 1] = back[k, state[k]]
+    return state
+
+
+def test_the_two_state_path_is_the_cheapest_one_ties_to_state_0():
+    from mocanet_anim._viterbi import two_state_path
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        n = int(rng.integers(1, 300))
+        step = rng.random((n - 1, 2, 2)) * rng.choice([0.01, 1.0, 100.0])
+        if trial % 3 == 0:
+            step = np.round(step, 1)  # many ties
+        unary = np.array([0.0, 0.0 if trial % 5 == 0 else rng.random()])
+        assert np.array_equal(two_state_path(step, unary), _two_state_reference(step, unary)), trial
+    # brute force on short chains: no other path costs less
+    for n in range(1, 8):
+        step, unary = rng.random((n - 1, 2, 2)), np.array([0.0, 0.2])
+        path = two_state_path(step, unary)
+
+        best = min(_path_cost(step, unary, [(m >> i) & 1 for i in range(n)]) for m in range(2**n))
+        assert _path_cost(step, unary, list(path)) <= best + 1e-12
+
+
+def _path_cost(step: np.ndarray, unary: np.ndarray, path: list[int]) -> float:
+    return sum(unary[s] for s in path) + sum(step[k, path[k], path[k + 1]] for k in range(len(path) - 1))
