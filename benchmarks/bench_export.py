@@ -32,7 +32,7 @@ way (the first half second turned to +Z).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_export.py                      # whole processes, 4 s and 60 s
+    .venv/bin/python benchmarks/bench_export.py                      # whole processes, 4 s and 60 s, as a user runs them
     .venv/bin/python benchmarks/bench_export.py --short --workers 1 2 # the 4 s clip, 1 and 2 workers
     .venv/bin/python benchmarks/bench_export.py --workers 2 1 --repeat 3  # each run three times
     .venv/bin/python benchmarks/bench_export.py --real               # + real footage
@@ -282,7 +282,8 @@ def processes(args) -> None:
             for _ in range(args.repeat):
                 for w in args.workers:
                     for lift in args.lifts:
-                        r = run_export(clip, t / "out.glb", ["--workers", str(w), "--lift", lift])
+                        extra = ([] if w == "default" else ["--workers", w]) + ["--lift", lift]
+                        r = run_export(clip, t / "out.glb", extra)
                         rows.append((name, w, lift, r, n_bare, bare_loop, bare_cpu))
                         print(f"  done: {name}, --workers {w} --lift {lift}: {r['wall']:.2f} s", file=sys.stderr)
     print(machine_line())
@@ -290,7 +291,7 @@ def processes(args) -> None:
         f"load average at the start {load0:.1f}, at the end {os.getloadavg()[0]:.1f} (other processes share the cores)"
     )
     print(
-        "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json --workers N --lift L  (a new process each time; "
+        "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json [--workers N] --lift L  (a new process each time; "
         "stages from its --json events)"
     )
     hdr = (
@@ -310,13 +311,13 @@ def processes(args) -> None:
         bare_fps = n_bare / bare_loop
         dur = n / 30.0
         print(
-            f"{name:<44}{w:>3}{lift:>8}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
+            f"{name:<44}{'def' if w == 'default' else w:>3}{lift:>8}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
             f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
             f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
             f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}{_opt(r['pose_start']):>8}{_opt(fixed_share(r), '.1f'):>7}%"
         )
     print(
-        "N: --workers; x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
+        "N: --workers (def: left out, the usable cores); x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
         "rest: world + feet + IK + write; start+after: wall - pose; RSS: peak of the main process, tree: peak PSS sum "
         "of it, its pose workers and ffmpeg (sampled every 50 ms); bare: imageio decode + mp.solutions.pose on every frame, one process, loop only "
         "(no start-up); CPU s: user + sys of the whole process tree (this machine is shared: wall times "
@@ -505,7 +506,12 @@ def main() -> None:
     ap.add_argument("--in-process", action="store_true", help="the old in-process per-stage timing")
     ap.add_argument("--short", action="store_true", help="whole processes: the 4 s clip only")
     ap.add_argument("--real", action="store_true", help="whole processes: also real footage (shared data), looped")
-    ap.add_argument("--workers", type=int, nargs="+", default=[2], help="--workers values to run (e.g. 1 2)")
+    ap.add_argument(
+        "--workers",
+        nargs="+",
+        default=["default"],
+        help="--workers values to run (e.g. 1 2; 'default': the option left out, as a user runs it)",
+    )
     ap.add_argument(
         "--lifts", nargs="+", default=["lifter"], choices=["lifter", "mocanet"], help="--lift values to run"
     )
