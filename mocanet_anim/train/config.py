@@ -59,6 +59,9 @@ class TrainConfig:
     drift_frames: float = 2.0  # ... white noise smoothed by a Gaussian of this many frames (time correlation)
     corrupt_prob: float = 1.0  # share of the mocap windows that get the detector errors above (the rest stay clean)
     speed: list[float] = field(default_factory=lambda: [1.0, 1.0])  # playback speed factor ~ U(range) (log-uniform)
+    sample_by: str = (
+        "window"  # "window": every window start equally likely; "clip": every clip (short takes count as much)
+    )
     # ---- losses (paper weights; rec_aux: the official code's extra reconstructions of x_s and x_r)
     K: int = 3  # random smooth rotations per sample
     rot_knots: int = 4  # knots of each rotation trajectory (linear interpolation between them)
@@ -244,6 +247,8 @@ def validate(cfg: TrainConfig) -> None:
         bad("val_fraction + test_fraction must be in [0, 1)")
     if cfg.num_threads < 0:
         bad(f"num_threads must be >= 0, got {cfg.num_threads}")
+    if cfg.sample_by not in ("window", "clip"):
+        bad(f"sample_by must be 'window' or 'clip', got {cfg.sample_by!r}")
 
 
 def _toml_value(v: Any) -> str:

@@ -284,13 +284,16 @@ def mirror(joints: np.ndarray) -> np.ndarray:
 
 
 class WindowSampler:
-    """Random T-frame windows of a list of clips, drawn uniformly over all window starts."""
+    """Random T-frame windows of a list of clips, drawn uniformly over all window starts, or with
+    ``by_clip`` uniformly over the clips and then over the clip's starts (a 70-frame take is then
+    drawn as often as a 2,000-frame one, not 7 times in 1,937)."""
 
-    def __init__(self, clips: list[Clip], seq_len: int):
+    def __init__(self, clips: list[Clip], seq_len: int, by_clip: bool = False):
         self.clips = [c for c in clips if c.joints.shape[0] >= seq_len]
         if not self.clips:
             raise InputError(f"no clip has {seq_len} frames or more; lower seq_len or add longer clips")
         self.seq_len = seq_len
+        self.by_clip = by_clip
         counts = np.array([c.joints.shape[0] - seq_len + 1 for c in self.clips])
         self.offsets = np.concatenate(([0], np.cumsum(counts)))
         self.num_windows = int(self.offsets[-1])
@@ -298,13 +301,18 @@ class WindowSampler:
     def windows(self, rng: np.random.Generator, n: int, speed: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
         """``(n, T, 15, D)`` float64 windows; with a ``speed`` range, each window is played back at a
         random speed factor (log-uniform; linear resampling in time, limited by the clip's length)."""
+        idx = None
+        if self.by_clip:  # a clip, then a start in it (drawn first: uniform over windows keeps its old draws)
+            ci = rng.integers(0, len(self.clips), size=n)
+            counts = self.offsets[ci + 1] - self.offsets[ci]
+            idx = self.offsets[ci] + (rng.uniform(size=n) * counts).astype(int)
         if speed[0] == speed[1] == 1.0:
-            idx = rng.integers(0, self.num_windows, size=n)
+            idx = rng.integers(0, self.num_windows, size=n) if idx is None else idx
             ci = np.searchsorted(self.offsets, idx, side="right") - 1
             starts = idx - self.offsets[ci]
             return np.stack([self.clips[c].joints[s : s + self.seq_len] for c, s in zip(ci, starts)]).astype(np.float64)
         f = np.exp(rng.uniform(np.log(speed[0]), np.log(speed[1]), size=n))
-        idx = rng.integers(0, self.num_windows, size=n)
+        idx = rng.integers(0, self.num_windows, size=n) if idx is None else idx
         u = rng.uniform(size=n)
         ci = np.searchsorted(self.offsets, idx, side="right") - 1
         out = []
@@ -454,8 +462,9 @@ class BatchSource:
         self.seed = seed
         mocap = [c for c in clips if c.joints.shape[-1] == 3]
         tracks = [c for c in clips if c.joints.shape[-1] == 2]
-        self.mocap = WindowSampler(mocap, cfg.seq_len) if mocap else None
-        self.tracks = WindowSampler(tracks, cfg.seq_len) if tracks else None
+        by_clip = getattr(cfg, "sample_by", "window") == "clip"
+        self.mocap = WindowSampler(mocap, cfg.seq_len, by_clip) if mocap else None
+        self.tracks = WindowSampler(tracks, cfg.seq_len, by_clip) if tracks else None
         if self.mocap is None and self.tracks is None:
             raise InputError("no training clips")
 

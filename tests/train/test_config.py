@@ -50,6 +50,7 @@ def test_written_config_reads_back_identically(tmp_path):
         (["max_steps"], "expected key=value"),
         (["val_fraction=0.6", "test_fraction=0.5"], "val_fraction + test_fraction"),
         (["limb_scale=[2, 1]"], "limb_scale"),
+        (['sample_by="take"'], "sample_by must be 'window' or 'clip'"),
     ],
 )
 def test_bad_values_are_config_errors(overrides, fragment):

@@ -45,6 +45,25 @@ def test_batches_are_a_pure_function_of_seed_and_step():
     assert not np.allclose(a["x2d"], a["x2d_s"])
 
 
+@pytest.mark.parametrize("speed", [(1.0, 1.0), (0.8, 1.25)])
+def test_sampling_by_clip_draws_every_take_as_often(speed):
+    """``sample_by = "clip"``: a short take is drawn as often as a long one (by window start, in
+    proportion to its starts); ``sample_by = "window"`` is the default and draws as before."""
+    import dataclasses
+
+    short = _clip(0, T=70)  # 7 window starts
+    long_ = _clip(1, T=1063)  # 1,000 window starts, 100 m away in x: its windows are told apart
+    long_ = dataclasses.replace(long_, joints=long_.joints + np.array([100.0, 0.0, 0.0], dtype=long_.joints.dtype))
+    for by_clip, want in ((False, 7 / 1007), (True, 0.5)):
+        w = tdata.WindowSampler([short, long_], 64, by_clip=by_clip).windows(np.random.default_rng(3), 4000, speed)
+        got = float(np.mean(w[:, 0, 0, 0] < 50.0))
+        assert abs(got - want) < 0.03, (by_clip, got, want)
+    a = tdata.BatchSource([short, long_], TrainConfig(seq_len=64), seed=5).batch(2, 8)
+    b = tdata.BatchSource([short, long_], TrainConfig(seq_len=64, sample_by="window"), seed=5).batch(2, 8)
+    c = tdata.BatchSource([short, long_], TrainConfig(seq_len=64, sample_by="clip"), seed=5).batch(2, 8)
+    assert all(np.array_equal(a[k], b[k]) for k in a) and not np.array_equal(a["x3d"], c["x3d"])
+
+
 def test_cameras_cover_the_full_circle_with_small_pitch():
     rng = np.random.default_rng(0)
     R = tdata.random_cameras(rng, 2000, pitch_deg=20.0, roll_deg=5.0)
