@@ -305,7 +305,7 @@ def _quality(
     from mocanet_anim.motion.quality import quality_report  # noqa: PLC0415
     from mocanet_anim.readback import check_written  # noqa: PLC0415
 
-    if validator is not None and out.suffix.lower() in (".gltf", ".glb"):
+    if validator is not None:  # (started for glTF outputs only)
         validator.submit(out)  # node validates the file while the quality report is computed
     quality = quality_report(result, job.rig, track)
     quality["checks"] = check_written(out, written_anim, validator)

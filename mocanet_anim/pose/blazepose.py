@@ -228,17 +228,20 @@ def _optimized_path(path: Path, ort_version: str) -> Path | None:
     (``<cache>/ort``, :func:`mocanet_anim._fsutil.cache_root`); None when the model cannot be read.
 
     onnxruntime's full optimisation (fused and re-laid-out kernels) takes about 0.08 s per network
-    at every start and its result depends on the CPU, so the key is the model's bytes, the
-    onnxruntime version and the CPU's model and feature flags."""
+    at every start and its result depends on the CPU, so the key is the model file (its path, size
+    and modification time: a model replaced in place is optimised again; hashing its 6 MB at every
+    worker start would cost more than half of what the cache saves), the onnxruntime version and the
+    CPU's model and feature flags."""
     import hashlib  # noqa: PLC0415
     import platform  # noqa: PLC0415
 
     from mocanet_anim._fsutil import cache_root  # noqa: PLC0415
 
     try:
-        h = hashlib.sha256(path.read_bytes())
+        st = path.resolve().stat()
     except OSError:
         return None
+    h = hashlib.sha256(f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
     h.update(f"|{ort_version}|{platform.machine()}|".encode())
     with contextlib.suppress(OSError):
         with open("/proc/cpuinfo", "rb") as fh:
