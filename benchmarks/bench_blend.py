@@ -4,7 +4,10 @@ The protocol of ``bench_export.py --accuracy`` (same test clips, views, rig, IK,
 alignment and MPJPE / rig height, read back from the written GLB), but each rendered clip's pose
 track (and MediaPipe's own 3D baseline) is computed once and cached in ``--cache``, then every
 ``--model NAME=PATH`` is run at every ``--weights`` value of ``--pose3d-weight`` (0 = the model
-alone, 0.5 = today's default). Prints MPJPE and the median limb-direction error per row.
+alone, 0.5 = today's default). Prints MPJPE and the median limb-direction error per row, and a
+second table of the feet: in the frames where the motion capture has a foot planted, how fast the
+exported foot (the rig's ankle) moves over the ground (median, cm/s) and how far it is from its
+planted height (median of the absolute difference from the rig's rest ankle height, cm).
 
 Usage::
 
@@ -37,8 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_blend_cache"))
     args = ap.parse_args(argv)
 
-    from mocanet_anim import formats, pipeline, render
+    from mocanet_anim import formats, pipeline, render, skeleton
     from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.motion.feet import detect_contacts
     from mocanet_anim.motion.world import facing_yaw, rot_y
     from mocanet_anim.pose.extract import extract_track
     from mocanet_anim.rigs import animation_joints, load_rig, solve_ik
@@ -70,11 +74,22 @@ def main(argv: list[str] | None = None) -> int:
         gtj = gt3.joints.astype(np.float64)
         gtj = gtj @ rot_y(facing_yaw(gtj, 15)).T
         gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
-        clips.append((bvh.name, track, gt_rig, base))
+        clips.append((bvh.name, track, gt_rig, base, detect_contacts(gt_rig, 30.0)))
         print(f"  clip {bvh.name} yaw {yaw:.0f}: {gt3.num_frames} frames", flush=True)
 
     weights = [float(w) for w in args.weights.split(",")]
     h = rig.height
+    ankles = [skeleton.R_ANKLE, skeleton.L_ANKLE]
+
+    def feet(pred: np.ndarray, planted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ground speed (cm/s) and |height - rest ankle height| (cm) of the ankles where ``planted``."""
+        n = min(len(pred), len(planted))
+        a, c = pred[:n, ankles], planted[:n]
+        speed = np.linalg.norm(np.diff(a[..., [0, 2]], axis=0), axis=-1) * 30.0 * 100.0  # (n-1, 2)
+        off = np.abs(a[..., 1] - rig.rest_ankle_height()) * 100.0
+        return speed[c[1:] & c[:-1]], off[c]
+
+    foot_lines: list[str] = []
     lines = [
         f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
         "(median limb-direction error, degrees)",
@@ -100,11 +115,11 @@ def main(argv: list[str] | None = None) -> int:
             model = load_export_lifter(None if path == "lifter" else path)
         else:
             model = load_export_model(None if path in ("", "builtin") else path)
-        cells = []
+        cells, foot_cells = [], []
         for w in weights:
-            errs, angs = [], []
+            errs, angs, slide, off = [], [], [], []
             with tempfile.TemporaryDirectory() as tmp:
-                for _cname, track, gt_rig, _base in clips:
+                for _cname, track, gt_rig, _base, planted in clips:
                     res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
                     out = Path(tmp) / "c.glb"
                     formats.write(res.animation, out, rig=rig)
@@ -112,10 +127,33 @@ def main(argv: list[str] | None = None) -> int:
                     n = min(len(pred), len(gt_rig))
                     errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
                     angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
+                    sp, of = feet(pred, planted)
+                    slide.append(sp)
+                    off.append(of)
             cells.append(f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})")
+            foot_cells.append(f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}")
             print(f"  {name} weight {w:g}: {cells[-1]}", flush=True)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        foot_lines.append(f"| {name} | " + " | ".join(foot_cells) + " |")
     lines.append(f"| MediaPipe world + IK (baseline) | {base_m:.4f} ({base_a:.1f}) |" + " |" * (len(weights) - 1))
+    for label, rows in (
+        ("MediaPipe world + IK (baseline)", [c[3] for c in clips]),
+        ("motion capture + IK", [c[2] for c in clips]),
+    ):
+        sp, of = zip(*(feet(r, c[4]) for r, c in zip(rows, clips)))
+        foot_lines.append(
+            f"| {label} | {np.median(np.concatenate(sp)):.1f} / {np.median(np.concatenate(of)):.1f} |"
+            + " |" * (len(weights) - 1)
+        )
+    lines += [
+        "",
+        "Planted feet (the frames where the motion capture has a foot planted): ground speed cm/s / "
+        "distance from the planted height cm, medians",
+        "",
+        "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
+        "|" + "---|" * (len(weights) + 1),
+        *foot_lines,
+    ]
     print("\n".join(lines))
     return 0
 

@@ -18,7 +18,8 @@ so any of them can be called on its own. In the order the chain calls them:
    the source, structure from the target.
 4. :mod:`mocanet_anim.motion.repairs` -- the pose estimator's 3D landmarks blended in
    (:func:`~mocanet_anim.motion.repairs.blend_pose3d`), depth flips undone
-   (:func:`~mocanet_anim.motion.repairs.fix_depth_flips`).
+   (:func:`~mocanet_anim.motion.repairs.fix_depth_flips`), one length per bone for the whole clip
+   (:func:`~mocanet_anim.motion.repairs.steady_limbs`).
 5. :mod:`mocanet_anim.motion.world` -- the root path from the 2D hip track and the per-frame body
    scale (:func:`~mocanet_anim.motion.world.root_trajectory`), then up axis and ground plane
    recovered, facing turned to +Z, the ground at ``y = 0``
@@ -27,10 +28,12 @@ so any of them can be called on its own. In the order the chain calls them:
    contacts see the final heights.
 6. :mod:`mocanet_anim.motion.feet` / :mod:`mocanet_anim.motion.smoothing` -- planted feet found
    from ankle speed and height on the unsmoothed joints
-   (:func:`~mocanet_anim.motion.feet.detect_contacts`), Savitzky-Golay smoothing in time
+   (:func:`~mocanet_anim.motion.feet.detect_contacts`), the ground moved under the median planted
+   ankle (:func:`~mocanet_anim.motion.world.ground_on_contacts`), Savitzky-Golay smoothing in time
    (:func:`~mocanet_anim.motion.smoothing.smooth_joints`), then each planted ankle held at one point
    (:func:`~mocanet_anim.motion.feet.lock_feet`; after smoothing, so it stays exactly still) at
-   the height of the rig's planted ankle above the ground (on the floor: none above, none below);
+   the height of the rig's planted ankle above the ground (on the floor: none above, none below;
+   no ankle, planted or not, under it);
    ``in-place`` root motion removes the horizontal root path last
    (:func:`~mocanet_anim.motion.world.apply_root_motion_joints`).
 7. IK on the rig (:func:`mocanet_anim.rigs.solve_ik`, given the contacts: the planted ankles at the
@@ -62,12 +65,13 @@ from mocanet_anim.model.infer import (
 )
 from mocanet_anim.model.lifter import NumpyLifter, lift_windows
 from mocanet_anim.motion.feet import detect_contacts, lock_feet
-from mocanet_anim.motion.repairs import blend_pose3d, fix_depth_flips
+from mocanet_anim.motion.repairs import blend_pose3d, fix_depth_flips, steady_limbs
 from mocanet_anim.motion.smoothing import smooth_joints
 from mocanet_anim.motion.world import (
     ROOT_MOTION_MODES,
     apply_root_motion_joints,
     camera_to_world,
+    ground_on_contacts,
     rig_ankle_height,
     root_trajectory,
 )
@@ -99,6 +103,8 @@ class PipelineOptions:
         contact_speed: an ankle slower than this many body heights per second may be planted.
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
+        steady_limbs: give each bone one length for the clip, the same left and right
+            (:func:`steady_limbs`): planted feet are found, stay on the floor and slide less.
         pose3d_weight: weight in [0, 1] of the pose estimator's own 3D landmarks, when the track
             has them, in each bone's direction (:func:`blend_pose3d`); 0 uses the model alone.
     """
@@ -112,6 +118,7 @@ class PipelineOptions:
     contact_speed: float = 0.3
     contact_height: float = 0.08
     depth_flips: bool = True
+    steady_limbs: bool = True
     pose3d_weight: float = 0.5
 
     def __post_init__(self) -> None:
@@ -209,6 +216,8 @@ def run_pipeline(
         cam = blend_pose3d(cam, track.landmarks_3d, pose3d)
     if opts.depth_flips:
         cam = fix_depth_flips(cam)
+    if opts.steady_limbs:
+        cam = steady_limbs(cam)
     done("model")
 
     path = root_trajectory(track.keypoints, track.image_size, cam, fps, opts.fov)
@@ -221,6 +230,7 @@ def run_pipeline(
     done("world")
 
     contacts = detect_contacts(world, fps, opts.contact_speed, opts.contact_height)
+    world = ground_on_contacts(world, contacts, ankle_h)
     smoothed = smooth_joints(world, fps, opts.smooth)
     if opts.foot_lock:
         smoothed = lock_feet(smoothed, contacts, fps, floor=ankle_h * skeleton.height(world))

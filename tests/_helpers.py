@@ -151,7 +151,7 @@ FLOOR_MEDIAN_TOL = 0.02
 FLOOR_SINK_TOL = 0.03
 
 
-def planted_foot_clearance(anim, rig):
+def planted_foot_clearance(anim, rig, per_foot: bool = False):
     """How high the lowest foot joint of each planted foot is above where it stands at rest, metres.
 
     Computed from ``anim`` as a file gives it back (forward kinematics of its own rest pose and
@@ -162,7 +162,8 @@ def planted_foot_clearance(anim, rig):
     planted on the animation's canonical joints.
 
     Returns:
-        ``(N,)`` one value per planted foot and frame.
+        ``(N,)`` one value per planted foot and frame; with ``per_foot``, a list of one such
+        array per foot.
     """
     import numpy as np  # noqa: PLC0415
 
@@ -177,7 +178,14 @@ def planted_foot_clearance(anim, rig):
     out = [
         (pos[contacts[:, k]][:, list(chain), 1] - rest[list(chain)]).min(axis=1) for k, chain in enumerate(rig.feet())
     ]
-    return np.concatenate(out)
+    return out if per_foot else np.concatenate(out)
+
+
+def assert_each_foot_on_the_floor(anim, rig, what: str) -> None:
+    """:func:`assert_on_the_floor` for each foot on its own (one foot floating while the other
+    stands does not pass as a median of both)."""
+    for k, clearance in enumerate(planted_foot_clearance(anim, rig, per_foot=True)):
+        assert_on_the_floor(clearance, f"{what}, foot {rig.bone_names[rig.feet()[k][0]]}")
 
 
 def assert_on_the_floor(clearance, what: str) -> None:

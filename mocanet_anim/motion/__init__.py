@@ -3,9 +3,11 @@
 One module per stage, in the order :func:`mocanet_anim.pipeline.run_pipeline` calls them:
 
 * :mod:`~mocanet_anim.motion.repairs` -- the model's camera-frame joints repaired: the pose
-  estimator's 3D blended in (:func:`blend_pose3d`), depth flips undone (:func:`fix_depth_flips`).
+  estimator's 3D blended in (:func:`blend_pose3d`), depth flips undone (:func:`fix_depth_flips`),
+  one length per bone (:func:`steady_limbs`).
 * :mod:`~mocanet_anim.motion.world` -- the root path (:func:`root_trajectory`), the up axis, the
-  ground and the facing (:func:`camera_to_world`), the root-motion modes
+  ground and the facing (:func:`camera_to_world`), the ground under the planted feet
+  (:func:`ground_on_contacts`), the root-motion modes
   (:func:`apply_root_motion_joints`).
 * :mod:`~mocanet_anim.motion.feet` -- planted feet (:func:`detect_contacts`) held still
   (:func:`lock_feet`).
@@ -24,7 +26,7 @@ from mocanet_anim.motion.quality import (
     rotation_jumps,
     rotation_steps,
 )
-from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors
+from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors, steady_limbs
 from mocanet_anim.motion.smoothing import smooth_joints
 from mocanet_anim.motion.world import (
     ROOT_MOTION_MODES,
@@ -32,6 +34,7 @@ from mocanet_anim.motion.world import (
     camera_to_world,
     estimate_up,
     facing_yaw,
+    ground_on_contacts,
     rig_ankle_height,
     root_trajectory,
 )
@@ -48,6 +51,7 @@ __all__ = [
     "fix_depth_flips",
     "foot_skate_cm",
     "from_bone_vectors",
+    "ground_on_contacts",
     "limb_turn_2d",
     "lock_feet",
     "max_rotation_step",
@@ -57,5 +61,6 @@ __all__ = [
     "rotation_jumps",
     "rotation_steps",
     "smooth_joints",
+    "steady_limbs",
     "two_bone",
 ]

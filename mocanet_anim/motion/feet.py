@@ -92,7 +92,8 @@ def lock_feet(
         joints: ``(T, 15, 3)`` world frame. contacts: ``(T, 2)`` bool (right, left).
         fps: frame rate. blend: seconds of cross-fade before and after a contact.
         floor: the height of a planted ankle (the ground at ``y = 0`` plus the rig's ankle height,
-            in the joints' units), or None to keep each contact's own mean height.
+            in the joints' units), or None to keep each contact's own mean height. With a floor, an
+            ankle that would be lower in any frame, planted or not, is lifted onto it (knee re-solved).
 
     Returns:
         ``(T, 15, 3)`` float64.
@@ -153,4 +154,11 @@ def lock_feet(
             knee, ankle = two_bone(out[m, hip_j], out[m, knee_j], out[m, ankle_j], goal[m])
             out[m, knee_j] = knee
             out[m, ankle_j] = ankle
+    if floor is not None:  # no ankle under the floor, planted or not: it is lifted onto it
+        for hip_j, knee_j, ankle_j in LEGS:
+            m = out[:, ankle_j, 1] < floor
+            if m.any():
+                goal = out[m, ankle_j].copy()
+                goal[:, 1] = floor
+                out[m, knee_j], out[m, ankle_j] = two_bone(out[m, hip_j], out[m, knee_j], out[m, ankle_j], goal)
     return out

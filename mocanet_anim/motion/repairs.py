@@ -1,4 +1,5 @@
-"""Repairs of the model's camera-frame joints: depth flips undone, the pose estimator's 3D blended in.
+"""Repairs of the model's camera-frame joints: depth flips undone, the pose estimator's 3D blended in,
+one length per bone.
 
 Both work on bone vectors (child minus parent, :func:`bone_vectors`) and rebuild positions from the
 root (:func:`from_bone_vectors`). Joints are ``(T, 15, 3)`` in the camera frame (x right, y up, z
@@ -52,6 +53,31 @@ def fix_depth_flips(joints: np.ndarray, flip_cost: float = 0.15) -> np.ndarray:
         state = two_state_path(turn, np.array([0.0, flip_cost]))
         out[:, child] = cand[np.arange(T), state]
     return from_bone_vectors(J[:, skeleton.ROOT], out)
+
+
+def steady_limbs(joints: np.ndarray) -> np.ndarray:
+    """Give every bone one length for the whole clip, the same on the left and the right.
+
+    A network that lifts frame windows does not keep a body's proportions: the shipped lifter's
+    thighs and forearms change length by 4-9 % from frame to frame (the sample clip), and its two
+    legs differ by centimetres. The ankles then jitter, so planted feet are not found, and the IK,
+    which keeps the rig's own bone lengths, turns the changes into feet that float and slide. Each
+    bone keeps its direction per frame; its length becomes the median of its lengths over the clip,
+    averaged with its mirror bone's; positions are rebuilt from the root.
+
+    Args:
+        joints: ``(T, 15, 3)`` joints (any frame and units).
+
+    Returns:
+        ``(T, 15, 3)`` joints.
+    """
+    J = np.asarray(joints, dtype=np.float64)
+    d = bone_vectors(J)
+    length = np.linalg.norm(d, axis=-1)  # (T, 15)
+    target = np.median(length, axis=0)
+    target = 0.5 * (target + target[list(skeleton.MIRROR)])
+    scale = np.where(length > 1e-9, target / np.maximum(length, 1e-9), 1.0)
+    return from_bone_vectors(J[:, skeleton.ROOT], d * scale[..., None])
 
 
 def bone_vectors(joints: np.ndarray) -> np.ndarray:

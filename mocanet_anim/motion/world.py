@@ -164,6 +164,30 @@ def apply_root_motion_joints(joints: np.ndarray, mode: str, ankle_height: float 
     raise InputError(f"--root-motion must be one of {', '.join(ROOT_MOTION_MODES)}, got {mode!r}")
 
 
+def ground_on_contacts(joints: np.ndarray, contacts: np.ndarray, ankle_height: float = 0.05) -> np.ndarray:
+    """Raise or lower world joints so that the planted ankles stand, at their median, ``ankle_height``
+    body heights above the ground.
+
+    :func:`camera_to_world` puts the ground under the 5th percentile of the lower ankle's height,
+    before the planted feet are known. A lifted ankle bobs by centimetres while the foot is planted,
+    so that puts the ground below most planted frames (8 cm below them on a held-out walk), and the
+    foot lock then pulls every planted ankle down that far, bending the legs. With the contacts
+    known, the median planted ankle decides. Unchanged when no foot is planted.
+
+    Args:
+        joints: ``(T, 15, 3)`` world frame, ground at ``y = 0``. contacts: ``(T, 2)`` bool (right, left).
+        ankle_height: a planted ankle's height above the ground, in body heights (:func:`rig_ankle_height`).
+
+    Returns:
+        ``(T, 15, 3)`` joints.
+    """
+    j = np.array(joints, dtype=np.float64, copy=True)
+    planted = j[:, list(ANKLES), 1][np.asarray(contacts, dtype=bool)]
+    if planted.size:
+        j[..., 1] -= float(np.median(planted)) - ankle_height * skeleton.height(j)
+    return j
+
+
 def rig_ankle_height(rig) -> float:
     """A planted ankle's height above the floor on ``rig``, as a fraction of its height.
 

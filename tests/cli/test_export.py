@@ -460,12 +460,13 @@ def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
 
 def test_the_sample_clip_exported_stands_on_the_floor(tmp_path, cli_runner):
     """``export samples/clip.mp4`` (the shipped model, ``--root-motion full``): read back from the GLB,
-    the planted feet are on the floor, neither floating nor sinking."""
-    from _helpers import assert_on_the_floor, planted_foot_clearance  # noqa: PLC0415
+    each planted foot is on the floor, neither floating nor sinking (without one length per bone the
+    right foot floated 5 cm while the left stood)."""
+    from _helpers import assert_each_foot_on_the_floor  # noqa: PLC0415
 
     out = tmp_path / "anim.glb"
     invoke(cli_runner, ["export", REPO / "samples" / "clip.mp4", "--rig", "smpl", "-o", out])
-    assert_on_the_floor(planted_foot_clearance(formats.read(out), load_rig("smpl")), "export of the sample clip")
+    assert_each_foot_on_the_floor(formats.read(out), load_rig("smpl"), "export of the sample clip")
 
 
 _SPY_START = """

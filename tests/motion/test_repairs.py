@@ -1,11 +1,11 @@
-"""Repairs of camera-frame joints: depth flips undone, the pose estimator's 3D blended in."""
+"""Repairs of camera-frame joints: depth flips undone, the pose estimator's 3D blended in, one length per bone."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from mocanet_anim import render, skeleton
-from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors
+from mocanet_anim.motion.repairs import blend_pose3d, bone_vectors, fix_depth_flips, from_bone_vectors, steady_limbs
 from mocanet_anim.motion.world import rot_y
 
 
@@ -113,3 +113,27 @@ def test_the_two_state_path_is_the_cheapest_one_ties_to_state_0():
 
 def _path_cost(step: np.ndarray, unary: np.ndarray, path: list[int]) -> float:
     return sum(unary[s] for s in path) + sum(step[k, path[k], path[k + 1]] for k in range(len(path) - 1))
+
+
+def test_steady_limbs_gives_each_bone_one_length_left_as_right_and_keeps_its_directions():
+    cam = _camera_frame_walk()
+    rng = np.random.default_rng(3)
+    bones = bone_vectors(cam)
+    # per-frame length noise (like a lifter's) and a right leg 4 % longer than the left
+    noisy = bones * rng.uniform(0.9, 1.1, size=bones.shape[:2])[..., None]
+    noisy[:, [skeleton.R_KNEE, skeleton.R_ANKLE]] *= 1.04
+    noisy = from_bone_vectors(cam[:, skeleton.ROOT] + 0.1, noisy)
+    out = steady_limbs(noisy)
+    length = np.linalg.norm(bone_vectors(out), axis=-1)  # (T, 15)
+    np.testing.assert_allclose(length, length[:1].repeat(len(out), axis=0), atol=1e-12)  # one length per bone
+    np.testing.assert_allclose(length[0], length[0, list(skeleton.MIRROR)], atol=1e-12)  # left as right
+    med = np.median(np.linalg.norm(bone_vectors(noisy), axis=-1), axis=0)
+    np.testing.assert_allclose(length[0], 0.5 * (med + med[list(skeleton.MIRROR)]), atol=1e-12)
+
+    def unit(b):
+        return b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
+
+    np.testing.assert_allclose(unit(bone_vectors(out)), unit(bone_vectors(noisy)), atol=1e-12)  # directions kept
+    np.testing.assert_allclose(out[:, skeleton.ROOT], noisy[:, skeleton.ROOT])  # the root stays
+    # a body that already has one length per bone, symmetric, is left as it is
+    np.testing.assert_allclose(steady_limbs(cam), cam, atol=1e-6)  # (float32 synthetic motion)

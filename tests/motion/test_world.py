@@ -13,6 +13,7 @@ from mocanet_anim.motion.world import (
     camera_to_world,
     estimate_up,
     facing_yaw,
+    ground_on_contacts,
     rig_ankle_height,
     root_trajectory,
     rot_y,
@@ -101,3 +102,23 @@ def test_a_rigs_ankle_height_is_a_small_share_of_its_height(name):
     assert 0.02 <= rig_ankle_height(rig) <= 0.12
     # the ankle above the floor the rig stands on at rest (y = 0), not above its lowest bone
     assert rig_ankle_height(rig) == pytest.approx(rig.rest_ankle_height() / rig.height)
+
+
+def test_the_ground_goes_under_the_median_planted_ankle():
+    """A walk whose planted ankles bob by a few centimetres: the 5th percentile of the lower ankle
+    (camera_to_world's ground) is below most planted frames; with the contacts the median planted
+    ankle stands at the ankle height, and the motion is only shifted vertically."""
+    motion = render.synthetic_motion("walk", 90, 30.0)
+    j = motion.joints.astype(np.float64)
+    rng = np.random.default_rng(0)
+    j += np.array([0.0, 1.0, 0.0]) * rng.normal(0.0, 0.03, size=(90, 1, 1))  # the whole body bobs 3 cm
+    contacts = np.zeros((90, 2), dtype=bool)
+    contacts[10:40, 0] = contacts[50:80, 1] = True
+    out = ground_on_contacts(j, contacts, 0.05)
+    planted = out[:, list(ANKLES), 1][contacts]
+    assert np.median(planted) == pytest.approx(0.05 * skeleton.height(out), abs=1e-12)
+    shift = out - j
+    np.testing.assert_allclose(shift[..., [0, 2]], 0.0)
+    np.testing.assert_allclose(shift[..., 1], shift[0, 0, 1])  # one constant
+    # no foot planted: unchanged
+    np.testing.assert_allclose(ground_on_contacts(j, np.zeros((90, 2), dtype=bool), 0.05), j)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _helpers import assert_on_the_floor, planted_foot_clearance
+from _helpers import assert_each_foot_on_the_floor
 from mocanet_anim import render, skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.pipeline import PIPELINE_STAGES, STAGES, PipelineOptions, run_pipeline
@@ -108,10 +108,53 @@ def test_the_sample_clip_stands_on_the_floor_on_every_rig(sample_track, shipped_
     path = tmp_path / "anim.npz" if rig_name != "smpl" else tmp_path / "anim.glb"
     formats.write(res.animation, path, rig=rig)
     anim = formats.read(path)
-    assert_on_the_floor(planted_foot_clearance(anim, rig), f"sample clip on {rig_name}")
+    assert_each_foot_on_the_floor(anim, rig, f"sample clip on {rig_name}")
     # the pipeline's own contacts: the planted ankles at the rig's rest ankle height
     pos, world = forward_kinematics(anim)
     y = rig.joints_from_pose(pos, world)
     for k, ankle in enumerate((skeleton.R_ANKLE, skeleton.L_ANKLE)):
         h = y[res.contacts[:, k], ankle, 1]
         assert abs(np.median(h) - rig.rest_ankle_height()) < 0.01, (rig_name, k)
+
+
+@pytest.mark.parametrize("yaw", [-40.0, 70.0])
+def test_planted_feet_of_held_out_motion_stand_still_on_the_floor(shared_data, yaw):
+    """Exact 2D of a held-out walk (the test split, never trained on) through the default lift and
+    chain onto mixamo: where the motion capture has a foot planted, the rig's ankle stands at its
+    planted height and hardly moves over the ground.
+
+    Measured (yaw -40 / 70): 0.8 / 0.4 cm from the planted height (medians), ground speed 2.8 / 3.8
+    cm/s. Before each bone got one length for the clip (``steady_limbs``), the lifter's bone lengths
+    changed from frame to frame, most contacts were missed, and the feet stood 13.4 / 2.0 cm off the
+    floor and slid at 32 / 6.1 cm/s."""
+    from mocanet_anim.mocap import iter_mocap_files, load_mocap
+    from mocanet_anim.model.lifter import load_export_lifter
+    from mocanet_anim.motion.feet import detect_contacts
+    from mocanet_anim.motion.world import facing_yaw, rot_y
+    from mocanet_anim.rigs import animation_joints, solve_ik
+    from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
+    from mocanet_anim.types import Joints3D
+
+    root = shared_data / "mocap"
+    groups = read_split(BUILTIN_SPLIT)["groups"]
+    bvh = next(
+        p
+        for p in iter_mocap_files(root)
+        if groups.get(split_group(str(p.relative_to(root)))) == "test" and "walk" in p.name
+    )
+    truth = load_mocap(bvh, fps=30.0, end=3.0)
+    cam = render.fit_camera(truth.joints, 384, 384, yaw=yaw, pitch=10.0)
+    px = render.project(truth, cam)
+    track = PoseTrack2D(px.astype(np.float32), np.ones(px.shape[:2], np.float32), 30.0, (384, 384))
+    rig = load_rig("mixamo")
+    got = animation_joints(run_pipeline(track, load_export_lifter(None), rig).animation, rig)
+    j = truth.joints.astype(np.float64)
+    planted = detect_contacts(
+        animation_joints(solve_ik(Joints3D(j @ rot_y(facing_yaw(j, 15)).T, 30.0), rig), rig), 30.0
+    )
+    assert planted.sum() > 60  # the walk plants its feet
+    ankles = got[:, [skeleton.R_ANKLE, skeleton.L_ANKLE]]
+    height = np.abs(ankles[..., 1] - rig.rest_ankle_height())[planted]
+    speed = np.linalg.norm(np.diff(ankles[..., [0, 2]], axis=0), axis=-1)[planted[1:] & planted[:-1]] * 30.0
+    assert np.median(height) <= 0.015, f"planted feet {100 * np.median(height):.1f} cm from the floor"
+    assert np.median(speed) <= 0.06, f"planted feet slide at {100 * np.median(speed):.1f} cm/s"
