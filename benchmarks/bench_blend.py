@@ -6,8 +6,9 @@ track (and MediaPipe's own 3D baseline) is computed once and cached in ``--cache
 ``--model NAME=PATH`` is run at every ``--weights`` value of ``--pose3d-weight`` (0 = the model
 alone, 0.5 = today's default). Prints MPJPE and the median limb-direction error per row, and a
 second table of the feet: in the frames where the motion capture has a foot planted, how fast the
-exported foot (the rig's ankle) moves over the ground (median, cm/s) and how far it is from its
-planted height (median of the absolute difference from the rig's rest ankle height, cm).
+exported foot (the rig's ankle) moves over the ground (median, cm/s), how far it is from its
+planted height (median of the absolute difference from the rig's rest ankle height, cm), the share
+of those foot-frames the export locked, and the share of the locked foot-frames that are planted.
 
 Usage::
 
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             model = load_export_model(None if path in ("", "builtin") else path)
         cells, foot_cells = [], []
         for w in weights:
-            errs, angs, slide, off = [], [], [], []
+            errs, angs, slide, off, hit, found, truth = [], [], [], [], 0, 0, 0
             with tempfile.TemporaryDirectory() as tmp:
                 for _cname, track, gt_rig, _base, planted in clips:
                     res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
@@ -128,10 +129,17 @@ def main(argv: list[str] | None = None) -> int:
                     errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
                     angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
                     sp, of = feet(pred, planted)
+                    m = min(len(res.contacts), len(planted))
+                    hit += int((res.contacts[:m] & planted[:m]).sum())
+                    found += int(res.contacts[:m].sum())
+                    truth += int(planted[:m].sum())
                     slide.append(sp)
                     off.append(of)
             cells.append(f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})")
-            foot_cells.append(f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}")
+            foot_cells.append(
+                f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}"
+                f" / {100 * hit / max(truth, 1):.0f} % / {100 * hit / max(found, 1):.0f} %"
+            )
             print(f"  {name} weight {w:g}: {cells[-1]}", flush=True)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         foot_lines.append(f"| {name} | " + " | ".join(foot_cells) + " |")
@@ -148,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "",
         "Planted feet (the frames where the motion capture has a foot planted): ground speed cm/s / "
-        "distance from the planted height cm, medians",
+        "distance from the planted height cm, medians / share of those foot-frames the export locked "
+        "(recall) / share of the locked foot-frames that are planted (precision)",
         "",
         "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
         "|" + "---|" * (len(weights) + 1),

@@ -195,3 +195,19 @@ def assert_on_the_floor(clearance, what: str) -> None:
     med, low = float(np.median(clearance)), float(np.min(clearance))
     assert abs(med) <= FLOOR_MEDIAN_TOL, f"{what}: planted feet {100 * med:+.1f} cm off the floor (median)"
     assert low >= -FLOOR_SINK_TOL, f"{what}: a planted foot {100 * -low:.1f} cm below the floor"
+
+
+def held_out_walk(shared_data, seconds: float = 3.0):
+    """The first walk of the built-in split's test group (motion no network trained on), as
+    :class:`~mocanet_anim.types.Joints3D`-like mocap at 30 fps, its first ``seconds``."""
+    from mocanet_anim.mocap import iter_mocap_files, load_mocap  # noqa: PLC0415
+    from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group  # noqa: PLC0415
+
+    root = shared_data / "mocap"
+    groups = read_split(BUILTIN_SPLIT)["groups"]
+    bvh = next(
+        p
+        for p in iter_mocap_files(root)
+        if groups.get(split_group(str(p.relative_to(root)))) == "test" and "walk" in p.name
+    )
+    return load_mocap(bvh, fps=30.0, end=seconds)

@@ -21,7 +21,7 @@ import pytest
 from _characters import bone_direction_errors, synthetic_joints
 from conftest import missing
 
-from _helpers import invoke
+from _helpers import held_out_walk, invoke
 from mocanet_anim import skeleton
 from mocanet_anim.characters import resolve_rig
 from mocanet_anim.rigs import mapping as rmap
@@ -353,19 +353,10 @@ def rendered_clip(tmp_path_factory, shared_data):
     facing +Z the way ``export`` turns its result."""
     from mocanet_anim import render
     from mocanet_anim.api import extract
-    from mocanet_anim.mocap import iter_mocap_files, load_mocap
     from mocanet_anim.motion.world import facing_yaw, rot_y
-    from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
     from mocanet_anim.types import PoseTrack2D
 
-    root = shared_data / "mocap"
-    groups = read_split(BUILTIN_SPLIT)["groups"]
-    bvh = next(
-        p
-        for p in iter_mocap_files(root)
-        if groups.get(split_group(str(p.relative_to(root)))) == "test" and "walk" in p.name
-    )
-    truth = load_mocap(bvh, fps=30.0, end=3.0)
+    truth = held_out_walk(shared_data)
     folder = tmp_path_factory.mktemp("rendered")
     cam = render.fit_camera(truth.joints, 384, 384, yaw=-40.0, pitch=10.0)
     video = folder / "clip.mp4"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _helpers import assert_each_foot_on_the_floor
+from _helpers import assert_each_foot_on_the_floor, held_out_walk
 from mocanet_anim import render, skeleton
 from mocanet_anim.errors import InputError
 from mocanet_anim.pipeline import PIPELINE_STAGES, STAGES, PipelineOptions, run_pipeline
@@ -123,26 +123,17 @@ def test_planted_feet_of_held_out_motion_stand_still_on_the_floor(shared_data, y
     chain onto mixamo: where the motion capture has a foot planted, the rig's ankle stands at its
     planted height and hardly moves over the ground.
 
-    Measured (yaw -40 / 70): 0.8 / 0.4 cm from the planted height (medians), ground speed 2.8 / 3.8
-    cm/s. Before each bone got one length for the clip (``steady_limbs``), the lifter's bone lengths
-    changed from frame to frame, most contacts were missed, and the feet stood 13.4 / 2.0 cm off the
-    floor and slid at 32 / 6.1 cm/s."""
-    from mocanet_anim.mocap import iter_mocap_files, load_mocap
+    Measured (yaw -40 / 70): 0.4 / 0.3 cm from the planted height (medians), ground speed 2.1 / 3.1
+    cm/s. Before each bone got one length for the clip (``steady_limbs``) and the ground went under
+    the planted feet, the lifter's bone lengths changed from frame to frame, most contacts were
+    missed, and the feet stood 13.4 / 2.0 cm off the floor and slid at 32 / 6.1 cm/s."""
     from mocanet_anim.model.lifter import load_export_lifter
     from mocanet_anim.motion.feet import detect_contacts
     from mocanet_anim.motion.world import facing_yaw, rot_y
     from mocanet_anim.rigs import animation_joints, solve_ik
-    from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group
     from mocanet_anim.types import Joints3D
 
-    root = shared_data / "mocap"
-    groups = read_split(BUILTIN_SPLIT)["groups"]
-    bvh = next(
-        p
-        for p in iter_mocap_files(root)
-        if groups.get(split_group(str(p.relative_to(root)))) == "test" and "walk" in p.name
-    )
-    truth = load_mocap(bvh, fps=30.0, end=3.0)
+    truth = held_out_walk(shared_data)
     cam = render.fit_camera(truth.joints, 384, 384, yaw=yaw, pitch=10.0)
     px = render.project(truth, cam)
     track = PoseTrack2D(px.astype(np.float32), np.ones(px.shape[:2], np.float32), 30.0, (384, 384))
