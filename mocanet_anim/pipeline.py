@@ -101,9 +101,10 @@ class PipelineOptions:
         overlap: frames shared by neighbouring windows, blended with a cross-fade.
         fov: assumed vertical field of view of the camera in degrees (depth from apparent size).
         contact_speed: an ankle slower than this many body heights per second may be planted
-            (0.45: on rendered clips through MediaPipe it locks 60 % of the planted foot-frames
-            against 50 % at 0.3, with the same 87 % of the locked ones planted; the planted feet
-            then slide at 6.7 cm/s instead of 14.0, ``benchmarks/bench_blend.py``).
+            (0.45 locks 60 % of the planted foot-frames of the rendered clips instead of 50 %, at
+            the same precision, and halves their slide, ``benchmarks/bench_blend.py``; but on one
+            real clip a contact it adds makes the lock's knee re-solve flip a knee by 38° in one
+            frame, so 0.3 stays until that re-solve keeps the knee's side).
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
         steady_limbs: give each bone one length for the clip, the same left and right
@@ -118,7 +119,7 @@ class PipelineOptions:
     window: int = 64
     overlap: int = 32
     fov: float = 55.0
-    contact_speed: float = 0.45
+    contact_speed: float = 0.3
     contact_height: float = 0.08
     depth_flips: bool = True
     steady_limbs: bool = True
