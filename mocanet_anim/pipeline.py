@@ -103,8 +103,10 @@ class PipelineOptions:
         contact_speed: an ankle slower than this many body heights per second may be planted
             (0.45 locks 60 % of the planted foot-frames of the rendered clips instead of 50 %, at
             the same precision, and halves their slide, ``benchmarks/bench_blend.py``; but on one
-            real clip, posed with OpenCV 4.14, the contacts it adds come with a 38° one-frame step of
-            the right shin's rotation, not yet explained, so 0.3 stays).
+            real clip, posed with OpenCV 4.14, a contact it finds begins while the foot still moves:
+            its lock target is 20 cm ahead, the ease-in pulls the ankle out of the leg's reach and
+            the knee straightens from 142° to 180° in one frame, so 0.3 stays until the lock eases
+            such goals within reach).
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
         steady_limbs: give each bone one length for the clip, the same left and right
