@@ -236,7 +236,9 @@ def run_pipeline(
     done("world")
 
     contacts = detect_contacts(world, fps, opts.contact_speed, opts.contact_height)
-    world = ground_on_contacts(world, contacts, ankle_h)
+    grounded = ground_on_contacts(world, contacts, ankle_h)
+    info["ground_offset"] += float(world[0, skeleton.ROOT, 1] - grounded[0, skeleton.ROOT, 1])
+    world = grounded
     smoothed = smooth_joints(world, fps, opts.smooth)
     if opts.foot_lock:
         smoothed = lock_feet(smoothed, contacts, fps, floor=ankle_h * skeleton.height(world))
