@@ -101,12 +101,7 @@ class PipelineOptions:
         overlap: frames shared by neighbouring windows, blended with a cross-fade.
         fov: assumed vertical field of view of the camera in degrees (depth from apparent size).
         contact_speed: an ankle slower than this many body heights per second may be planted
-            (0.45 locks 60 % of the planted foot-frames of the rendered clips instead of 50 %, at
-            the same precision, and halves their slide, ``benchmarks/bench_blend.py``; but on one
-            real clip, posed with OpenCV 4.14, a contact it finds begins while the foot still moves:
-            its lock target is 20 cm ahead, the ease-in pulls the ankle out of the leg's reach and
-            the knee straightens from 142° to 180° in one frame, so 0.3 stays until the lock eases
-            such goals within reach).
+            (why not higher: docs/RESULTS_lift.md, "Planted feet").
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
         steady_limbs: give each bone one length for the clip, the same left and right

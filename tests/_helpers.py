@@ -198,8 +198,8 @@ def assert_on_the_floor(clearance, what: str) -> None:
 
 
 def held_out_walk(shared_data, seconds: float = 3.0):
-    """The first walk of the built-in split's test group (motion no network trained on), as
-    :class:`~mocanet_anim.types.Joints3D`-like mocap at 30 fps, its first ``seconds``."""
+    """The first walk of the built-in split's test group (motion no network trained on): its first
+    ``seconds`` as :func:`mocanet_anim.mocap.load_mocap` gives them at 30 fps."""
     from mocanet_anim.mocap import iter_mocap_files, load_mocap  # noqa: PLC0415
     from mocanet_anim.train.data import BUILTIN_SPLIT, read_split, split_group  # noqa: PLC0415
 
