@@ -62,7 +62,7 @@ def write_preview(
         start: the ``--start`` the track was extracted with.
         panel: panel height in pixels.
     """
-    from mocanet_anim.pose.preview import draw_skeleton, write_mp4  # noqa: PLC0415 - imports cv2
+    from mocanet_anim.pose.preview import draw_label, draw_skeleton_into, write_mp4  # noqa: PLC0415 - imports cv2
 
     T = result.joints.shape[0]
     w_img, h_img = track.image_size
@@ -85,36 +85,58 @@ def write_preview(
             import cv2  # noqa: PLC0415
 
             assert info is not None
-            # ffmpeg scales to the panel while it decodes (in its own process): no full-size frames here
-            decoded = iter_frames(info, start, None, max(pw, panel, 64))
-            img, index = np.full((panel, pw, 3), 40, np.uint8), -1
+            # ffmpeg scales to the panel while it decodes (in its own process, cheaply: the picture
+            # is only shown) and sends YUV, which OpenCV turns into RGB several times faster than
+            # ffmpeg would: no full-size frames here
+            decoded = iter_frames(info, start, None, max(pw, panel, 64), yuv420=True, for_display=True)
+            img, raw, index = np.full((panel, pw, 3), 40, np.uint8), None, -1
             for want in preview_source_frames(T, info.fps, track.fps):
                 while index < want:
                     fr = next(decoded, None)
                     if fr is None:
                         break
-                    img, index = fr.image, index + 1
+                    raw, index = fr.image, index + 1
+                if raw is not None:  # the newest decoded frame, converted once
+                    img = cv2.cvtColor(raw, cv2.COLOR_YUV2RGB_I420)
                     if img.shape[:2] != (panel, pw):
                         img = cv2.resize(img, (pw, panel), interpolation=cv2.INTER_LINEAR)
+                    raw = None
                 yield img
         else:
             while True:
                 yield np.full((panel, pw, 3), 40, np.uint8)
 
+    # the 3D panels' backgrounds and labels never change: drawn once
     mid_bg = np.full((panel, panel, 3), 235, np.uint8)
+    draw_label(mid_bg, "3D, camera view")
     side_bg = np.full((panel, panel, 3), 215, np.uint8)
+    draw_label(side_bg, "3D, side view")
 
     def frames():
+        # every panel is drawn straight into its part of one frame buffer, which is reused:
+        # write_mp4 sends each frame to the encoder before asking for the next
+        # (sides rounded up to even numbers, as the encoder needs: the extra column stays black)
+        frame = np.zeros((panel + panel % 2, pw + pw % 2 + 2 * panel, 3), np.uint8)
+        left, mid, side = frame[:panel, :pw], frame[:panel, pw : pw + panel], frame[:panel, pw + panel : pw + 2 * panel]
         for t, img in zip(range(T), inputs()):
-            left = draw_skeleton(
-                img,
-                track.keypoints[min(t, track.num_frames - 1)] * k,
-                track.confidence[min(t, track.num_frames - 1)],
-                True,
-                f"input  frame {t}",
-            )
-            mid = draw_skeleton(mid_bg, cam_view[t], ones, True, "3D, camera view")  # draws on a copy
-            side = draw_skeleton(side_bg, side_view[t], ones, True, "3D, side view")
-            yield np.concatenate((left, mid, side), axis=1)
+            i = min(t, track.num_frames - 1)
+            np.copyto(left, img)
+            draw_skeleton_into(left, track.keypoints[i] * k, track.confidence[i], True, f"input  frame {t}")
+            np.copyto(mid, mid_bg)
+            draw_skeleton_into(mid, cam_view[t], ones, True)
+            np.copyto(side, side_bg)
+            draw_skeleton_into(side, side_view[t], ones, True)
+            yield frame
 
-    return write_mp4(path, frames(), (pw + 2 * panel, panel), result.fps, preset="ultrafast")
+    # decoder, drawing and encoder each run on one thread, in three processes: on a machine with
+    # few cores, more threads each only add the cost of handing work between them
+    import cv2  # noqa: PLC0415
+
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return write_mp4(
+            path, frames(), (pw + 2 * panel, panel), result.fps, preset="ultrafast", convert_here=True, threads=1
+        )
+    finally:
+        cv2.setNumThreads(cv_threads)

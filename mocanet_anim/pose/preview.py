@@ -59,29 +59,45 @@ def draw_skeleton(
         The drawn ``(H, W, 3)`` uint8 image.
     """
     out = np.ascontiguousarray(image.copy())
+    draw_skeleton_into(out, points, conf, detected, label)
+    return out
+
+
+def draw_label(out: np.ndarray, text: str) -> None:
+    """Draw ``text`` (white on a black outline) into the top-left corner of ``out``, in place."""
     h, w = out.shape[:2]
     scale = max(1, int(round(max(h, w) / 400)))
-    pts = np.rint(points).astype(np.int32)
+    at = (6, 14 * scale + 4)
+    cv2.putText(out, text, at, cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(out, text, at, cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def draw_skeleton_into(
+    out: np.ndarray, points: np.ndarray, conf: np.ndarray, detected: bool = True, label: str = ""
+) -> None:
+    """:func:`draw_skeleton`, drawn in place into ``out`` (a uint8 RGB array or a view of one).
+
+    The preview draws each panel straight into its part of the frame, with no copies.
+    """
+    h, w = out.shape[:2]
+    scale = max(1, int(round(max(h, w) / 400)))
+    pts = np.rint(points).astype(np.int32).tolist()
     colours = confidence_colours(conf)
+    grey = (160, 160, 160)
+    outline, inner = 3 * scale + 2, 2 * scale
     for a, b in skeleton.DRAW_BONES:
-        colour = colours[a] if conf[a] <= conf[b] else colours[b]
-        colour = colour if detected else (160, 160, 160)
-        cv2.line(
-            out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), (0, 0, 0), 3 * scale + 2, cv2.LINE_AA
-        )
-        cv2.line(out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), colour, 2 * scale, cv2.LINE_AA)
+        colour = (colours[a] if conf[a] <= conf[b] else colours[b]) if detected else grey
+        pa, pb = tuple(pts[a]), tuple(pts[b])
+        cv2.line(out, pa, pb, (0, 0, 0), outline, cv2.LINE_AA)
+        cv2.line(out, pa, pb, colour, inner, cv2.LINE_AA)
     for j in range(skeleton.NUM_JOINTS):
-        colour = colours[j] if detected else (160, 160, 160)
-        centre = tuple(int(v) for v in pts[j])
+        colour = colours[j] if detected else grey
+        centre = tuple(pts[j])
         cv2.circle(out, centre, 3 * scale + 1, (0, 0, 0), -1, cv2.LINE_AA)
         cv2.circle(out, centre, 3 * scale, colour, -1, cv2.LINE_AA)
     text = label if detected else (label + "  no detection").strip()
     if text:
-        cv2.putText(out, text, (6, 14 * scale + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(
-            out, text, (6, 14 * scale + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (255, 255, 255), 1, cv2.LINE_AA
-        )
-    return out
+        draw_label(out, text)
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
@@ -152,6 +168,8 @@ def write_mp4(
     fps: float,
     quality: int = 6,
     preset: str = "medium",
+    convert_here: bool = False,
+    threads: int | None = None,
 ) -> Path:
     """Stream RGB frames into an H.264 mp4, atomically (nothing is left behind on failure).
 
@@ -167,6 +185,11 @@ def write_mp4(
         preset: the x264 speed preset: ``"ultrafast"`` for previews (several times less encoder
             time, a bigger file), the default ``"medium"`` for clips that are analysed again
             (the test renderer's: its frames must stay close to what a camera gives).
+        convert_here: convert each frame to YUV 4:2:0 here with OpenCV and send that (half the
+            bytes; OpenCV's converter is several times cheaper than ffmpeg's). Colours may differ
+            from ffmpeg's conversion by a level or two; previews use it, test clips do not.
+        threads: the encoder's threads (None: x264's own choice, about 1.5 per core). One costs
+            the least CPU when the caller's work already keeps the other cores busy.
 
     Returns:
         The written path.
@@ -195,7 +218,7 @@ def write_mp4(
             "-s",
             f"{w}x{h}",
             "-pix_fmt",
-            "rgb24",
+            "yuv420p" if convert_here else "rgb24",
             "-r",
             str(rate),
             "-i",
@@ -204,6 +227,7 @@ def write_mp4(
             "libx264",
             "-preset",
             preset,
+            *(["-threads", str(int(threads))] if threads is not None else []),
             "-pix_fmt",
             "yuv420p",
             "-crf",
@@ -226,8 +250,11 @@ def write_mp4(
             try:
                 assert proc.stdin is not None
                 for frame in frames:
+                    data = np.ascontiguousarray(pad_even(frame), dtype=np.uint8)
+                    if convert_here:
+                        data = cv2.cvtColor(data, cv2.COLOR_RGB2YUV_I420)
                     try:
-                        proc.stdin.write(np.ascontiguousarray(pad_even(frame), dtype=np.uint8).tobytes())
+                        proc.stdin.write(data.data)
                     except (BrokenPipeError, OSError):
                         break  # the encoder died: its log says why
                     sent += 1

@@ -97,7 +97,8 @@ class Frame:
     Attributes:
         index: 0-based index among the decoded frames of the range.
         time: presentation time in seconds from the first frame of the range.
-        image: ``(H, W, 3)`` uint8 RGB, rows top to bottom.
+        image: ``(H, W, 3)`` uint8 RGB, rows top to bottom (``(H * 3 // 2, W)`` I420 when decoded
+            with ``iter_frames(..., yuv420=True)``).
     """
 
     index: int
@@ -227,6 +228,8 @@ def iter_frames(
     max_side: int | None = None,
     stats: DecodeStats | None = None,
     fps: float | None = None,
+    yuv420: bool = False,
+    for_display: bool = False,
 ) -> Iterator[Frame]:
     """Decode frames one at a time.
 
@@ -238,26 +241,37 @@ def iter_frames(
         stats: filled in as frames are decoded (count, last time, truncation).
         fps: keep only the frames nearest a regular grid at this rate (ffmpeg's ``fps`` filter):
             a 60 fps video is decoded at 30 when that is all the caller needs.
+        yuv420: frames as planar YUV 4:2:0 (``(H * 3 // 2, W)`` uint8, OpenCV's I420 layout) instead of
+            RGB: ffmpeg skips its colour conversion, and a caller that only shows the picture converts
+            with ``cv2.cvtColor(..., cv2.COLOR_YUV2RGB_I420)``, several times faster (the preview).
+        for_display: frames that are only shown (a preview), decoded cheaply: one decoding
+            thread, no deblocking filter and a bilinear scaler (about a third less CPU; the area
+            scaler and the deblocked picture are what the pose model is given).
 
     Yields:
         :class:`Frame` objects in presentation order.
     """
     stats = stats if stats is not None else DecodeStats()
     width, height = output_size(info, max_side)
+    if yuv420:  # I420 needs even sides: an odd one loses its last pixel
+        width, height = max(2, width - width % 2), max(2, height - height % 2)
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "info"]
     if start:
         cmd += ["-ss", f"{start:.6f}"]
+    if for_display:
+        cmd += ["-threads", "1", "-filter_threads", "1", "-skip_loop_filter", "all"]
     cmd += ["-i", str(info.path)]
     if end is not None:
         cmd += ["-t", f"{max(end - (start or 0.0), 0.0):.6f}"]
     vf = ["showinfo=checksum=0"]
     if (width, height) != info.size:
-        vf.insert(0, f"scale={width}:{height}:flags=area")
+        vf.insert(0, f"scale={width}:{height}:flags={'fast_bilinear' if for_display else 'area'}")
     if fps is not None:
         vf.insert(0, f"fps={fps:.6f}")
     cmd += ["-map", "0:v:0", "-an", "-sn", "-vf", ",".join(vf), "-fps_mode", "passthrough"]
-    cmd += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
-    nbytes = width * height * 3
+    cmd += ["-f", "rawvideo", "-pix_fmt", "yuv420p" if yuv420 else "rgb24", "-"]
+    shape = (height * 3 // 2, width) if yuv420 else (height, width, 3)  # output_size's sizes are even
+    nbytes = int(np.prod(shape))
     times: queue.Queue[float] = queue.Queue()
     log: list[str] = stats.log
 
@@ -320,7 +334,7 @@ def iter_frames(
                 ts = (index / info.fps) + (t0 or 0.0)
             if t0 is None:
                 t0 = ts
-            image = np.frombuffer(buf, dtype=np.uint8).reshape(height, width, 3)
+            image = np.frombuffer(buf, dtype=np.uint8).reshape(shape)
             stats.frames = index + 1
             stats.last_time = ts - t0
             yield Frame(index=index, time=ts - t0, image=image, pts=ts)

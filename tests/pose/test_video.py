@@ -130,3 +130,19 @@ def test_4k_decodes_with_bounded_memory(tmp_path, kit):
     rss = [ln for ln in proc.stderr.splitlines() if ln.startswith("RSS")][-1].split()
     self_mb, ffmpeg_mb = int(rss[1]) / 1024, int(rss[2]) / 1024
     assert self_mb < 1024 and ffmpeg_mb < 1024, (self_mb, ffmpeg_mb)
+
+
+def test_frames_decoded_for_display_match_the_pose_frames(walk_clip, kit):
+    """``yuv420=True, for_display=True`` (the preview's cheap decode) gives the same pictures and
+    times as the RGB frames the pose model is given, once converted with OpenCV."""
+    import cv2
+
+    info = video.probe(walk_clip.path)
+    rgb = list(video.iter_frames(info, max_side=160))
+    yuv = list(video.iter_frames(info, max_side=160, yuv420=True, for_display=True))
+    assert len(yuv) == len(rgb) == kit.FRAMES
+    assert yuv[0].image.shape == (240, 160) and yuv[0].image.dtype == np.uint8
+    assert np.allclose([f.time for f in yuv], [f.time for f in rgb])
+    for a, b in zip(yuv[::7], rgb[::7]):
+        shown = cv2.cvtColor(a.image, cv2.COLOR_YUV2RGB_I420).astype(float)
+        assert shown.shape == b.image.shape and np.abs(shown - b.image).mean() < 3.0
