@@ -102,6 +102,8 @@ class PipelineOptions:
         fov: assumed vertical field of view of the camera in degrees (depth from apparent size).
         contact_speed: an ankle slower than this many body heights per second may be planted
             (why not higher: docs/RESULTS_lift.md, "Planted feet").
+        contact_release_speed: a planted ankle stays planted until it is faster than this
+            (``detect_contacts``'s ``release``; at ``contact_speed`` or below: one threshold).
         contact_height: ... and lower than this many body heights above the ground.
         depth_flips: repair bones whose depth flips sign for a few frames (:func:`fix_depth_flips`).
         steady_limbs: give each bone one length for the clip, the same left and right
@@ -117,6 +119,7 @@ class PipelineOptions:
     overlap: int = 32
     fov: float = 55.0
     contact_speed: float = 0.3
+    contact_release_speed: float = 0.45
     contact_height: float = 0.08
     depth_flips: bool = True
     steady_limbs: bool = True
@@ -230,7 +233,7 @@ def run_pipeline(
         world = apply_root_motion_joints(world, "ground", ankle_h)
     done("world")
 
-    contacts = detect_contacts(world, fps, opts.contact_speed, opts.contact_height)
+    contacts = detect_contacts(world, fps, opts.contact_speed, opts.contact_height, release=opts.contact_release_speed)
     grounded = ground_on_contacts(world, contacts, ankle_h)
     info["ground_offset"] += float(world[0, skeleton.ROOT, 1] - grounded[0, skeleton.ROOT, 1])
     world = grounded

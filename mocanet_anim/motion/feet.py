@@ -14,7 +14,12 @@ from mocanet_anim.motion._common import ANKLES, LEGS, moving_average, runs, unit
 
 
 def detect_contacts(
-    joints: np.ndarray, fps: float, speed: float = 0.3, height: float = 0.08, min_frames: int = 3
+    joints: np.ndarray,
+    fps: float,
+    speed: float = 0.3,
+    height: float = 0.08,
+    min_frames: int = 3,
+    release: float | None = None,
 ) -> np.ndarray:
     """Planted feet: ankle slower than ``speed`` and lower than ``height`` (both in body heights).
 
@@ -23,6 +28,10 @@ def detect_contacts(
         fps: frame rate.
         speed: body heights per second. height: body heights above the clip's lowest ankle level.
         min_frames: shorter contacts are dropped.
+        release: with a speed above ``speed``, a contact, once begun, lasts while the ankle stays
+            slower than this (and low): a planted foot whose estimate wobbles stays planted, while
+            a contact still begins only once the foot has slowed to ``speed`` (a contact begun
+            while the foot moves pins it short of where it lands). None: one threshold.
 
     Returns:
         ``(T, 2)`` bool, right and left ankle.
@@ -38,7 +47,15 @@ def detect_contacts(
         v[0] = d[0]
         v[1:-1] = 0.5 * (d[:-1] + d[1:])
     floor = np.percentile(a[..., 1], 5)
-    c = (v < speed * h) & (a[..., 1] - floor < height * h)
+    low = a[..., 1] - floor < height * h
+    c = (v < speed * h) & low
+    if release is not None and release > speed:
+        slow = (v < release * h) & low
+        for k in range(2):  # each slow run is planted from its first frame under ``speed`` on
+            for s, e in runs(slow[:, k]):
+                begun = np.flatnonzero(c[s:e, k])
+                if begun.size:
+                    c[s + begun[0] : e, k] = True
     for k in range(2):  # drop short runs
         for s, e in runs(c[:, k]):
             if e - s < min_frames:

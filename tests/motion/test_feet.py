@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocanet_anim import skeleton
+from mocanet_anim import render, skeleton
 from mocanet_anim.motion._common import LEGS
 from mocanet_anim.motion.feet import detect_contacts, lock_feet, two_bone
 from mocanet_anim.motion.quality import foot_skate_cm
@@ -75,3 +75,23 @@ def test_with_a_floor_every_planted_ankle_stands_at_its_height(planted_clip):
     free = lock_feet(j, c, 30.0)
     assert np.abs(free[45:, skeleton.L_ANKLE, 1] - floor).min() > 0.01  # without it, the step stays lifted
     np.testing.assert_allclose(free[c[:, 1], skeleton.L_ANKLE][:, [0, 2]], locked[c[:, 1], skeleton.L_ANKLE][:, [0, 2]])
+
+
+def test_a_contact_begins_under_speed_and_lasts_until_release():
+    """With ``release``, a contact starts only once the ankle is slower than ``speed`` and lasts while
+    it stays slower than ``release``: the wobble of an estimated planted foot no longer cuts it."""
+    T, fps = 60, 30.0
+    j = np.repeat(render.synthetic_motion("walk", 1, fps).joints[:1].astype(np.float64), T, axis=0)
+    j[:, skeleton.L_ANKLE, 1] += 0.5  # the left foot stays up
+    speed = np.full(T, 0.8)  # the body glides: fast, then 0.35 (between the two), 0.1, 0.35, fast
+    speed[10:20], speed[20:35], speed[35:45] = 0.35, 0.1, 0.35
+    j[..., 0] += np.concatenate(([0.0], np.cumsum(speed[1:] * skeleton.height(j) / fps)))[:, None]
+    plain = detect_contacts(j, fps, speed=0.3)
+    held = detect_contacts(j, fps, speed=0.3, release=0.45)
+    on = np.flatnonzero(plain[:, 0])
+    assert 19 <= on[0] <= 21 and 33 <= on[-1] <= 35  # only while under 0.3
+    on = np.flatnonzero(held[:, 0])
+    assert on[0] == np.flatnonzero(plain[:, 0])[0]  # it begins as before, not at 0.35 ...
+    assert 43 <= on[-1] <= 45 and held[on[0] : on[-1] + 1, 0].all()  # ... and ends once past 0.45
+    assert not held[:, 1].any()
+    assert np.array_equal(detect_contacts(j, fps, speed=0.3, release=0.3), plain)  # no higher: one threshold
