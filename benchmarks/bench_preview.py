@@ -11,8 +11,10 @@ default export chain; then, alternating, ``--repeat`` times each:
 * **shipped**: :func:`mocanet_anim.preview.write_preview`.
 
 Each row gives the median wall seconds, frames/s, and the CPU seconds of this process and its
-children (the decoding and encoding ffmpegs). Then ``mocanet-anim export CLIP --preview`` runs as a
-user runs it, and the preview stage's seconds come from its ``--json`` events.
+children (the decoding and encoding ffmpegs), warm (the writer's modules already imported), and
+the wall seconds of one cold call in a new process (the first preview a user's ``export`` writes:
+OpenCV and the writer's modules imported by the call). Then ``mocanet-anim export CLIP --preview``
+runs as a user runs it, and the preview stage's seconds come from its ``--json`` events.
 
 Usage::
 
@@ -119,6 +121,35 @@ def frame_count(path: Path) -> int:
         cap.release()
 
 
+COLD = r"""
+import pickle, sys, time
+sys.path.insert(0, sys.argv[1])
+track, result = pickle.loads(open(sys.argv[3], "rb").read())
+t0 = time.perf_counter()
+if sys.argv[2] == "as filed":
+    from bench_preview import preview_as_filed as writer
+else:
+    from mocanet_anim.preview import write_preview as writer
+writer(sys.argv[5], sys.argv[4], track, result)
+print(time.perf_counter() - t0)
+"""
+
+
+def cold_seconds(name: str, state: Path, clip: Path, out: Path) -> float:
+    """One call of the writer ``name`` in a new process, its imports included."""
+    import subprocess
+
+    here = str(Path(__file__).resolve().parent)
+    run = subprocess.run(
+        [sys.executable, "-c", COLD, here, name, str(state), str(clip), str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    out.unlink()
+    return float(run.stdout.split()[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=4.1)
@@ -158,14 +189,26 @@ def main() -> None:
                 counts[name] = frame_count(out)
                 out.unlink()
 
-        base = statistics.median(times["as filed"])
+        import pickle
+
+        state = tmp / "state.pkl"
+        state.write_bytes(pickle.dumps((track, result)))
+        cold = {name: cold_seconds(name, state, clip, tmp / "cold.mp4") for name in writers}
+
+        base, base_cold = statistics.median(times["as filed"]), cold["as filed"]
         print()
-        print(f"| writer | frames written | wall s (median of {args.repeat}) | frames/s | CPU s | speed-up |")
-        print("|---|---|---|---|---|---|")
+        print(
+            f"| writer | frames written | warm: wall s (median of {args.repeat}) | frames/s | CPU s | speed-up "
+            "| cold: wall s (new process) | frames/s | speed-up |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
         for name in writers:
             wall = statistics.median(times[name])
             cpu = statistics.median(cpus[name])
-            print(f"| {name} | {counts[name]} | {wall:.3f} | {n / wall:.1f} | {cpu:.2f} | {base / wall:.2f}x |")
+            print(
+                f"| {name} | {counts[name]} | {wall:.3f} | {n / wall:.1f} | {cpu:.2f} | {base / wall:.2f}x "
+                f"| {cold[name]:.3f} | {n / cold[name]:.1f} | {base_cold / cold[name]:.2f}x |"
+            )
 
         # the whole process, as a user runs it
         r = run_export(clip, tmp / "a.glb", ["--preview", str(tmp / "p.mp4"), "--report", str(tmp / "r.json")])

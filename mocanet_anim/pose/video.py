@@ -132,14 +132,34 @@ def _first_error(lines: list[str]) -> str:
     return ""
 
 
+#: :func:`probe`'s answers, by (path, device, inode, size, modification time): a command probes
+#: its video several times (the pose workers, the track, the preview), ffmpeg starts once
+_PROBED: dict[tuple, VideoInfo] = {}
+
+
 def probe(path: PathLike) -> VideoInfo:
     """Read a video's size, frame rate, duration and rotation without decoding it.
+
+    The answer is kept for the same unchanged file (same path, inode, size and modification time).
 
     Raises:
         InputError: the file is missing, empty, not a video, or has no video stream.
     """
     path = Path(path)
     _check_file(path)
+    st = path.stat()
+    key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    known = _PROBED.get(key)
+    if known is not None:
+        return known
+    info = _probe(path)
+    if len(_PROBED) >= 64:
+        _PROBED.clear()
+    _PROBED[key] = info
+    return info
+
+
+def _probe(path: Path) -> VideoInfo:
     proc = subprocess.run(
         [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path)],
         capture_output=True,
@@ -245,8 +265,10 @@ def iter_frames(
             RGB: ffmpeg skips its colour conversion, and a caller that only shows the picture converts
             with ``cv2.cvtColor(..., cv2.COLOR_YUV2RGB_I420)``, several times faster (the preview).
         for_display: frames that are only shown (a preview), decoded cheaply: one decoding
-            thread, no deblocking filter and a bilinear scaler (about a third less CPU; the area
-            scaler and the deblocked picture are what the pose model is given).
+            thread, no deblocking filter, a bilinear scaler, and frame times from the frame rate
+            (``index / fps``) instead of ffmpeg's own (its ``showinfo`` filter costs a tenth of the
+            decoding); about half the CPU. The pose model is given the area-scaled, deblocked
+            picture and the true times.
 
     Yields:
         :class:`Frame` objects in presentation order.
@@ -263,12 +285,13 @@ def iter_frames(
     cmd += ["-i", str(info.path)]
     if end is not None:
         cmd += ["-t", f"{max(end - (start or 0.0), 0.0):.6f}"]
-    vf = ["showinfo=checksum=0"]
+    stamped = not for_display  # ffmpeg's presentation times, from its showinfo filter
+    vf = ["showinfo=checksum=0"] if stamped else []
     if (width, height) != info.size:
         vf.insert(0, f"scale={width}:{height}:flags={'fast_bilinear' if for_display else 'area'}")
     if fps is not None:
         vf.insert(0, f"fps={fps:.6f}")
-    cmd += ["-map", "0:v:0", "-an", "-sn", "-vf", ",".join(vf), "-fps_mode", "passthrough"]
+    cmd += ["-map", "0:v:0", "-an", "-sn", *(["-vf", ",".join(vf)] if vf else []), "-fps_mode", "passthrough"]
     cmd += ["-f", "rawvideo", "-pix_fmt", "yuv420p" if yuv420 else "rgb24", "-"]
     shape = (height * 3 // 2, width) if yuv420 else (height, width, 3)  # output_size's sizes are even
     nbytes = int(np.prod(shape))
@@ -327,7 +350,7 @@ def iter_frames(
                 exhausted = True
                 break
             try:
-                ts = times.get(timeout=5.0)
+                ts = times.get(timeout=5.0) if stamped else float("nan")
             except queue.Empty:
                 ts = float("nan")
             if not np.isfinite(ts):

@@ -146,3 +146,18 @@ def test_frames_decoded_for_display_match_the_pose_frames(walk_clip, kit):
     for a, b in zip(yuv[::7], rgb[::7]):
         shown = cv2.cvtColor(a.image, cv2.COLOR_YUV2RGB_I420).astype(float)
         assert shown.shape == b.image.shape and np.abs(shown - b.image).mean() < 3.0
+
+
+def test_probe_answers_again_once_the_file_changes(tmp_path, kit):
+    """``probe`` keeps its answer for an unchanged file only: a video written anew at the same path
+    (another size, rate and length) is probed again."""
+    path = tmp_path / "clip.mp4"
+    kit.write_frames(path, [np.full((64, 96, 3), 90, np.uint8)] * 10, fps=10.0)
+    first = video.probe(path)
+    assert video.probe(path) is first  # unchanged: the kept answer
+    kit.write_frames(path, [np.full((48, 32, 3), 90, np.uint8)] * 30, fps=30.0)
+    again = video.probe(path)
+    assert (first.size, first.fps) == ((96, 64), 10.0) and (again.size, again.fps) == ((32, 48), 30.0)
+    path.unlink()
+    with pytest.raises(InputError, match="file not found"):
+        video.probe(path)
