@@ -266,9 +266,9 @@ def iter_frames(
             with ``cv2.cvtColor(..., cv2.COLOR_YUV2RGB_I420)``, several times faster (the preview).
         for_display: frames that are only shown (a preview), decoded cheaply: one decoding
             thread, no deblocking filter, a bilinear scaler, and frame times from the frame rate
-            (``index / fps``) instead of ffmpeg's own (its ``showinfo`` filter costs a tenth of the
-            decoding); about half the CPU. The pose model is given the area-scaled, deblocked
-            picture and the true times.
+            (``index / fps``) instead of ffmpeg's own (its ``showinfo`` filter and the parsing of
+            its log cost about 0.6 ms of CPU per frame); about half the CPU. The pose model is given
+            the area-scaled, deblocked picture and the true times.
 
     Yields:
         :class:`Frame` objects in presentation order.
