@@ -33,22 +33,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bench_export import machine_line, run_export
+from bench_export import machine_line, make_clip, run_export
 
 
 def cpu_seconds() -> float:
     a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
-
-
-def make_clip(path: Path, size: tuple[int, int], frames: int, fps: float) -> Path:
-    from mocanet_anim import render
-    from mocanet_anim.pose.preview import write_mp4
-
-    motion = render.synthetic_motion("walk", frames, fps, turn=40.0)
-    cam = render.fit_camera(motion.joints, size[0], size[1], yaw=15.0)
-    write_mp4(path, render.render_frames(motion, cam), size, fps)
-    return path
 
 
 def preview_as_filed(path: Path, source: Path, track, result, panel: int = 320) -> Path:
