@@ -108,6 +108,33 @@ def mpjpe_loss(pred: torch.Tensor, x3d: torch.Tensor) -> torch.Tensor:
     return (pred - gt).norm(dim=-1).mean()
 
 
+PLANTED_MOVE = 0.03
+"""A true ankle that moves less than this (metres, camera frame) over a stride counts as planted."""
+FEET_STRIDE = 8
+"""Frames over which the planted ankles' motion is compared (slow depth drift, not only jitter)."""
+
+
+def motion_error(pred: torch.Tensor, x3d: torch.Tensor, stride: int = 1) -> torch.Tensor:
+    """``(B, T - stride, 15)`` error (metres) of each root-relative joint's move over ``stride`` frames."""
+    gt = x3d - x3d[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+    return ((pred[:, stride:] - pred[:, :-stride]) - (gt[:, stride:] - gt[:, :-stride])).norm(dim=-1)
+
+
+def velocity_losses(pred: torch.Tensor, x3d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Motion errors of root-relative predictions ``(B, T, 15, 3)`` against camera-frame truth.
+
+    Returns ``(all joints, planted ankles)``: the mean :func:`motion_error` of every joint from frame
+    to frame, and that of the ankles over :data:`FEET_STRIDE` frames where the true ankle (not
+    root-relative) stays within :data:`PLANTED_MOVE`. A planted ankle's root-relative move is what
+    the export's foot lock has to hide: error there is foot slide.
+    """
+    ankles = [skeleton.R_ANKLE, skeleton.L_ANKLE]
+    k = min(FEET_STRIDE, pred.shape[1] - 1)
+    planted = ((x3d[:, k:, ankles] - x3d[:, :-k, ankles]).norm(dim=-1) < PLANTED_MOVE).to(pred.dtype)
+    feet = (motion_error(pred, x3d, k)[:, :, ankles] * planted).sum() / planted.sum().clamp_min(1.0)
+    return motion_error(pred, x3d).mean(), feet
+
+
 @dataclass(frozen=True)
 class TrainRecord:
     """How a lifter was trained (kept in the file's metadata)."""
@@ -163,6 +190,8 @@ def train_lifter(
     snapshots: tuple[int, ...] = (),
     schedule_steps: int | None = None,
     init: str | os.PathLike[str] | None = None,
+    w_vel: float = 0.0,
+    w_feet: float = 0.0,
 ) -> tuple[TemporalLifter, TrainRecord, list[float]]:
     """Train a lifter on mocap clips (deterministic for a seed on one thread).
 
@@ -182,6 +211,8 @@ def train_lifter(
         schedule_steps: length of the cosine learning-rate schedule (default ``steps``); a longer one
             lets a run stop early and resume to the full schedule.
         init: a lifter file to start from (a fine-tune; its architecture replaces ``cfg``).
+        w_vel, w_feet: weights of :func:`velocity_losses` beside the MPJPE (0: MPJPE alone). The
+            logged loss stays the MPJPE.
 
     Returns:
         ``(lifter in eval mode, record, losses per step)``.
@@ -237,9 +268,15 @@ def train_lifter(
     net.train()
     for step in range(start, steps):
         b = source.batch(step, batch_size, stream=5)
-        loss = mpjpe_loss(net(torch.from_numpy(b["x2d"])), torch.from_numpy(b["x3d"]))
+        x3d = torch.from_numpy(b["x3d"])
+        pred = net(torch.from_numpy(b["x2d"]))
+        loss = mpjpe_loss(pred, x3d)
+        total = loss
+        if w_vel or w_feet:
+            vel, feet = velocity_losses(pred, x3d)
+            total = loss + w_vel * vel + w_feet * feet
         opt.zero_grad()
-        loss.backward()
+        total.backward()
         opt.step()
         sched.step()
         losses.append(loss.item())
@@ -326,6 +363,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--blocks", type=int, default=LifterConfig.blocks, help="residual blocks (receptive field 3^(blocks+1) frames)"
     )
+    ap.add_argument("--w-vel", type=float, default=0.0, help="weight of the joints' frame-to-frame motion error")
+    ap.add_argument(
+        "--w-feet", type=float, default=0.0, help="weight of the planted ankles' frame-to-frame motion error"
+    )
     args = ap.parse_args(argv)
     tcfg = load_config(args.config)
     torch.set_num_threads(1)
@@ -344,6 +385,8 @@ def main(argv: list[str] | None = None) -> int:
         snapshots=tuple(int(x) for x in args.snapshots.split(",") if x),
         cfg=LifterConfig(channels=args.channels, blocks=args.blocks),
         init=args.init,
+        w_vel=args.w_vel,
+        w_feet=args.w_feet,
     )
     print(f"done: {rec}", flush=True)
     return 0

@@ -60,6 +60,30 @@ def test_fifty_steps_reduce_the_loss_and_are_deterministic():
         assert torch.equal(a, b)
 
 
+def test_motion_losses_see_a_sliding_planted_ankle():
+    x3d = torch.from_numpy(np.stack([c.joints for c in walking_clips(2, 32)])).float()
+    for ankle in (skeleton.R_ANKLE, skeleton.L_ANKLE):  # both ankles planted (in the camera frame)
+        x3d[:, :, ankle] = x3d[:, :1, ankle]
+    pred = x3d - x3d[:, :, skeleton.ROOT : skeleton.ROOT + 1]
+    vel, feet = lf.velocity_losses(pred, x3d)
+    assert float(vel) < 1e-6 and float(feet) < 1e-6  # the truth itself
+    slid = pred.clone()
+    slid[:, :, skeleton.R_ANKLE, 2] += torch.linspace(0, 0.3, 32)  # drifts 0.3 m in depth, 1 cm a frame
+    vel2, feet2 = lf.velocity_losses(slid, x3d)
+    assert float(feet2) == pytest.approx(0.3 / 31 * lf.FEET_STRIDE / 2, rel=1e-3)  # one of two planted ankles
+    assert float(vel2) == pytest.approx(0.3 / 31 / 15, rel=1e-3)  # one joint of 15 off by 1 cm a frame
+
+
+def test_motion_terms_train_deterministically():
+    torch.set_num_threads(1)
+    cfg = TrainConfig(seq_len=32)
+    kw = dict(steps=20, batch_size=8, lr=3e-3, cfg=SMALL)
+    _, _, plain = lf.train_lifter(walking_clips(), cfg, **kw)
+    _, _, a = lf.train_lifter(walking_clips(), cfg, w_vel=1.0, w_feet=2.0, **kw)
+    _, _, b = lf.train_lifter(walking_clips(), cfg, w_vel=1.0, w_feet=2.0, **kw)
+    assert a == b and a[0] == plain[0] and a != plain  # same first MPJPE, then the terms change the steps
+
+
 def test_save_load_round_trip(tmp_path):
     net = lf.TemporalLifter(SMALL).eval()
     rec = lf.TrainRecord(1, 8, 1e-3, 123, 3, 0.5, 0.1)
