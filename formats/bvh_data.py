@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs.kinematics import world_pose
@@ -152,6 +151,8 @@ class BvhData:
         angles = motion[:, cols]
         if n == 0:
             return np.zeros((0, 3, 3))
+        from scipy.spatial.transform import Rotation  # noqa: PLC0415 - scipy.spatial takes 0.25 s to import
+
         if len(axes) <= 3 and all(a != b for a, b in zip(axes, axes[1:])):
             # Uppercase = intrinsic rotations: R = R_axes[0] @ R_axes[1] @ R_axes[2].
             return Rotation.from_euler(axes.upper(), angles, degrees=True).as_matrix()

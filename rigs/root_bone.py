@@ -29,7 +29,6 @@ joint's world position and rotation is unchanged (to float precision).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from mocanet_anim.errors import InputError
 from mocanet_anim.rigs import rotations as rot
@@ -54,6 +53,8 @@ def heading_twist(rotations: np.ndarray) -> np.ndarray:
         undefined (a rotation of 180° about a horizontal axis) holds the previous frame's twist
         (the identity for leading frames).
     """
+    from scipy.spatial.transform import Rotation  # noqa: PLC0415 - scipy.spatial takes 0.25 s to import
+
     q = Rotation.from_matrix(np.asarray(rotations, dtype=np.float64)).as_quat()  # (T, 4) x, y, z, w
     twist = np.zeros((len(q), 4))
     twist[:, 0] = q[:, 3]

@@ -21,7 +21,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "EULER_ORDERS",
@@ -224,6 +223,8 @@ def euler_to_matrix(angles: np.ndarray, order: str, degrees: bool = False) -> np
     flat = angles.reshape(-1, 3)
     if flat.shape[0] == 0:
         return np.zeros(angles.shape[:-1] + (3, 3))
+    from scipy.spatial.transform import Rotation  # noqa: PLC0415 - scipy.spatial takes 0.25 s to import
+
     # scipy: upper-case = intrinsic, R = R1 @ R2 @ R3, exactly BVH's meaning
     mats = Rotation.from_euler(o, flat, degrees=degrees).as_matrix()
     return mats.reshape(angles.shape[:-1] + (3, 3))
@@ -247,6 +248,8 @@ def matrix_to_euler(m: np.ndarray, order: str, degrees: bool = False) -> np.ndar
     flat = m.reshape(-1, 3, 3)
     if flat.shape[0] == 0:
         return np.zeros(m.shape[:-2] + (3,))
+    from scipy.spatial.transform import Rotation  # noqa: PLC0415 - scipy.spatial takes 0.25 s to import
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # gimbal lock notice
         ang = Rotation.from_matrix(flat).as_euler(o, degrees=degrees)

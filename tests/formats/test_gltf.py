@@ -149,3 +149,39 @@ def test_body_mesh_is_closed_outward_and_rigid(anim):
     assert np.all(np.sum(n * radial, axis=-1) > 0)
     assert set(body.joints.tolist()) <= set(range(anim.num_bones))
     np.testing.assert_allclose(np.linalg.norm(body.normals, axis=-1), 1.0, atol=1e-6)
+
+
+def _from_dict(doc: dict):
+    import warnings
+
+    import pygltflib
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return pygltflib.GLTF2.from_dict(doc)
+
+
+@pytest.mark.parametrize("mesh", [True, False])
+def test_documents_are_decoded_as_pygltflib_decodes_them(tmp_path, anim, mesh):
+    """The reader builds pygltflib's document field by field (:func:`gltf._document`); for our files,
+    a scene trimesh wrote (vertex colours), and documents it leaves to ``GLTF2.from_dict`` (keys
+    pygltflib does not know), the result equals ``from_dict``'s."""
+    import trimesh
+
+    out = tmp_path / "a.glb"
+    formats.write(anim, out, mesh=mesh)
+    ours = _glb_json(out.read_bytes())
+    box = trimesh.creation.box()
+    box.visual.vertex_colors = [255, 0, 0, 255]
+    theirs = _glb_json(trimesh.Scene([box, trimesh.creation.icosphere()]).export(file_type="glb"))
+    for doc in (ours, theirs):
+        gltf._decode(gltf.g.GLTF2, doc)  # the fast path takes them (raises otherwise)
+        assert gltf._document(doc) == _from_dict(doc)
+    odd = json.loads(json.dumps(ours))
+    odd["nodes"][0]["notAglTFKey"] = 1
+    other = json.loads(json.dumps(theirs))
+    other["asset"]["notAglTFKey"] = "x"
+    for doc in (odd, other):
+        with pytest.raises(gltf._Unusual):
+            gltf._decode(gltf.g.GLTF2, doc)
+        assert gltf._document(doc) == _from_dict(doc)

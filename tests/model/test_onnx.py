@@ -132,7 +132,8 @@ finally:
 
 @pytest.mark.parametrize("command", ["export", "canonicalize", "retarget"])
 def test_commands_never_import_torch(tmp_path, walk_track, command):
-    """``python -X importtime -m mocanet_anim.cli export TRACK.npz ...`` loads no torch (a blocker makes sure)."""
+    """``python -X importtime -m mocanet_anim.cli export TRACK.npz ...`` loads no torch (a blocker makes
+    sure), and a GLB export no scipy.spatial."""
     if not infer.DEFAULT_MODEL.is_file():
         pytest.skip("no packaged model")
     args = {
@@ -148,6 +149,8 @@ def test_commands_never_import_torch(tmp_path, walk_track, command):
     assert loaded and not [m for m in loaded if m.split(".")[0] == "torch"]
     # export lifts with the numpy lifter; the MoCaNet commands run on onnxruntime
     assert ("mocanet_anim.model.lifter" if command == "export" else "onnxruntime") in loaded
+    if command == "export":  # a GLB export needs no scipy.spatial (0.25 s of imports; BVH and FBX load it)
+        assert "scipy.spatial" not in loaded
     assert any(tmp_path.iterdir())
 
 
