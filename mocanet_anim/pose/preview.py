@@ -18,12 +18,12 @@ from fractions import Fraction
 from pathlib import Path
 
 import cv2
-import imageio_ffmpeg
 import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim._fsutil import atomic_path
 from mocanet_anim.errors import FormatError, MocanetError
+from mocanet_anim.pose.video import ffmpeg_exe
 
 
 def confidence_colour(c: float) -> tuple[int, int, int]:
@@ -206,7 +206,7 @@ def write_mp4(
     rate = Fraction(float(fps)).limit_denominator(100000)
     with atomic_path(path, suffix=".mp4") as tmp:
         cmd = [
-            imageio_ffmpeg.get_ffmpeg_exe(),
+            ffmpeg_exe(),
             "-y",
             "-nostdin",
             "-v",

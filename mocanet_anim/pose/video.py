@@ -108,9 +108,54 @@ class Frame:
     pts: float = float("nan")
 
 
+_FFMPEG: list[str] = []
+
+
 def ffmpeg_exe() -> str:
-    """Path of imageio-ffmpeg's bundled ffmpeg binary."""
-    return imageio_ffmpeg.get_ffmpeg_exe()
+    """Path of the ffmpeg binary imageio-ffmpeg picks (its bundled one, or ``$IMAGEIO_FFMPEG_EXE``).
+
+    imageio-ffmpeg checks its pick by running ``ffmpeg -version`` (20 ms) in every process; the
+    checked path is kept in the cache (``<cache>/ffmpeg.json``) with the binary's size and
+    modification time and the imageio-ffmpeg version, and used while they are unchanged.
+    """
+    if _FFMPEG:
+        return _FFMPEG[0]
+    if os.environ.get("IMAGEIO_FFMPEG_EXE"):  # imageio-ffmpeg does not check a path the user gave
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    import json  # noqa: PLC0415
+
+    from mocanet_anim._fsutil import cache_root, write_text_atomic  # noqa: PLC0415
+
+    def key(exe: str) -> dict | None:
+        try:
+            st = os.stat(exe)
+        except OSError:
+            return None
+        return {
+            "exe": exe,
+            "size": st.st_size,
+            "mtime_ns": st.st_mtime_ns,
+            "imageio_ffmpeg": imageio_ffmpeg.__version__,
+        }
+
+    cache = cache_root() / "ffmpeg.json"
+    try:
+        known = json.loads(cache.read_text())
+        if isinstance(known, dict) and isinstance(known.get("exe"), str) and key(known["exe"]) == known:
+            _FFMPEG.append(known["exe"])
+            return known["exe"]
+    except (OSError, ValueError):
+        pass
+    exe = imageio_ffmpeg.get_ffmpeg_exe()
+    k = key(exe)
+    if k is not None and os.path.isabs(exe):
+        try:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(cache, json.dumps(k))
+        except OSError:  # no writable cache: imageio-ffmpeg checks again next time
+            pass
+    _FFMPEG.append(exe)
+    return exe
 
 
 def _check_file(path: Path) -> None:

@@ -161,3 +161,32 @@ def test_probe_answers_again_once_the_file_changes(tmp_path, kit):
     path.unlink()
     with pytest.raises(InputError, match="file not found"):
         video.probe(path)
+
+
+def test_the_checked_ffmpeg_is_remembered_until_it_changes(tmp_path, monkeypatch):
+    """imageio-ffmpeg runs ``ffmpeg -version`` to check its binary in every process; the checked path
+    is kept in the cache and trusted while the binary's size and time are unchanged."""
+    import imageio_ffmpeg
+
+    monkeypatch.setenv("MOCANET_CACHE", str(tmp_path))
+    monkeypatch.delenv("IMAGEIO_FFMPEG_EXE", raising=False)
+    monkeypatch.setattr(video, "_FFMPEG", [])
+    exe = video.ffmpeg_exe()
+    assert exe == imageio_ffmpeg.get_ffmpeg_exe()
+    kept = json.loads((tmp_path / "ffmpeg.json").read_text())
+    assert kept["exe"] == exe and kept["size"] == os.stat(exe).st_size
+    calls = []
+    real = imageio_ffmpeg.get_ffmpeg_exe
+
+    def counted():
+        calls.append(1)
+        return real()
+
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", counted)
+    monkeypatch.setattr(video, "_FFMPEG", [])  # a new process
+    assert video.ffmpeg_exe() == exe and not calls  # from the cache
+    (tmp_path / "ffmpeg.json").write_text(json.dumps({**kept, "size": kept["size"] + 1}))  # the binary changed
+    monkeypatch.setattr(video, "_FFMPEG", [])
+    assert video.ffmpeg_exe() == exe and calls == [1]  # checked again, and kept again
+    assert json.loads((tmp_path / "ffmpeg.json").read_text()) == kept
+    subprocess.run([exe, "-version"], check=True, capture_output=True)
