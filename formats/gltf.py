@@ -370,7 +370,7 @@ def _decode(cls: type, obj: Any) -> Any:
 
 def _document(doc: dict) -> g.GLTF2:
     """The parsed JSON ``doc`` as a :class:`pygltflib.GLTF2`: built field by field for documents of the
-    usual shape (5 ms for an exported clip where ``GLTF2.from_dict`` takes 0.12 s), by
+    usual shape (3 ms for an exported 4 s clip where ``GLTF2.from_dict`` takes 0.12 s), by
     ``from_dict`` otherwise. Both give equal documents (tests/formats)."""
     try:
         return _decode(g.GLTF2, doc)

@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--w-vel", type=float, default=0.0, help="weight of the joints' frame-to-frame motion error")
     ap.add_argument(
-        "--w-feet", type=float, default=0.0, help="weight of the planted ankles' frame-to-frame motion error"
+        "--w-feet", type=float, default=0.0, help="weight of the planted ankles' motion error over 8 frames"
     )
     args = ap.parse_args(argv)
     tcfg = load_config(args.config)
