@@ -125,6 +125,38 @@ def _cannot_write(path: Path, exc: OSError) -> InputError:
 _HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT, SIGTERM or SIGHUP during a command, raised like Ctrl-C's KeyboardInterrupt so every
+    cleanup runs (``signum``: the signal)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_STOPPED: list[int] = []
+
+
+def note_stop(signum: int | None) -> None:
+    """Record that the run was asked to stop (``signum``), or forget it (None: a new command).
+
+    Python can lose the exception a signal handler raises: when the handler runs inside a
+    ``__del__`` method, a garbage-collector or weakref callback, or C code that clears errors, the
+    exception is dropped ("Exception ignored") and the run goes on. The record outlives it:
+    :meth:`StagedOutputs.commit` then refuses to touch any file, and the command still ends with
+    the signal's status.
+    """
+    _STOPPED.clear()
+    if signum is not None:
+        _STOPPED.append(int(signum))
+
+
+def raise_if_stopped() -> None:
+    """Raise :class:`Interrupted` when :func:`note_stop` recorded a signal."""
+    if _STOPPED:
+        raise Interrupted(_STOPPED[0])
+
+
 class StagedOutputs:
     """The files of one run, written into staging folders and renamed into place together."""
 
@@ -151,7 +183,12 @@ class StagedOutputs:
         return self._files.get(Path(target), Path(target))
 
     def commit(self) -> list[Path]:
-        """Rename every staged file onto its target (signals held back until the last rename)."""
+        """Rename every staged file onto its target (signals held back until the last rename).
+
+        Raises:
+            Interrupted: the run was asked to stop (:func:`note_stop`) before the first rename;
+                the staged files are removed and no target is touched.
+        """
         pending: list[int] = []
         held: dict[int, object] = {}
         if threading.current_thread() is threading.main_thread():
@@ -159,6 +196,9 @@ class StagedOutputs:
                 with contextlib.suppress(ValueError, OSError):
                     held[s] = signal.signal(s, lambda signum, _frame: pending.append(signum))
         try:
+            if _STOPPED:  # a signal whose exception was lost: nothing may be replaced now
+                self._files.clear()
+                raise_if_stopped()
             for target, tmp in self._files.items():
                 _copy_mode(tmp, target)
                 os.replace(tmp, target)

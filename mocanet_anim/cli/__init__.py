@@ -26,6 +26,7 @@ from typing import Any
 
 import click
 
+from mocanet_anim._fsutil import Interrupted, note_stop, raise_if_stopped
 from mocanet_anim._version import __version__
 from mocanet_anim.errors import MocanetError
 
@@ -48,14 +49,6 @@ LAZY_COMMANDS: dict[str, str] = {
 }
 
 
-class Interrupted(KeyboardInterrupt):
-    """SIGTERM or SIGHUP, raised like Ctrl-C's KeyboardInterrupt so every cleanup runs."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
 _STOP_WORDS = {signal.SIGINT: "Interrupted.", signal.SIGTERM: "Terminated.", signal.SIGHUP: "Hung up."}
 
 
@@ -63,9 +56,11 @@ _HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _raise_interrupted(signum: int, _frame: object) -> None:
-    # the first signal stops the run; later ones must not cut its cleanup short
+    # the first signal stops the run; later ones must not cut its cleanup short. It is also
+    # recorded, in case Python drops the exception (a handler run inside a __del__ method)
     for s in _HANDLED:
         signal.signal(s, signal.SIG_IGN)
+    note_stop(signum)
     raise Interrupted(signum)
 
 
@@ -88,11 +83,18 @@ def _signals_as_interrupts() -> Iterator[None]:
         yield
         return
     old = {}
+    note_stop(None)
     for s in _HANDLED:
         with contextlib.suppress(ValueError, OSError):
             old[s] = signal.signal(s, _raise_interrupted)
     try:
         yield
+    except BaseException as exc:
+        if not isinstance(exc, KeyboardInterrupt):
+            raise_if_stopped()  # once asked to stop, a later failure is not what the run ends with
+        raise
+    else:
+        raise_if_stopped()  # a signal whose exception was dropped still ends the command with its status
     finally:
         for s, h in old.items():
             if h is not None:

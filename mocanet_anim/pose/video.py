@@ -124,7 +124,7 @@ def ffmpeg_exe() -> str:
         return imageio_ffmpeg.get_ffmpeg_exe()
     import json  # noqa: PLC0415
 
-    from mocanet_anim._fsutil import cache_root, write_text_atomic  # noqa: PLC0415
+    from mocanet_anim._fsutil import cache_root, unstaged, write_text_atomic  # noqa: PLC0415
 
     def key(exe: str) -> dict | None:
         try:
@@ -151,7 +151,8 @@ def ffmpeg_exe() -> str:
     if k is not None and os.path.isabs(exe):
         try:
             cache.parent.mkdir(parents=True, exist_ok=True)
-            write_text_atomic(cache, json.dumps(k))
+            with unstaged():  # the cache is not one of a command's outputs
+                write_text_atomic(cache, json.dumps(k))
         except OSError:  # no writable cache: imageio-ffmpeg checks again next time
             pass
     _FFMPEG.append(exe)

@@ -251,6 +251,37 @@ def test_05_sigterm_and_sighup_become_interrupts_with_their_exit_status(tmp_path
     no_new_files(tmp_path, {"a.bvh", "a.npz"})
 
 
+def test_05_a_signal_whose_exception_python_drops_still_stops_the_run(tmp_path):
+    """A signal handler that runs inside a ``__del__`` method has its exception dropped by Python
+    ("Exception ignored"), and the run went on to replace the user's file with exit status 0. The
+    stop is recorded: no file is replaced, and the command ends with the signal's status."""
+    import signal
+
+    from _fixtures_formats import synthetic_animation
+
+    from mocanet_anim import formats
+
+    bvh = tmp_path / "a.bvh"
+    formats.write(synthetic_animation(), bvh)  # converts onto mixamo (checked below, without the signal)
+    out = tmp_path / "a.npz"
+    out.write_bytes(b"old")
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        prelude = (
+            "\nimport signal\nfrom mocanet_anim import conversion\nreal = conversion.load_source\n"
+            f"class Drop:\n    def __del__(self):\n        signal.raise_signal({int(signum)})\n"
+            "def load(*a, **k):\n    Drop()\n    return real(*a, **k)\n"
+            "conversion.load_source = load\n"
+        )
+        res = _cli_limited(["convert", bvh, "--rig", "mixamo", "-o", out], prelude=prelude)
+        assert "Exception ignored" in res.stderr  # Python did drop it
+        assert res.returncode == 128 + signum, res.stderr
+        assert res.stderr.strip().splitlines()[-1] in ("Interrupted.", "Terminated.")
+        assert out.read_bytes() == b"old"
+    no_new_files(tmp_path, {"a.bvh", "a.npz"})
+    res = _cli_limited(["convert", bvh, "--rig", "mixamo", "-o", out])  # without the signal: replaced
+    assert res.returncode == 0 and out.read_bytes() != b"old", res.stderr
+
+
 # --------------------------------------------------------------------------------------------
 # 6: --fps and frame counts are bounded
 
