@@ -10,7 +10,7 @@ import pytest
 
 from mocanet_anim import formats
 from mocanet_anim.errors import FormatError
-from mocanet_anim.formats import checks, gltf
+from mocanet_anim.formats import _gltf_doc, checks, gltf
 from mocanet_anim.formats._math import world_matrices
 from mocanet_anim.formats._mesh import body_mesh
 
@@ -163,9 +163,9 @@ def _from_dict(doc: dict):
 
 @pytest.mark.parametrize("mesh", [True, False])
 def test_documents_are_decoded_as_pygltflib_decodes_them(tmp_path, anim, mesh):
-    """The reader builds pygltflib's document field by field (:func:`gltf._document`); for our files,
-    a scene trimesh wrote (vertex colours), and documents it leaves to ``GLTF2.from_dict`` (keys
-    pygltflib does not know), the result equals ``from_dict``'s."""
+    """The reader builds pygltflib's document field by field (``formats._gltf_doc.document``). For
+    our files, a scene trimesh wrote (vertex colours), and documents it leaves to
+    ``GLTF2.from_dict`` (keys pygltflib does not know), the result equals ``from_dict``'s."""
     import trimesh
 
     out = tmp_path / "a.glb"
@@ -175,13 +175,13 @@ def test_documents_are_decoded_as_pygltflib_decodes_them(tmp_path, anim, mesh):
     box.visual.vertex_colors = [255, 0, 0, 255]
     theirs = _glb_json(trimesh.Scene([box, trimesh.creation.icosphere()]).export(file_type="glb"))
     for doc in (ours, theirs):
-        gltf._decode(gltf.g.GLTF2, doc)  # the fast path takes them (raises otherwise)
-        assert gltf._document(doc) == _from_dict(doc)
+        _gltf_doc._decode(_gltf_doc.g.GLTF2, doc)  # the fast path takes them (raises otherwise)
+        assert _gltf_doc.document(doc) == _from_dict(doc)
     odd = json.loads(json.dumps(ours))
     odd["nodes"][0]["notAglTFKey"] = 1
     other = json.loads(json.dumps(theirs))
     other["asset"]["notAglTFKey"] = "x"
     for doc in (odd, other):
-        with pytest.raises(gltf._Unusual):
-            gltf._decode(gltf.g.GLTF2, doc)
-        assert gltf._document(doc) == _from_dict(doc)
+        with pytest.raises(_gltf_doc._Unusual):
+            _gltf_doc._decode(_gltf_doc.g.GLTF2, doc)
+        assert _gltf_doc.document(doc) == _from_dict(doc)
