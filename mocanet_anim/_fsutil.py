@@ -196,9 +196,7 @@ class StagedOutputs:
                 with contextlib.suppress(ValueError, OSError):
                     held[s] = signal.signal(s, lambda signum, _frame: pending.append(signum))
         try:
-            if _STOPPED:  # a signal whose exception was lost: nothing may be replaced now
-                self._files.clear()
-                raise_if_stopped()
+            raise_if_stopped()  # a signal whose exception was lost: nothing may be replaced now
             for target, tmp in self._files.items():
                 _copy_mode(tmp, target)
                 os.replace(tmp, target)
