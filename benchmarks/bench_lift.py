@@ -26,12 +26,13 @@ degrees (looking down). Inputs, each view:
 
 Rows: ``zero depth`` (the 2D with z = 0), each supervised lifter (``--lifter [NAME=]PATH``, run as
 ``export`` runs it, in numpy; ``--mirror on``: averaged with the lift of the mirror image instead,
-``both``: a row of each), and each
+``both``: a row of each; ``NAME=packaged``: what ``export`` lifts with by default, the packaged
+exact-2D lifter on the clean inputs and the packaged default lifter on the others), and each
 ``--model NAME=PATH`` (raw model output, :func:`mocanet_anim.model.infer.retarget` batched: the
 input's own view and body). With ``--chain``, every row but zero depth again ``+ export chain``:
 the 2D as a pose track (200 pixels per metre) through :func:`mocanet_anim.pipeline.run_pipeline` as
 ``export`` runs it (the lifter or the ONNX model, root path, world frame, foot lock, smoothing; no
-IK, no MediaPipe 3D), scored in the world frame (the best yaw fitted for MPJPE too, and the
+IK, no MediaPipe 3D; the clean inputs' confidences 1, the others' 0.99), scored in the world frame (the best yaw fitted for MPJPE too, and the
 prediction scaled to the true height), for the inputs in ``--chain-inputs``. Metrics, per window then averaged:
 
 * ``limb``: mean angle (degrees) between predicted and true directions of 8 limbs (upper arms,
@@ -161,14 +162,35 @@ def model_lift(path: str):
     return lift
 
 
-def through_chain(net, x2d: np.ndarray) -> np.ndarray:
-    """World-frame joints ``(T, 15, 3)`` of 2D ``(T, 15, 2)`` (metres, y up) through ``export``'s chain (no IK)."""
+#: The inputs whose 2D is exact: as pose tracks their confidences are all 1 (the others carry a
+#: detector's, below 1), so the packaged lifter hands them to its exact-2D lifter.
+EXACT_INPUTS = ("ortho", "persp")
+
+
+class PackagedLift:
+    """The lift ``export`` runs with the packaged lifter (``--lifter NAME=packaged``): the exact-2D
+    lifter on exact 2D (:data:`EXACT_INPUTS`), the default lifter on detector-like 2D."""
+
+    def __init__(self) -> None:
+        from mocanet_anim.model.lifter import EXACT_LIFTER, NumpyLifter, load_export_lifter
+
+        self.net = load_export_lifter()
+        self.exact = NumpyLifter(EXACT_LIFTER)
+
+    def pick(self, inp: str):
+        return self.exact if inp in EXACT_INPUTS else self.net
+
+
+def through_chain(net, x2d: np.ndarray, exact: bool = True) -> np.ndarray:
+    """World-frame joints ``(T, 15, 3)`` of 2D ``(T, 15, 2)`` (metres, y up) through ``export``'s chain
+    (no IK); ``exact``: the track's confidences are 1, else 0.99 (as a detector's)."""
     from mocanet_anim.pipeline import PipelineOptions, run_pipeline
     from mocanet_anim.rigs import load_rig
     from mocanet_anim.types import PoseTrack2D
 
     px = np.stack((256.0 + 200.0 * x2d[..., 0], 256.0 - 200.0 * x2d[..., 1]), axis=-1)
-    track = PoseTrack2D(px.astype(np.float32), np.ones(px.shape[:2], np.float32), 30.0, (512, 512))
+    conf = np.full(px.shape[:2], 1.0 if exact else 0.99, np.float32)
+    track = PoseTrack2D(px.astype(np.float32), conf, 30.0, (512, 512))
     rig = _CANONICAL.setdefault("rig", load_rig("canonical"))
     return run_pipeline(track, net, rig, PipelineOptions(pose3d_weight=0.0), ik=False).joints
 
@@ -248,6 +270,10 @@ def main(argv: list[str] | None = None) -> int:
         from mocanet_anim.model.lifter import lift_mirrored, load_export_lifter
 
         name, path = lifter_spec(spec)
+        if str(path) == "packaged":  # export's lift: the packaged pair (the chain picks by the track)
+            rows[name] = PackagedLift()
+            chained[name] = load_export_lifter()
+            continue
         net = load_export_lifter(path)
         if args.mirror in ("off", "both"):
             rows[name] = net
@@ -287,7 +313,14 @@ def main(argv: list[str] | None = None) -> int:
     for cases in by_len.values():
         x2d = np.stack([c[4] for c in cases])
         for rname, fn in rows.items():
-            pred = fn(x2d)
+            if isinstance(fn, PackagedLift):
+                pred = np.empty(x2d.shape[:-1] + (3,))
+                sel = np.array([c[3] in EXACT_INPUTS for c in cases])
+                for mask, net in ((sel, fn.exact), (~sel, fn.net)):
+                    if mask.any():
+                        pred[mask] = net(x2d[mask])
+            else:
+                pred = fn(x2d)
             for c, p in zip(cases, pred):
                 results[rname].setdefault((c[1], c[2], c[3]), []).append((limb_error(p, c[5], c[6]), mpjpe(p, c[5])))
     if args.chain:
@@ -299,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
                 for c in cases:
                     if c[3] in chain_inputs:
                         world = windows[c[0]][1]
-                        pred = through_chain(net, c[4])
+                        pred = through_chain(net, c[4], exact=c[3] in EXACT_INPUTS)
                         up = np.array([0.0, 1.0, 0.0])
                         results[key].setdefault((c[1], c[2], c[3]), []).append(
                             (limb_error(pred, world, up), world_mpjpe(pred, world))

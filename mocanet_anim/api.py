@@ -163,10 +163,14 @@ def load_lifter(path: PathLike | None = None) -> NumpyLifter:
     """Load the supervised 2D -> 3D lifter ``export`` lifts with (numpy, no torch).
 
     Args:
-        path: a lifter ``.safetensors`` (``python -m mocanet_anim.eval.lifter``); the packaged one when ``None``.
+        path: a lifter ``.safetensors`` (``python -m mocanet_anim.eval.lifter``), which then lifts
+            every track; the packaged one when ``None``, trained on detector-like 2D, which hands
+            tracks of exact 2D (every confidence 1, no ``landmarks_3d``) to the packaged exact-2D
+            lifter.
 
     Returns:
-        The :class:`~mocanet_anim.model.lifter.NumpyLifter`, callable on ``(N, T, 15, 2)`` 2D windows.
+        The :class:`~mocanet_anim.model.lifter.NumpyLifter`, callable on ``(N, T, 15, 2)`` 2D windows;
+        ``for_track(track)`` gives the network that lifts ``track``.
 
     Raises:
         InputError: ``path`` does not exist. ModelError: not a lifter file, or damaged.

@@ -416,6 +416,7 @@ def _animate_and_write(item, job, track, ext_report, warnings, on_stage, seconds
                 "fps": result.fps,
                 "source_fps": source_fps,
                 "pose3d_weight": result.world.get("pose3d_weight", 0.0),
+                "lifter": result.world.get("lifter"),
                 "quality": quality,
                 "seconds": seconds,
             }

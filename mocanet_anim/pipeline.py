@@ -204,7 +204,8 @@ def run_pipeline(
     if isinstance(model, NumpyLifter):
         if target is not None:
             raise InputError("a body from another video needs the MoCaNet model; add --lift mocanet")
-        cam = lift_windows(model, at_model_rate(src2d, fps, model_fps), opts.window, opts.overlap)
+        net = model.for_track(track)  # the packaged lifter hands exact 2D to its exact-2D network
+        cam = lift_windows(net, at_model_rate(src2d, fps, model_fps), opts.window, opts.overlap)
     else:
         if target is not None:
             tgt2d, _ = track_to_model_space(target.keypoints)
@@ -229,6 +230,8 @@ def run_pipeline(
     ankle_h = rig_ankle_height(rig)
     world, info = camera_to_world(cam, fps, ankle_h)
     info["pose3d_weight"] = pose3d
+    if isinstance(model, NumpyLifter):
+        info["lifter"] = net.path.name
     if opts.root_motion == "ground":
         world = apply_root_motion_joints(world, "ground", ankle_h)
     done("world")

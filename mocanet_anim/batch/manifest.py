@@ -38,15 +38,19 @@ def options_doc(spec: JobSpec, fmt: str) -> dict[str, Any]:
     """Everything that changes the bytes of an output of ``spec`` written as ``fmt`` (the options hash's content)."""
     from mocanet_anim import __version__  # noqa: PLC0415
     from mocanet_anim.model.infer import DEFAULT_MODEL  # noqa: PLC0415
-    from mocanet_anim.model.lifter import DEFAULT_LIFTER  # noqa: PLC0415
+    from mocanet_anim.model.lifter import DEFAULT_LIFTER, EXACT_LIFTER  # noqa: PLC0415
 
     default = DEFAULT_LIFTER if spec.lift == "lifter" else DEFAULT_MODEL
     model = Path(spec.model_path) if spec.model_path is not None else default
+    # the packaged lifter hands exact 2D to the packaged exact-2D lifter (NumpyLifter.for_track)
+    exact = EXACT_LIFTER if spec.lift == "lifter" and spec.model_path is None and EXACT_LIFTER.is_file() else None
     rig_file = Path(spec.rig)
     return {
         "schema": SCHEMA,
         "mocanet_anim": __version__,
         "model_sha256": file_sha256(model) if model.is_file() else None,
+        # only when used, so the hashes of a --model run stay as they were
+        **({"exact_lifter_sha256": file_sha256(exact)} if exact is not None else {}),
         "backend": spec.backend,
         "lift": spec.lift,
         "pose_workers": spec.pose_workers,

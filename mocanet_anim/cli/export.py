@@ -264,7 +264,8 @@ def _print_batch(run: Iterator[dict[str, Any]], inputs: int, as_json: bool) -> N
     "--lift",
     type=click.Choice(["lifter", "mocanet"]),
     default=None,
-    help="The network that lifts 2D to 3D: lifter (the supervised temporal lifter, the most accurate) or mocanet "
+    help="The network that lifts 2D to 3D: lifter (the supervised temporal lifter, the most accurate; the "
+    "packaged one lifts a track of exact 2D, every confidence 1, with its exact-2D network) or mocanet "
     "(MoCaNet; needed for --target-video). Default: the kind of the --model file, else lifter, else mocanet "
     "with --target-video.",
 )

@@ -5,6 +5,12 @@ performers no model trained on it is about 2.5x more accurate than the MoCaNet d
 view (docs/RESULTS_lift.md). MoCaNet stays for what only it does: a body swapped for another
 (``--target-video``, ``retarget``), the canonical view (``canonicalize``), and motion codes.
 
+Two lifter files ship (``docs/lifter_card.md``): :data:`DEFAULT_LIFTER`, fine-tuned on 2D with
+errors shaped like MediaPipe's, lifts tracks from a pose detector; :data:`EXACT_LIFTER`, trained on
+clean 2D, lifts tracks whose 2D is exact (:func:`is_exact_2d`: every confidence 1, no detector 3D
+landmarks). The packaged lifter picks per track (:meth:`NumpyLifter.for_track`); a lifter file
+given by path lifts every track.
+
 Network (after Pavllo et al. 2019, "3D human pose estimation in video with temporal convolutions
 and semi-supervised training", scaled down for CPU training; trained by
 :mod:`mocanet_anim.eval.lifter`):
@@ -45,8 +51,10 @@ J = skeleton.NUM_JOINTS
 FORMAT = "mocanet-anim-lifter"
 DEFAULT_FPS = 30.0
 BN_EPS = 1e-5
-#: The packaged lifter ``export`` uses by default.
+#: The packaged lifter ``export`` uses by default (2D from a pose detector).
 DEFAULT_LIFTER = Path(__file__).resolve().parents[1] / "data" / "lifter_default.safetensors"
+#: The packaged lifter for exact 2D (:func:`is_exact_2d`), which the default lifter hands such tracks to.
+EXACT_LIFTER = Path(__file__).resolve().parents[1] / "data" / "lifter_exact.safetensors"
 
 
 @dataclass(frozen=True)
@@ -98,15 +106,25 @@ def _conv(x: np.ndarray, w: np.ndarray, b: np.ndarray | None, dilation: int = 1)
     return out.reshape(n, T, -1)
 
 
+def is_exact_2d(track: Any) -> bool:
+    """Whether a pose track's 2D is exact rather than a detector's: every confidence exactly 1 and
+    no detector 3D landmarks (2D projected from motion capture or a 3D scene, keyed by hand,
+    synthetic). MediaPipe's confidences are never exactly 1 and ``extract`` stores its 3D landmarks."""
+    conf = np.asarray(track.confidence)
+    return getattr(track, "landmarks_3d", None) is None and conf.size > 0 and bool(np.all(conf == 1.0))
+
+
 class NumpyLifter:
     """A lifter file run in numpy: ``(N, T, 15, 2)`` camera-frame 2D -> ``(N, T, 15, 3)`` root-relative 3D.
 
     Attributes:
         path: the ``.safetensors`` file. cfg: its :class:`LifterConfig`. fps: the rate it was trained at.
         meta: the file's metadata.
+        exact_path: a lifter file for exact 2D (:func:`is_exact_2d`) that :meth:`for_track` hands such
+            tracks to, or None (this network lifts every track). The packaged lifter has one.
     """
 
-    def __init__(self, path: PathLike) -> None:
+    def __init__(self, path: PathLike, exact: PathLike | None = None) -> None:
         from safetensors import SafetensorError  # noqa: PLC0415
         from safetensors.numpy import load_file  # noqa: PLC0415
 
@@ -129,9 +147,30 @@ class NumpyLifter:
             self.shrink = (t["shrink.weight"], t["shrink.bias"])
         except (SafetensorError, KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"lifter file '{self.path}' is damaged or incomplete ({exc})") from None
+        self.exact_path = None if exact is None else Path(exact)
+        self._exact: NumpyLifter | None = None
 
     def __repr__(self) -> str:
-        return f"NumpyLifter({str(self.path)!r})"
+        extra = "" if self.exact_path is None else f", exact={str(self.exact_path)!r}"
+        return f"NumpyLifter({str(self.path)!r}{extra})"
+
+    def for_track(self, track: Any) -> NumpyLifter:
+        """The network that lifts ``track``: the exact-2D lifter (loaded on first use) when the
+        track's 2D is exact (:func:`is_exact_2d`) and this lifter has one, else this one.
+
+        Raises:
+            ModelError: the exact-2D lifter file is missing or damaged (a broken install).
+        """
+        if self.exact_path is None or not is_exact_2d(track):
+            return self
+        if self._exact is None:
+            if not self.exact_path.is_file():
+                raise ModelError(
+                    f"the packaged exact-2D lifter is missing ({self.exact_path}); reinstall mocanet-anim, "
+                    f"or pass --model {self.path} to lift every track with the default lifter"
+                )
+            self._exact = NumpyLifter(self.exact_path)
+        return self._exact
 
     @staticmethod
     def _folded(t: dict[str, np.ndarray], conv: str, bn: str) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +196,9 @@ class NumpyLifter:
 
 
 def load_export_lifter(path: PathLike | None = None) -> NumpyLifter:
-    """The lifter ``export`` runs: ``path``, or the packaged :data:`DEFAULT_LIFTER`.
+    """The lifter ``export`` runs: ``path`` (it lifts every track), or the packaged
+    :data:`DEFAULT_LIFTER`, trained on detector-like 2D, which hands exact 2D (:func:`is_exact_2d`)
+    to the packaged :data:`EXACT_LIFTER` (:meth:`NumpyLifter.for_track`).
 
     Raises:
         ModelError: the packaged lifter is missing (a broken install) or a file is not a lifter.
@@ -168,7 +209,7 @@ def load_export_lifter(path: PathLike | None = None) -> NumpyLifter:
             raise ModelError(
                 f"the packaged lifter is missing ({DEFAULT_LIFTER}); reinstall mocanet-anim, or pass --lift mocanet"
             )
-        return NumpyLifter(DEFAULT_LIFTER)
+        return NumpyLifter(DEFAULT_LIFTER, exact=EXACT_LIFTER)
     return NumpyLifter(path)
 
 

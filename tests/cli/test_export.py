@@ -278,17 +278,32 @@ def test_no_default_model_asks_for_model(tmp_path, cli_runner, walk_track, monke
 
 
 def test_lift_chooses_the_network(tmp_path, cli_runner, walk_track, walk_video):
-    """The packaged lifter by default, MoCaNet with --lift mocanet, a lifter file by its kind; the
-    combinations that cannot work are refused before anything is written."""
-    out = {k: tmp_path / f"{k}.glb" for k in ("default", "lifter", "mocanet", "file")}
+    """The packaged lifter by default (its exact-2D network for exact 2D), MoCaNet with --lift
+    mocanet, a lifter file by its kind; the combinations that cannot work are refused before
+    anything is written."""
+    out = {k: tmp_path / f"{k}.glb" for k in ("default", "lifter", "mocanet", "exact", "file")}
     base = ["export", walk_track, "--rig", "mixamo", "-o"]
-    invoke(cli_runner, [*base, out["default"]])
+    invoke(cli_runner, [*base, out["default"], "--report", tmp_path / "r.json"])
     invoke(cli_runner, [*base, out["lifter"], "--lift", "lifter"])
     invoke(cli_runner, [*base, out["mocanet"], "--lift", "mocanet"])
+    invoke(cli_runner, [*base, out["exact"], "--model", mlifter.EXACT_LIFTER])
     invoke(cli_runner, [*base, out["file"], "--model", mlifter.DEFAULT_LIFTER])
     data = {k: p.read_bytes() for k, p in out.items()}
-    assert data["default"] == data["lifter"] == data["file"]
-    assert data["mocanet"] != data["lifter"]
+    # the squat's 2D is exact (every confidence 1): the exact-2D lifter lifts it
+    assert data["default"] == data["lifter"] == data["exact"]
+    assert data["file"] != data["default"] and data["mocanet"] != data["lifter"]
+    assert json.loads((tmp_path / "r.json").read_text())["lifter"] == mlifter.EXACT_LIFTER.name
+    # the same 2D with a detector's confidences: the default lifter
+    track = np.load(walk_track)
+    det = tmp_path / "det.npz"
+    np.savez(
+        det, **{k: track[k] for k in track.files if k != "confidence"}, confidence=np.full((70, 15), 0.99, np.float32)
+    )
+    det_out = {k: tmp_path / f"det_{k}.glb" for k in ("default", "file")}
+    invoke(cli_runner, ["export", det, "--rig", "mixamo", "-o", det_out["default"], "--report", tmp_path / "d.json"])
+    invoke(cli_runner, ["export", det, "--rig", "mixamo", "-o", det_out["file"], "--model", mlifter.DEFAULT_LIFTER])
+    assert det_out["default"].read_bytes() == det_out["file"].read_bytes()
+    assert json.loads((tmp_path / "d.json").read_text())["lifter"] == mlifter.DEFAULT_LIFTER.name
     before = _files(tmp_path)
     res = invoke(
         cli_runner, [*base, tmp_path / "t.glb", "--lift", "lifter", "--target-video", walk_video[0]], exit_code=1

@@ -404,14 +404,15 @@ def test_export_video_onto_blender_character_end_to_end(tmp_path, bpy_module, cl
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_clean_2d_of_held_out_motion_drives_a_blender_character(tmp_path, bpy_module, cli_runner, rendered_clip, case):
-    """``export`` of the held-out clip's exact 2D (no detector error) with the shipped lifter onto each
-    Blender-made character (A-pose, bone rolls), imported into Blender, against the clip's known 3D.
+    """``export`` of the held-out clip's exact 2D (no detector error; every confidence 1, so the packaged
+    exact-2D lifter lifts it) onto each Blender-made character (A-pose, bone rolls), imported into
+    Blender, against the clip's known 3D.
 
-    Measured: 10.9 degrees median bone direction error (11.3 with the previous lifter and chain;
-    ``--lift mocanet``: 16.3 then). The bar is that figure plus a margin, so a regression of the
-    lift, the chain or the mapping fails it; the 10 degrees the product aims at is not reached yet
-    (docs/RESULTS_lift.md)."""
+    Measured: 10.1 degrees median bone direction error (10.9 with the previous 128-channel lifter,
+    11.3 with the one before it and the previous chain; ``--lift mocanet``: 16.3 then). The bar is
+    that figure plus a margin, so a regression of the lift, the chain or the mapping fails it; the
+    10 degrees the product aims at is not reached yet (docs/RESULTS_lift.md)."""
     _, clean, truth = rendered_clip
     err = _export_onto_character(bpy_module, cli_runner, tmp_path, case, clean, truth)
     print(f"{case}: median bone direction error from clean 2D {np.median(err):.1f} deg")
-    assert np.median(err) <= 12.0, np.median(err, axis=0).round(1)
+    assert np.median(err) <= 11.0, np.median(err, axis=0).round(1)

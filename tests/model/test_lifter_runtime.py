@@ -14,6 +14,7 @@ from mocanet_anim.errors import InputError, ModelError
 from mocanet_anim.eval import lifter as lf
 from mocanet_anim.model import lifter as ml
 from mocanet_anim.model.infer import DEFAULT_MODEL
+from mocanet_anim.types import PoseTrack2D
 
 
 def _trained_like(cfg: ml.LifterConfig, seed: int = 0) -> lf.TemporalLifter:
@@ -51,6 +52,52 @@ def test_the_packaged_lifter_equals_its_torch_network():
     lifter = ml.load_export_lifter()
     assert np.abs(lifter(x) - want).max() < 1e-4
     assert lifter.fps == 30.0 and meta["format"] == ml.FORMAT
+
+
+def test_the_packaged_exact_2d_lifter_equals_its_torch_network():
+    net, meta = lf.load_lifter(ml.EXACT_LIFTER)
+    x = np.random.default_rng(5).normal(0, 0.3, (2, 64, 15, 2)).astype(np.float32)
+    with torch.no_grad():
+        want = net(torch.from_numpy(x)).numpy()
+    exact = ml.NumpyLifter(ml.EXACT_LIFTER)
+    assert np.abs(exact(x) - want).max() < 1e-4
+    assert exact.fps == 30.0 and meta["format"] == ml.FORMAT
+
+
+def _track(conf: np.ndarray, landmarks: bool = False) -> PoseTrack2D:
+    rng = np.random.default_rng(6)
+    T = conf.shape[0]
+    px = 200 + rng.normal(0, 30, (T, 15, 2))
+    l3d = rng.normal(0, 0.3, (T, 15, 3)) if landmarks else None
+    return PoseTrack2D(px.astype(np.float32), conf, 30.0, (400, 400), landmarks_3d=l3d)
+
+
+def test_the_packaged_lifter_hands_exact_2d_to_the_exact_2d_lifter():
+    ones = np.ones((40, 15), np.float32)
+    mp_like = np.full((40, 15), 0.9999995, np.float32)  # MediaPipe's highest visibility is below 1
+    gap = ones.copy()
+    gap[10:12, 3] = 0.0  # a missed joint, filled
+    assert ml.is_exact_2d(_track(ones))
+    for track in (_track(mp_like), _track(gap), _track(ones, landmarks=True)):
+        assert not ml.is_exact_2d(track)
+    packaged = ml.load_export_lifter()
+    exact = packaged.for_track(_track(ones))
+    assert exact.path == ml.EXACT_LIFTER and exact is packaged.for_track(_track(ones))  # loaded once
+    assert packaged.for_track(_track(mp_like)) is packaged
+    assert packaged.for_track(_track(ones, landmarks=True)) is packaged
+    assert exact.for_track(_track(ones)) is exact  # a lifter of its own lifts every track
+    given = ml.load_export_lifter(ml.DEFAULT_LIFTER)  # --model: that file lifts every track
+    assert given.for_track(_track(ones)) is given
+    # the two networks differ, so the choice shows in the lift
+    x = _track(ones).keypoints[None, :, :, :] / 200.0
+    assert np.abs(exact(x) - packaged(x)).max() > 1e-3
+
+
+def test_a_missing_exact_2d_lifter_is_a_clear_model_error(tmp_path):
+    packaged = ml.NumpyLifter(ml.DEFAULT_LIFTER, exact=tmp_path / "gone.safetensors")
+    with pytest.raises(ModelError, match="exact-2D lifter is missing"):
+        packaged.for_track(_track(np.ones((20, 15), np.float32)))
+    assert packaged.for_track(_track(np.full((20, 15), 0.5, np.float32))) is packaged
 
 
 def test_the_packaged_lifter_loads_and_lifts_without_torch():
