@@ -32,8 +32,9 @@ exact-2D lifter on the clean inputs and the packaged default lifter on the other
 input's own view and body). With ``--chain``, every row but zero depth again ``+ export chain``:
 the 2D as a pose track (200 pixels per metre) through :func:`mocanet_anim.pipeline.run_pipeline` as
 ``export`` runs it (the lifter or the ONNX model, root path, world frame, foot lock, smoothing; no
-IK, no MediaPipe 3D; the clean inputs' confidences 1, the others' 0.99), scored in the world frame (the best yaw fitted for MPJPE too, and the
-prediction scaled to the true height), for the inputs in ``--chain-inputs``. Metrics, per window then averaged:
+IK, no MediaPipe 3D; the clean inputs' confidences 1, the others' 0.99), scored in the world frame
+(the best yaw fitted for MPJPE too, and the prediction scaled to the true height), for the inputs
+in ``--chain-inputs``. Metrics, per window then averaged:
 
 * ``limb``: mean angle (degrees) between predicted and true directions of 8 limbs (upper arms,
   forearms, thighs, shins) and the spine (hips -> neck), after the one rotation about the true
@@ -176,9 +177,6 @@ class PackagedLift:
 
         self.net = load_export_lifter()
         self.exact = NumpyLifter(EXACT_LIFTER)
-
-    def pick(self, inp: str):
-        return self.exact if inp in EXACT_INPUTS else self.net
 
 
 def through_chain(net, x2d: np.ndarray, exact: bool = True) -> np.ndarray:
