@@ -7,7 +7,7 @@ view (docs/RESULTS_lift.md). MoCaNet stays for what only it does: a body swapped
 
 Two lifter files ship (``docs/lifter_card.md``): :data:`DEFAULT_LIFTER`, fine-tuned on 2D with
 errors shaped like MediaPipe's, lifts tracks from a pose detector; :data:`EXACT_LIFTER`, trained on
-clean 2D, lifts tracks whose 2D is exact (:func:`is_exact_2d`: every confidence 1, no detector 3D
+lightly noised 2D, lifts tracks whose 2D is exact (:func:`is_exact_2d`: every confidence 1, no detector 3D
 landmarks). The packaged lifter picks per track (:meth:`NumpyLifter.for_track`); a lifter file
 given by path lifts every track.
 
