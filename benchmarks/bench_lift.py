@@ -269,8 +269,8 @@ def main(argv: list[str] | None = None) -> int:
 
         name, path = lifter_spec(spec)
         if str(path) == "packaged":  # export's lift: the packaged pair (the chain picks by the track)
-            rows[name] = PackagedLift()
-            chained[name] = load_export_lifter()
+            rows[name] = packaged = PackagedLift()
+            chained[name] = packaged.net
             continue
         net = load_export_lifter(path)
         if args.mirror in ("off", "both"):
