@@ -9,9 +9,10 @@ the whole process tree, next to bare sequential decode + MediaPipe on the same f
 workers start before the model and the rig load, so the ``pose`` stage event (its seconds count
 from when the main process comes to collect them) understates the pose; ``fixed %`` counts the
 pose from when its first frame decoder runs (seen in ``/proc``) to the end of the stage instead. ``--rss``: peak RSS on a 1080p clip and one 4x
-longer (flat in length).
+longer (flat in length). The package's bytecode is compiled first, as ``pip install`` does
+(``--no-bytecode``: left as it is).
 
-**Speed** (default): a 720p 30 fps clip of the cartoon person is rendered, then timed in one run:
+**Speed** (``--in-process``): a 720p 30 fps clip of the cartoon person is rendered, then timed in one run:
 
 * baseline: bare decode + MediaPipe (``imageio`` reader feeding ``mp.solutions.pose.Pose``);
 * ours, per stage: pose (``extract_track``: decode, MediaPipe, cleaning), model (windows,
@@ -258,9 +259,31 @@ def run_bare(clip: Path) -> tuple[int, float, float]:
     return int(n), float(secs), float(cpu)
 
 
+def compile_package() -> str:
+    """Compile the package's bytecode as ``pip install`` of the wheel does; returns a line that says so.
+
+    An editable install writes its ``__pycache__`` on first import, unless ``PYTHONDONTWRITEBYTECODE``
+    is set: then every ``mocanet-anim`` process compiles each module it imports from source again
+    (about 0.1 CPU second of start-up a user of the wheel does not pay).
+    """
+    import compileall
+    import importlib
+
+    dirs = [
+        Path(importlib.import_module(m).__file__).parent
+        for m in ("mocanet_anim", "mocanet_anim.formats", "mocanet_anim.rigs")
+    ]
+    ok = all(compileall.compile_dir(str(d), quiet=1) for d in dirs)
+    env = " (PYTHONDONTWRITEBYTECODE is set here)" if os.environ.get("PYTHONDONTWRITEBYTECODE") else ""
+    return f"bytecode: the package's modules compiled before the runs, as pip install does{env}" + (
+        "" if ok else "; some failed to compile"
+    )
+
+
 def processes(args) -> None:
     """The whole-process table: 4 s and 60 s 720p 30 fps clips (and real footage), next to bare MediaPipe."""
     rows = []
+    compiled = compile_package() if not args.no_bytecode else "bytecode: left as it is (--no-bytecode)"
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         c4 = make_clip(t / "walk4s_720p.mp4", (1280, 720), 120)
@@ -290,6 +313,7 @@ def processes(args) -> None:
     print(
         f"load average at the start {load0:.1f}, at the end {os.getloadavg()[0]:.1f} (other processes share the cores)"
     )
+    print(compiled)
     print(
         "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json [--workers N] --lift L  (a new process each time; "
         "stages from its --json events)"
@@ -516,6 +540,12 @@ def main() -> None:
         "--lifts", nargs="+", default=["lifter"], choices=["lifter", "mocanet"], help="--lift values to run"
     )
     ap.add_argument("--repeat", type=int, default=1, help="whole processes: runs of each clip and --workers value")
+    ap.add_argument(
+        "--no-bytecode",
+        action="store_true",
+        help="whole processes: do not compile the package's bytecode first (measures an editable install "
+        "that cannot write its __pycache__)",
+    )
     ap.add_argument("--accuracy", action="store_true", help="measure MPJPE on rendered test-split mocap clips")
     ap.add_argument("--clips", type=int, default=6, help="test clips for --accuracy")
     ap.add_argument("--seconds", type=float, default=4.0, help="seconds of each accuracy clip")
