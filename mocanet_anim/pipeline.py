@@ -200,12 +200,21 @@ def run_pipeline(
 
     fps = float(track.fps)
     src2d, _ = track_to_model_space(track.keypoints)
+    up = None
     model_fps = float(getattr(model, "fps", 30.0))
     if isinstance(model, NumpyLifter):
         if target is not None:
             raise InputError("a body from another video needs the MoCaNet model; add --lift mocanet")
         net = model.for_track(track)  # the packaged lifter hands exact 2D to its exact-2D network
-        cam = lift_windows(net, at_model_rate(src2d, fps, model_fps), opts.window, opts.overlap)
+        lifted = lift_windows(
+            net,
+            at_model_rate(src2d, fps, model_fps),
+            opts.window,
+            opts.overlap,
+            mirror=net.mirror,  # the exact-2D lifter's lift is averaged with its mirror image's
+            with_up=net.has_up,  # an up head gives the camera's tilt and roll (the world's up)
+        )
+        cam, up = lifted if net.has_up else (lifted, None)
     else:
         if target is not None:
             tgt2d, _ = track_to_model_space(target.keypoints)
@@ -228,7 +237,7 @@ def run_pipeline(
     path = root_trajectory(track.keypoints, track.image_size, cam, fps, opts.fov)
     cam = cam - cam[:, skeleton.ROOT : skeleton.ROOT + 1] + (path + cam[0, skeleton.ROOT])[:, None]
     ankle_h = rig_ankle_height(rig)
-    world, info = camera_to_world(cam, fps, ankle_h)
+    world, info = camera_to_world(cam, fps, ankle_h, up=up)
     info["pose3d_weight"] = pose3d
     if isinstance(model, NumpyLifter):
         info["lifter"] = net.path.name

@@ -325,7 +325,8 @@ def load_lifter(path: str | os.PathLike[str]) -> tuple[TemporalLifter, dict]:
     if meta.get("format") != FORMAT:
         raise InputError(f"'{path}' is not a lifter file (format '{meta.get('format', 'none')}')")
     net = TemporalLifter(LifterConfig(**json.loads(meta["config"])))
-    net.load_state_dict(tensors)
+    # the up head (mocanet_anim.eval.lifter_up) is not part of the torch module
+    net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("up.")})
     net.eval()
     return net, meta
 

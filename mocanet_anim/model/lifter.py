@@ -25,9 +25,15 @@ and semi-supervised training", scaled down for CPU training; trained by
 * a 1x1 convolution to 45 channels: root-relative 3D per frame, times the input's scale, x and y
   predicted as corrections to the input's own x and y, z (depth, toward the viewer) in full.
 
-The file is a ``.safetensors`` with the torch module's state dict and metadata ``format =
-mocanet-anim-lifter``, ``config`` (:class:`LifterConfig` as JSON), ``fps`` (the training frame
-rate) and ``train`` (how it was trained). :class:`NumpyLifter` reads it with safetensors' numpy
+An optional **up head** (``up.weight`` ``(3, channels)``, ``up.bias`` ``(3,)``; fitted by
+:mod:`mocanet_anim.eval.lifter_up`) reads the last block's features, averaged over the window, and
+gives the world's up direction in the camera frame: the camera's tilt and roll, learned from the
+training views instead of guessed from the body's lean (:func:`lift_windows` ``with_up``; the export
+chain uses it for the world frame, :func:`mocanet_anim.motion.world.camera_to_world`).
+
+The file is a ``.safetensors`` with the torch module's state dict (and the up head's two tensors)
+and metadata ``format = mocanet-anim-lifter``, ``config`` (:class:`LifterConfig` as JSON), ``fps``
+(the training frame rate), ``train`` (how it was trained) and ``up_head`` (how the head was fitted). :class:`NumpyLifter` reads it with safetensors' numpy
 loader (no pickle, no torch), folds each batch norm into its convolution and runs in float64,
 so the same input gives the same output bytes.
 """
@@ -122,9 +128,14 @@ class NumpyLifter:
         meta: the file's metadata.
         exact_path: a lifter file for exact 2D (:func:`is_exact_2d`) that :meth:`for_track` hands such
             tracks to, or None (this network lifts every track). The packaged lifter has one.
+        mirror: whether the export chain averages this network's lift with its mirror image's
+            (:func:`lift_windows` ``mirror``). True for the packaged exact-2D lifter that
+            :meth:`for_track` gives (on exact 2D the average is more accurate; on a detector's 2D
+            it is not, docs/RESULTS_lift.md), False otherwise.
+        up_head: the up head's ``(weight, bias)``, or None (:attr:`has_up`).
     """
 
-    def __init__(self, path: PathLike, exact: PathLike | None = None) -> None:
+    def __init__(self, path: PathLike, exact: PathLike | None = None, mirror: bool = False) -> None:
         from safetensors import SafetensorError  # noqa: PLC0415
         from safetensors.numpy import load_file  # noqa: PLC0415
 
@@ -145,13 +156,16 @@ class NumpyLifter:
                 for i in range(self.cfg.blocks)
             ]
             self.shrink = (t["shrink.weight"], t["shrink.bias"])
+            self.up_head = (t["up.weight"], t["up.bias"]) if "up.weight" in t else None
         except (SafetensorError, KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"lifter file '{self.path}' is damaged or incomplete ({exc})") from None
         self.exact_path = None if exact is None else Path(exact)
+        self.mirror = bool(mirror)
         self._exact: NumpyLifter | None = None
 
     def __repr__(self) -> str:
         extra = "" if self.exact_path is None else f", exact={str(self.exact_path)!r}"
+        extra += ", mirror=True" if self.mirror else ""
         return f"NumpyLifter({str(self.path)!r}{extra})"
 
     def for_track(self, track: Any) -> NumpyLifter:
@@ -169,7 +183,7 @@ class NumpyLifter:
                     f"the packaged exact-2D lifter is missing ({self.exact_path}); reinstall mocanet-anim, "
                     f"or pass --model {self.path} to lift every track with the default lifter"
                 )
-            self._exact = NumpyLifter(self.exact_path)
+            self._exact = NumpyLifter(self.exact_path, mirror=True)
         return self._exact
 
     @staticmethod
@@ -178,8 +192,29 @@ class NumpyLifter:
         g = t[f"{bn}.weight"] / np.sqrt(t[f"{bn}.running_var"] + BN_EPS)
         return t[f"{conv}.weight"] * g[:, None, None], t[f"{bn}.bias"] - t[f"{bn}.running_mean"] * g
 
+    @property
+    def has_up(self) -> bool:
+        """Whether the file has an up head (:meth:`lift_up`)."""
+        return self.up_head is not None
+
     def __call__(self, x2d: np.ndarray) -> np.ndarray:
         """``(N, T, 15, 2)`` -> ``(N, T, 15, 3)`` float64, root-relative, in the input's units."""
+        return self._forward(x2d)[0]
+
+    def lift_up(self, x2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lift (as :meth:`__call__`) and each window's up direction ``(N, 3)`` (not normalised).
+
+        Raises:
+            ModelError: the file has no up head.
+        """
+        if self.up_head is None:
+            raise ModelError(f"lifter file '{self.path}' has no up head")
+        out, feat = self._forward(x2d)
+        w, b = self.up_head
+        return out, feat @ w.T + b
+
+    def _forward(self, x2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lift ``(N, T, 15, 3)`` and the last block's features averaged over each window ``(N, channels)``."""
         x = np.asarray(x2d, dtype=np.float64)
         rel = x - x[:, :, skeleton.ROOT : skeleton.ROOT + 1]
         scale = np.maximum(np.linalg.norm(rel, axis=-1).mean(axis=(1, 2)), 1e-6)[:, None, None, None]
@@ -192,7 +227,7 @@ class NumpyLifter:
         out = _conv(h, *self.shrink).reshape(n, T, J, 3)
         out[..., :2] += rel
         out = out - out[:, :, skeleton.ROOT : skeleton.ROOT + 1]
-        return out * scale
+        return out * scale, h.mean(axis=1)
 
 
 def load_export_lifter(path: PathLike | None = None) -> NumpyLifter:
@@ -235,8 +270,13 @@ def lift_mirrored(lifter: NumpyLifter, x2d: np.ndarray) -> np.ndarray:
 
 
 def lift_windows(
-    lifter: NumpyLifter, source2d: np.ndarray, window: int = 64, overlap: int = 32, mirror: bool = False
-) -> np.ndarray:
+    lifter: NumpyLifter,
+    source2d: np.ndarray,
+    window: int = 64,
+    overlap: int = 32,
+    mirror: bool = False,
+    with_up: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Lift a clip of any length in overlapping windows (the length the lifter trained on), cross-faded.
 
     Args:
@@ -244,10 +284,16 @@ def lift_windows(
         source2d: ``(T, 15, 2)`` camera-frame 2D (y up), at the lifter's frame rate.
         mirror: average each window's lift with its mirror image's (:func:`lift_mirrored`; not
             what ``export`` does); False: the network's output alone.
+        with_up: also return the up direction from the lifter's up head (:meth:`NumpyLifter.lift_up`):
+            each window's, made unit length, averaged with the frames it covers as weights.
 
     Returns:
         ``(T, 15, 3)`` float64 camera-frame joints: the root at the input's 2D root, depth 0;
-        the other joints around it.
+        the other joints around it. With ``with_up``: ``(joints, up)``, ``up`` a ``(3,)`` unit
+        vector in the same frame.
+
+    Raises:
+        ModelError: ``with_up`` and the file has no up head; the lift is not finite.
     """
     from mocanet_anim.model.infer import blend_weights, window_layout, windows  # noqa: PLC0415
 
@@ -255,7 +301,18 @@ def lift_windows(
     T = src.shape[0]
     W, starts = window_layout(T, window, overlap)
     wins = windows(src, W, starts)
-    rel = lift_mirrored(lifter, wins) if mirror else lifter(wins)
+    ups = None
+    if with_up:
+        if mirror:
+            n_w = len(wins)
+            both, up2 = lifter.lift_up(np.concatenate((wins, mirror_2d(wins))))
+            rel = 0.5 * (both[:n_w] + mirror_2d(both[n_w:]))
+            up2 = up2 / np.maximum(np.linalg.norm(up2, axis=-1, keepdims=True), 1e-12)
+            ups = 0.5 * (up2[:n_w] + up2[n_w:] * np.array([-1.0, 1.0, 1.0]))
+        else:
+            rel, ups = lifter.lift_up(wins)
+    else:
+        rel = lift_mirrored(lifter, wins) if mirror else lifter(wins)
     w = blend_weights(W, overlap if len(starts) > 1 else 0)
     acc = np.zeros((T, J, 3))
     wsum = np.zeros(T)
@@ -267,7 +324,15 @@ def lift_windows(
     out[..., :2] += src[:, skeleton.ROOT : skeleton.ROOT + 1]
     if not np.all(np.isfinite(out)):
         raise ModelError("the lifter produced NaN or infinite joints; the lifter file is damaged")
-    return out
+    if ups is None:
+        return out
+    ups = ups / np.maximum(np.linalg.norm(ups, axis=-1, keepdims=True), 1e-12)
+    covered = np.array([min(W, T - s) for s in starts], dtype=np.float64)
+    up = (ups * covered[:, None]).sum(axis=0)
+    norm = float(np.linalg.norm(up))
+    if not np.isfinite(norm) or norm < 1e-9:
+        raise ModelError("the lifter's up head gave no direction; the lifter file is damaged")
+    return out, up / norm
 
 
 #: The lifting stages ``export --lift`` chooses between.

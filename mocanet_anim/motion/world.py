@@ -63,22 +63,27 @@ def rot_y(angle: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def estimate_up(joints: np.ndarray) -> tuple[np.ndarray, str]:
+def estimate_up(joints: np.ndarray, prior: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """The world's up direction in the joints' frame, and how it was found.
 
-    The body axis (mid-ankles to neck, its per-frame unit vectors averaged) gives a first estimate.
-    When the lower foot's positions over the clip span a plane (the person moves around), the
-    plane's normal is used instead, provided it lies within 30 degrees of the body axis.
+    ``prior`` (the lifter's up head) or else the body axis (mid-ankles to neck, its per-frame unit
+    vectors averaged) gives a first estimate. When the lower foot's positions over the clip span a
+    plane (the person moves around), the plane's normal is used instead, provided it lies within 30
+    degrees of the first estimate: it keeps the planted feet of the whole path on one floor.
 
     Args:
         joints: ``(T, 15, 3)``.
+        prior: ``(3,)`` a first estimate of the up direction, or None (the body axis).
 
     Returns:
-        ``(3,)`` unit vector and ``"ground plane"`` or ``"body axis"``.
+        ``(3,)`` unit vector and ``"ground plane"``, ``"lifter"`` (the prior) or ``"body axis"``.
     """
     j = np.asarray(joints, dtype=np.float64)
-    mid_ankle = 0.5 * (j[:, skeleton.R_ANKLE] + j[:, skeleton.L_ANKLE])
-    axis = unit(unit(j[:, skeleton.NECK] - mid_ankle).mean(axis=0))
+    if prior is not None:
+        axis, first = unit(np.asarray(prior, dtype=np.float64)), "lifter"
+    else:
+        mid_ankle = 0.5 * (j[:, skeleton.R_ANKLE] + j[:, skeleton.L_ANKLE])
+        axis, first = unit(unit(j[:, skeleton.NECK] - mid_ankle).mean(axis=0)), "body axis"
     h = skeleton.height(j)
     # the lower ankle of each frame along the body axis
     a = j[:, list(ANKLES)]  # (T, 2, 3)
@@ -90,7 +95,7 @@ def estimate_up(joints: np.ndarray) -> tuple[np.ndarray, str]:
         normal = vt[2] * np.sign(vt[2] @ axis or 1.0)
         if spread[1] > 0.25 * h and spread[2] < 0.2 * spread[1] and normal @ axis > np.cos(np.radians(30)):
             return unit(normal), "ground plane"
-    return axis, "body axis"
+    return axis, first
 
 
 def facing_yaw(joints: np.ndarray, frames: int) -> float:
@@ -107,7 +112,7 @@ def facing_yaw(joints: np.ndarray, frames: int) -> float:
 
 
 def camera_to_world(
-    joints_cam: np.ndarray, fps: float, ankle_height: float = 0.05
+    joints_cam: np.ndarray, fps: float, ankle_height: float = 0.05, up: np.ndarray | None = None
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Camera-frame joints -> world frame: Y up, facing +Z at the start, ground at ``y = 0``.
 
@@ -116,19 +121,24 @@ def camera_to_world(
         fps: frame rate (the facing is averaged over the first half second).
         ankle_height: height of a planted ankle above the ground, as a fraction of
             :func:`~mocanet_anim.skeleton.height` (the rig's, so its feet meet the floor).
+        up: the lifter's estimate of the up direction in the camera frame (its up head,
+            :func:`mocanet_anim.model.lifter.lift_windows`), :func:`estimate_up`'s first estimate
+            instead of the body axis; None: the body axis.
 
     Returns:
         ``(T, 15, 3)`` world joints (the root of frame 0 above the origin) and facts about the
         recovery: ``up_source``, ``camera_tilt_deg``, ``yaw_deg``, ``ground_offset``.
     """
     j = np.asarray(joints_cam, dtype=np.float64)
-    up, source = estimate_up(j)
+    up, source = estimate_up(j, prior=up)
     R = _rotation_between(up, np.array([0.0, 1.0, 0.0]))
     jw = j @ R.T
     yaw = facing_yaw(jw, int(round(0.5 * fps)))
     Ry = rot_y(yaw)
     jw = jw @ Ry.T
     h = skeleton.height(jw)
+    if source == "lifter":  # the lifter's up is the body's: the path's slope is the depth's error
+        jw = level_path(jw)
     lowest = np.min(jw[:, list(ANKLES), 1], axis=1)  # (T,)
     ground = float(np.percentile(lowest, 5)) - ankle_height * h
     jw[..., 1] -= ground
@@ -141,6 +151,33 @@ def camera_to_world(
         "ground_offset": ground,
     }
     return jw, info
+
+
+def level_path(joints: np.ndarray, min_span: float = 0.25) -> np.ndarray:
+    """World joints whose lower ankle's height no longer follows the root's horizontal path.
+
+    The up direction from the lifter is the body's; the root path's depth comes from the body's
+    apparent size and an assumed field of view, so a path walked toward or away from the camera
+    can come out sloped, and the planted feet with it. When the root travels at least
+    ``min_span`` body heights (standard deviation along its main horizontal direction), the lower
+    ankle's height is fitted as a linear function of the position along that direction and the
+    slope is taken off every frame (a vertical shift per frame: the body's orientation is kept).
+    """
+    j = np.array(joints, dtype=np.float64, copy=True)
+    h = skeleton.height(j)
+    root = j[:, skeleton.ROOT, [0, 2]]
+    if len(j) < 10:
+        return j
+    c = root - root.mean(axis=0)
+    _, sv, vt = np.linalg.svd(c, full_matrices=False)
+    if sv[0] / np.sqrt(len(c)) < min_span * h:
+        return j
+    d = c @ vt[0]  # (T,) position along the main direction
+    low = np.min(j[:, list(ANKLES), 1], axis=1)
+    A = np.stack([d, np.ones_like(d)], axis=1)
+    slope = np.linalg.lstsq(A, low, rcond=None)[0][0]
+    j[..., 1] -= (slope * d)[:, None]
+    return j
 
 
 def apply_root_motion_joints(joints: np.ndarray, mode: str, ankle_height: float = 0.05) -> np.ndarray:

@@ -289,9 +289,10 @@ def test_lift_chooses_the_network(tmp_path, cli_runner, walk_track, walk_video):
     invoke(cli_runner, [*base, out["exact"], "--model", mlifter.EXACT_LIFTER])
     invoke(cli_runner, [*base, out["file"], "--model", mlifter.DEFAULT_LIFTER])
     data = {k: p.read_bytes() for k, p in out.items()}
-    # the squat's 2D is exact (every confidence 1): the exact-2D lifter lifts it
-    assert data["default"] == data["lifter"] == data["exact"]
-    assert data["file"] != data["default"] and data["mocanet"] != data["lifter"]
+    # the squat's 2D is exact (every confidence 1): the exact-2D lifter lifts it, averaged with its
+    # mirror image's lift (given by path, the same file lifts alone)
+    assert data["default"] == data["lifter"]
+    assert len({data["default"], data["exact"], data["file"], data["mocanet"]}) == 4
     assert json.loads((tmp_path / "r.json").read_text())["lifter"] == mlifter.EXACT_LIFTER.name
     # the same 2D with a detector's confidences: the default lifter
     track = np.load(walk_track)
