@@ -64,6 +64,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mocanet_anim import skeleton  # noqa: E402
+from mocanet_anim.model.lifter import lift_mirrored  # noqa: E402
 
 J = skeleton.JOINT_INDEX
 LIMBS = [
@@ -170,13 +171,14 @@ EXACT_INPUTS = ("ortho", "persp")
 
 class PackagedLift:
     """The lift ``export`` runs with the packaged lifter (``--lifter NAME=packaged``): the exact-2D
-    lifter on exact 2D (:data:`EXACT_INPUTS`), the default lifter on detector-like 2D."""
+    lifter on exact 2D (:data:`EXACT_INPUTS`; averaged with the mirror image's lift, as export does),
+    the default lifter on detector-like 2D."""
 
     def __init__(self) -> None:
         from mocanet_anim.model.lifter import EXACT_LIFTER, NumpyLifter, load_export_lifter
 
         self.net = load_export_lifter()
-        self.exact = NumpyLifter(EXACT_LIFTER)
+        self.exact = NumpyLifter(EXACT_LIFTER, mirror=True)  # as NumpyLifter.for_track gives it
 
 
 def through_chain(net, x2d: np.ndarray, exact: bool = True) -> np.ndarray:
@@ -265,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: dict[str, object] = {"zero depth": zero_depth}
     chained: dict[str, object] = {}  # row -> the network export runs
     for spec in args.lifter:
-        from mocanet_anim.model.lifter import lift_mirrored, load_export_lifter
+        from mocanet_anim.model.lifter import load_export_lifter
 
         name, path = lifter_spec(spec)
         if str(path) == "packaged":  # export's lift: the packaged pair (the chain picks by the track)
@@ -316,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
                 sel = np.array([c[3] in EXACT_INPUTS for c in cases])
                 for mask, net in ((sel, fn.exact), (~sel, fn.net)):
                     if mask.any():
-                        pred[mask] = net(x2d[mask])
+                        pred[mask] = lift_mirrored(net, x2d[mask]) if net.mirror else net(x2d[mask])
             else:
                 pred = fn(x2d)
             for c, p in zip(cases, pred):

@@ -35,13 +35,14 @@ PathLike = str | os.PathLike[str]
 STREAM = 11
 
 
-def window_samples(lifter, train_cfg, batches: int, batch_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def window_samples(
+    lifter, clips, train_cfg, batches: int, batch_size: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Features ``(n, channels)`` (averaged over each window) and true camera-frame up vectors ``(n, 3)``
-    of ``batches`` training batches of ``train_cfg``."""
-    from mocanet_anim.eval.lifter import training_clips
+    of ``batches`` batches of ``train_cfg``'s windows of the mocap ``clips``."""
     from mocanet_anim.train.data import BatchSource
 
-    source = BatchSource(training_clips(train_cfg), train_cfg, seed)
+    source = BatchSource(clips, train_cfg, seed)
     feats, ups = [], []
     for step in range(batches):
         b = source.batch(step, batch_size, stream=STREAM)
@@ -95,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     """Fit the up head of a lifter file on a training config's windows and write the lifter with it."""
     import argparse
 
+    from mocanet_anim.eval.lifter import training_clips
     from mocanet_anim.model.lifter import NumpyLifter
     from mocanet_anim.train.config import load_config
 
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("error: -o must not be the input lifter file; write a new file and move it")
     tcfg = load_config(args.config)
     lifter = NumpyLifter(args.lifter)
-    feats, ups = window_samples(lifter, tcfg, args.batches, tcfg.batch_size, args.seed)
+    feats, ups = window_samples(lifter, training_clips(tcfg), tcfg, args.batches, tcfg.batch_size, args.seed)
     weight, bias = fit_up_head(feats, ups, args.ridge)
     err = angle_deg(feats @ weight.T + bias, ups)
     info = {

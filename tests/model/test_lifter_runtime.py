@@ -174,3 +174,57 @@ def test_which_network_lifts(tmp_path):
     with pytest.raises(InputError, match="needs the MoCaNet model"):
         ml.resolve_lift(None, lifter_file, target=True)
     assert isinstance(ml.load_for_export("lifter", lifter_file), ml.NumpyLifter)
+
+
+def test_the_exact_2d_lifter_has_an_up_head_and_is_mirrored():
+    """The packaged exact-2D lifter (as ``for_track`` gives it) averages with the mirror image and
+    has an up head; the default lifter has neither; a file given by path lifts alone."""
+    packaged = ml.load_export_lifter()
+    exact = packaged.for_track(_track(np.ones((40, 15), np.float32)))
+    assert exact.has_up and exact.mirror
+    assert not packaged.has_up and not packaged.mirror
+    assert not ml.NumpyLifter(ml.EXACT_LIFTER).mirror
+    with pytest.raises(ModelError, match="no up head"):
+        packaged.lift_up(np.zeros((1, 10, 15, 2)))
+    x = np.random.default_rng(3).normal(0, 0.3, (100, 15, 2))
+    joints, up = ml.lift_windows(exact, x, with_up=True)
+    assert joints.shape == (100, 15, 3) and up.shape == (3,) and abs(np.linalg.norm(up) - 1.0) < 1e-12
+    assert np.array_equal(joints, ml.lift_windows(exact, x))  # the head leaves the lift as it was
+    # the mirror average is mirror-symmetric, its up direction included
+    j1, u1 = ml.lift_windows(exact, x, mirror=True, with_up=True)
+    j2, u2 = ml.lift_windows(exact, ml.mirror_2d(x), mirror=True, with_up=True)
+    assert np.abs(ml.mirror_2d(j2) - j1).max() < 1e-9
+    assert np.abs(u2 * np.array([-1.0, 1.0, 1.0]) - u1).max() < 1e-9
+    assert np.abs(j1 - joints).max() > 1e-3  # and it is not the network alone
+
+
+def test_the_up_head_finds_the_camera_tilt_of_held_out_motion(shared_data):
+    """Exact 2D of held-out performers (CMU subjects 05, 06, 09 and 10: walks, runs and more, never
+    trained on) from 12 views: the up head's direction is closer to the camera's true up than the body axis of the
+    same lift, which leans with the motion.
+
+    Measured: 3.5 degrees mean from the up head against 5.9 from the body axis."""
+    from mocanet_anim import render
+    from mocanet_anim.mocap import load_mocap
+    from mocanet_anim.model.infer import track_to_model_space
+    from mocanet_anim.motion.world import estimate_up
+
+    root = shared_data / "mocap" / "cmu" / "przestr_motion-capture"
+    clips = [p for sub in ("05", "06", "09", "10") for p in sorted((root / sub).glob("*.bvh"))[:2]]
+    assert len(clips) == 5
+    exact = ml.load_export_lifter().for_track(_track(np.ones((40, 15), np.float32)))
+    head, axis = [], []
+    for path in clips:
+        motion = load_mocap(path, fps=30.0, end=64 / 30.0)
+        for yaw in (-150.0, -100.0, -40.0, 40.0, 100.0, 150.0):
+            for pitch in (0.0, 20.0):
+                cam = render.fit_camera(motion.joints, 384, 384, yaw=yaw, pitch=pitch)
+                src, _ = track_to_model_space(render.project(motion, cam))
+                joints, up = ml.lift_windows(exact, src.astype(np.float64), mirror=True, with_up=True)
+                _, right, cam_up, fwd = cam.basis()
+                true = np.array([right[1], cam_up[1], -fwd[1]])  # world +Y in the lifter's camera frame
+                head.append(np.degrees(np.arccos(np.clip(up @ true, -1.0, 1.0))))
+                axis.append(np.degrees(np.arccos(np.clip(estimate_up(joints)[0] @ true, -1.0, 1.0))))
+    print(f"up head {np.mean(head):.1f} deg, body axis {np.mean(axis):.1f} deg")
+    assert np.mean(head) < 0.75 * np.mean(axis)
+    assert np.mean(head) < 6.0

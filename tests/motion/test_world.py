@@ -14,6 +14,7 @@ from mocanet_anim.motion.world import (
     estimate_up,
     facing_yaw,
     ground_on_contacts,
+    level_path,
     rig_ankle_height,
     root_trajectory,
     rot_y,
@@ -61,6 +62,49 @@ def test_world_frame_recovered_from_a_tilted_camera(travel):
     err = np.linalg.norm(got - world, axis=-1)
     assert err.mean() < 0.03 * h, err.mean()
     assert np.all(got[:, skeleton.NECK, 1] > got[:, skeleton.MID_HIP, 1])
+
+
+def test_the_lifters_up_is_used_and_a_straight_path_is_levelled():
+    """A given up direction (the lifter's up head) replaces the body axis; with it 3 degrees off, a
+    straight 3 m walk would climb or sink by centimetres: the path is levelled, the body's tilt kept."""
+    T = 90
+    world = render.synthetic_motion("walk", T, 30.0).joints.astype(np.float64)
+    world += np.stack([np.zeros(T), np.zeros(T), np.linspace(0.0, 3.0, T)], -1)[:, None]
+    cam = render.Camera(320, 320, yaw=-40.0, pitch=10.0, distance=6.0)
+    cam_j = _camera_frame(world, cam)
+    pos, right, up, fwd = cam.basis()
+    given = np.array([right[1], up[1], -fwd[1]]) + np.array([0.0, 0.0, 0.05])
+    given /= np.linalg.norm(given)
+    got, info = camera_to_world(cam_j, 30.0, up=given)
+    assert info["up_source"] == "lifter"
+    assert abs(info["camera_tilt_deg"] - np.degrees(np.arccos(given[1]))) < 1e-6
+    low = got[:, list(ANKLES), 1].min(axis=1)
+    root = got[:, skeleton.ROOT, [0, 2]]
+    d = (root - root.mean(axis=0)) @ np.linalg.svd(root - root.mean(axis=0), full_matrices=False)[2][0]
+    assert abs(np.polyfit(d, low, 1)[0]) < 1e-6  # the floor is flat along the path
+    assert 2.5 < np.ptp(d) < 3.5
+
+
+def test_level_path_takes_off_the_slope_only_when_the_path_is_long():
+    T = 60
+    world = render.synthetic_motion("walk", T, 30.0).joints.astype(np.float64)
+    z = np.linspace(0.0, 2.5, T)
+    sloped = world + np.stack([np.zeros(T), 0.1 * z, z], -1)[:, None]  # the floor rises 10 cm per metre
+    flat = level_path(sloped)
+    low = flat[:, list(ANKLES), 1].min(axis=1)
+    assert abs(np.polyfit(flat[:, skeleton.ROOT, 2], low, 1)[0]) < 1e-3
+    assert np.allclose(flat[..., [0, 2]], sloped[..., [0, 2]])  # only heights move, whole frames at a time
+    offsets = (flat - sloped)[..., 1]
+    assert np.allclose(offsets, offsets[:, :1])
+    short = world + np.stack([np.zeros(T), 0.01 * np.linspace(0, 1, T), np.linspace(0.0, 0.1, T)], -1)[:, None]
+    assert np.array_equal(level_path(short), short)
+
+
+def test_estimate_up_starts_from_a_prior():
+    stand = render.synthetic_motion("stand", 20, 30.0).joints.astype(np.float64)
+    prior = np.array([0.1, 0.99, 0.0])
+    up, source = estimate_up(stand, prior=prior)
+    assert source == "lifter" and np.allclose(up, prior / np.linalg.norm(prior))
 
 
 def test_root_motion_modes(planted_clip):
