@@ -35,9 +35,7 @@ PathLike = str | os.PathLike[str]
 STREAM = 11
 
 
-def window_samples(
-    lifter, clips, train_cfg, batches: int, batch_size: int, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
+def window_samples(lifter, clips, train_cfg, batches: int, batch_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Features ``(n, channels)`` (averaged over each window) and true camera-frame up vectors ``(n, 3)``
     of ``batches`` batches of ``train_cfg``'s windows of the mocap ``clips``."""
     from mocanet_anim.train.data import BatchSource
