@@ -40,7 +40,10 @@ in ``--chain-inputs``. Metrics, per window then averaged:
   forearms, thighs, shins) and the spine (hips -> neck), after the one rotation about the true
   vertical that fits the window best (1-degree grid);
 * ``mpjpe``: mean joint error, hip-aligned per frame, divided by the true height (neck + spine +
-  thigh + shin), no rotation fitted.
+  thigh + shin), no rotation fitted;
+* chain rows also: the limb-direction error in the export's world frame with nothing fitted (the
+  truth turned by its first half second's facing, as ``export`` turns its result), where the up
+  axis and the facing the chain recovers count, as they do for a character driven by the file.
 
 Usage::
 
@@ -211,6 +214,20 @@ def world_mpjpe(pred: np.ndarray, true: np.ndarray) -> float:
     return best / skeleton.height(true)
 
 
+def world_frame_limb_error(pred: np.ndarray, true: np.ndarray) -> float:
+    """Mean limb-direction angle (degrees) of the export chain's world-frame ``pred`` against ``true``
+    turned the way ``export`` turns its result (the first half second's facing to +Z), nothing fitted:
+    the up axis and the facing the chain recovers count."""
+    from mocanet_anim.motion.world import facing_yaw, rot_y
+
+    t = true @ rot_y(facing_yaw(true, 15)).T
+    a = np.stack([pred[:, J[c]] - pred[:, J[p]] for p, c in LIMBS], axis=1)
+    b = np.stack([t[:, J[c]] - t[:, J[p]] for p, c in LIMBS], axis=1)
+    a = a / (np.linalg.norm(a, axis=-1, keepdims=True) + 1e-9)
+    b = b / (np.linalg.norm(b, axis=-1, keepdims=True) + 1e-9)
+    return float(np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0))).mean())
+
+
 def lifter_spec(spec: str) -> tuple[str, Path]:
     """``(row name, path)`` of a ``--lifter`` value: ``NAME=PATH``, or a bare ``PATH`` (row ``lifter``)."""
     name, eq, path = spec.partition("=")
@@ -323,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                 pred = fn(x2d)
             for c, p in zip(cases, pred):
                 results[rname].setdefault((c[1], c[2], c[3]), []).append((limb_error(p, c[5], c[6]), mpjpe(p, c[5])))
+    unaligned: dict[str, dict[tuple, list[float]]] = {}  # chain rows: world-frame limb error, no alignment
     if args.chain:
         chain_inputs = [i for i in args.chain_inputs.split(",") if i in inputs]
         for rname, net in chained.items():
@@ -336,6 +354,9 @@ def main(argv: list[str] | None = None) -> int:
                         up = np.array([0.0, 1.0, 0.0])
                         results[key].setdefault((c[1], c[2], c[3]), []).append(
                             (limb_error(pred, world, up), world_mpjpe(pred, world))
+                        )
+                        unaligned.setdefault(key, {}).setdefault((c[1], c[2], c[3]), []).append(
+                            world_frame_limb_error(pred, world)
                         )
         rows.update({f"{r} + export chain": None for r in chained})
     elapsed = time.perf_counter() - t0
@@ -370,6 +391,23 @@ def main(argv: list[str] | None = None) -> int:
                 cells.append("**" + fmt.format(agg(rname, lambda k, inp=inp: k[2] == inp)[idx]) + "**")
                 lines.append("| " + " | ".join([rname] + cells) + " |")
             lines.append("")
+    for inp in [i for i in inputs if any(k[2] == i for r in unaligned.values() for k in r)]:
+        lines.append(f"### input {inp}, export chain: limb-direction error in the world frame, no alignment, degrees")
+        lines.append("")
+        head = ["row"] + [f"yaw {y}" for y in YAWS] + [f"elev {e}" for e in elevs] + ["**overall**"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for rname, res in unaligned.items():
+
+            def mean(pred, res=res) -> str:
+                vals = [v for k, vs in res.items() if pred(k) for v in vs]
+                return f"{np.mean(vals):.1f}" if vals else "-"
+
+            cells = [mean(lambda k, y=y, inp=inp: k[0] == y and k[2] == inp) for y in YAWS]
+            cells += [mean(lambda k, e=e, inp=inp: k[1] == e and k[2] == inp) for e in elevs]
+            cells.append("**" + mean(lambda k, inp=inp: k[2] == inp) + "**")
+            lines.append("| " + " | ".join([rname] + cells) + " |")
+        lines.append("")
     lines.append("### overall (all inputs and views)")
     lines.append("")
     lines.append("| row | " + " | ".join(f"{i}: limb deg / MPJPE" for i in inputs) + " |")

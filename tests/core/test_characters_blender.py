@@ -408,11 +408,11 @@ def test_clean_2d_of_held_out_motion_drives_a_blender_character(tmp_path, bpy_mo
     exact-2D lifter lifts it) onto each Blender-made character (A-pose, bone rolls), imported into
     Blender, against the clip's known 3D.
 
-    Measured: 10.1 degrees median bone direction error (10.9 with the previous 128-channel lifter,
-    11.3 with the one before it and the previous chain; ``--lift mocanet``: 16.3 then). The bar is
-    that figure plus a margin, so a regression of the lift, the chain or the mapping fails it; the
-    10 degrees the product aims at is not reached yet (docs/RESULTS_lift.md)."""
+    Measured: 8.9 degrees median bone direction error, with the exact-2D lifter's mirror average, its
+    up head and the levelled path (10.1 before them, 10.9 with the previous 128-channel lifter, 11.3
+    with the one before it and the previous chain; ``--lift mocanet``: 16.3 then). The bar is the
+    10 degrees the product aims at (docs/RESULTS_lift.md)."""
     _, clean, truth = rendered_clip
     err = _export_onto_character(bpy_module, cli_runner, tmp_path, case, clean, truth)
     print(f"{case}: median bone direction error from clean 2D {np.median(err):.1f} deg")
-    assert np.median(err) <= 11.0, np.median(err, axis=0).round(1)
+    assert np.median(err) <= 10.0, np.median(err, axis=0).round(1)

@@ -123,8 +123,10 @@ def test_planted_feet_of_held_out_motion_stand_still_on_the_floor(shared_data, y
     chain onto mixamo: where the motion capture has a foot planted, the rig's ankle stands at its
     planted height and hardly moves over the ground.
 
-    Measured (yaw -40 / 70): 0.4 / 0.4 cm from the planted height (medians), ground speed 2.1 / 3.6
-    cm/s (0.8 / 0.4 cm and 2.8 / 3.8 cm/s before contacts had a release speed). Before each bone got one length for the clip (``steady_limbs``) and the ground went under
+    Measured (yaw -40 / 70): 0.5 / 0.2 cm from the planted height (medians), ground speed 4.0 / 3.9
+    cm/s (0.6 / 0.2 cm and 4.8 / 3.9 cm/s before the exact-2D lifter's up head, mirror average and
+    levelled path; with the up head but without the levelling, 7.3 cm and 35 cm/s at yaw -40: the
+    straight path climbed; 0.8 / 0.4 cm and 2.8 / 3.8 cm/s before contacts had a release speed). Before each bone got one length for the clip (``steady_limbs``) and the ground went under
     the planted feet, the lifter's bone lengths changed from frame to frame, most contacts were
     missed, and the feet stood 13.4 / 2.0 cm off the floor and slid at 32 / 6.1 cm/s."""
     from mocanet_anim.model.lifter import load_export_lifter
