@@ -33,9 +33,10 @@ chain uses it for the world frame, :func:`mocanet_anim.motion.world.camera_to_wo
 
 The file is a ``.safetensors`` with the torch module's state dict (and the up head's two tensors)
 and metadata ``format = mocanet-anim-lifter``, ``config`` (:class:`LifterConfig` as JSON), ``fps``
-(the training frame rate), ``train`` (how it was trained) and ``up_head`` (how the head was fitted). :class:`NumpyLifter` reads it with safetensors' numpy
-loader (no pickle, no torch), folds each batch norm into its convolution and runs in float64,
-so the same input gives the same output bytes.
+(the training frame rate), ``train`` (how it was trained) and ``up_head`` (how the head was
+fitted). :class:`NumpyLifter` reads it with safetensors' numpy loader (no pickle, no torch), folds
+each batch norm into its convolution and runs in float64, so the same input gives the same output
+bytes.
 """
 
 from __future__ import annotations
@@ -260,9 +261,10 @@ def lift_mirrored(lifter: NumpyLifter, x2d: np.ndarray) -> np.ndarray:
 
     Test-time flip augmentation (Pavllo et al. 2019): a person and their mirror image are equally
     likely, so the two lifts err differently. The mean is exactly mirror-symmetric (the mirrored
-    input gives the mirrored output). Both halves run as one batch. ``export`` does not use it: on
-    held-out mocap it lowers the limb-direction error by 0.3-0.4 degrees, but on rendered clips
-    through MediaPipe the MPJPE rises by 1 % (docs/RESULTS_lift.md, "Mirror average").
+    input gives the mirrored output). Both halves run as one batch. ``export`` uses it for exact 2D
+    (:attr:`NumpyLifter.mirror`): on held-out mocap it lowers the limb-direction error by 0.1-0.4
+    degrees, but on rendered clips through MediaPipe the MPJPE rises by 1 % (docs/RESULTS_lift.md,
+    "Mirror average").
     """
     x = np.asarray(x2d, dtype=np.float64)
     both = lifter(np.concatenate((x, mirror_2d(x))))
@@ -282,8 +284,8 @@ def lift_windows(
     Args:
         lifter: a :class:`NumpyLifter`.
         source2d: ``(T, 15, 2)`` camera-frame 2D (y up), at the lifter's frame rate.
-        mirror: average each window's lift with its mirror image's (:func:`lift_mirrored`; not
-            what ``export`` does); False: the network's output alone.
+        mirror: average each window's lift with its mirror image's (:func:`lift_mirrored`; what
+            ``export`` does for exact 2D, :attr:`NumpyLifter.mirror`); False: the network's output alone.
         with_up: also return the up direction from the lifter's up head (:meth:`NumpyLifter.lift_up`):
             each window's, made unit length, averaged with the frames it covers as weights.
 
