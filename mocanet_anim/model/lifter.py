@@ -266,9 +266,23 @@ def lift_mirrored(lifter: NumpyLifter, x2d: np.ndarray) -> np.ndarray:
     degrees, but on rendered clips through MediaPipe the MPJPE rises by 1 % (docs/RESULTS_lift.md,
     "Mirror average").
     """
-    x = np.asarray(x2d, dtype=np.float64)
-    both = lifter(np.concatenate((x, mirror_2d(x))))
-    return 0.5 * (both[: len(x)] + mirror_2d(both[len(x) :]))
+    return _lift(lifter, np.asarray(x2d, dtype=np.float64), mirror=True, with_up=False)[0]
+
+
+def _lift(lifter: NumpyLifter, x: np.ndarray, mirror: bool, with_up: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """The lift of windows ``x`` and, ``with_up``, each window's up direction from the up head
+    (None otherwise); ``mirror``: both averaged with the mirror image's (each up made unit first)."""
+    n = len(x)
+    if mirror:
+        x = np.concatenate((x, mirror_2d(x)))
+    out, up = lifter.lift_up(x) if with_up else (lifter(x), None)
+    if not mirror:
+        return out, up
+    out = 0.5 * (out[:n] + mirror_2d(out[n:]))
+    if up is not None:
+        up = up / np.maximum(np.linalg.norm(up, axis=-1, keepdims=True), 1e-12)
+        up = 0.5 * (up[:n] + up[n:] * np.array([-1.0, 1.0, 1.0]))  # the mirror negates x
+    return out, up
 
 
 def lift_windows(
@@ -303,18 +317,7 @@ def lift_windows(
     T = src.shape[0]
     W, starts = window_layout(T, window, overlap)
     wins = windows(src, W, starts)
-    ups = None
-    if with_up:
-        if mirror:
-            n_w = len(wins)
-            both, up2 = lifter.lift_up(np.concatenate((wins, mirror_2d(wins))))
-            rel = 0.5 * (both[:n_w] + mirror_2d(both[n_w:]))
-            up2 = up2 / np.maximum(np.linalg.norm(up2, axis=-1, keepdims=True), 1e-12)
-            ups = 0.5 * (up2[:n_w] + up2[n_w:] * np.array([-1.0, 1.0, 1.0]))
-        else:
-            rel, ups = lifter.lift_up(wins)
-    else:
-        rel = lift_mirrored(lifter, wins) if mirror else lifter(wins)
+    rel, ups = _lift(lifter, wins, mirror, with_up)
     w = blend_weights(W, overlap if len(starts) > 1 else 0)
     acc = np.zeros((T, J, 3))
     wsum = np.zeros(T)

@@ -164,13 +164,12 @@ def level_path(joints: np.ndarray, min_span: float = 0.25) -> np.ndarray:
     slope is taken off every frame (a vertical shift per frame: the body's orientation is kept).
     """
     j = np.array(joints, dtype=np.float64, copy=True)
-    h = skeleton.height(j)
-    root = j[:, skeleton.ROOT, [0, 2]]
     if len(j) < 10:
         return j
+    root = j[:, skeleton.ROOT, [0, 2]]
     c = root - root.mean(axis=0)
     _, sv, vt = np.linalg.svd(c, full_matrices=False)
-    if sv[0] / np.sqrt(len(c)) < min_span * h:
+    if sv[0] / np.sqrt(len(c)) < min_span * skeleton.height(j):
         return j
     d = c @ vt[0]  # (T,) position along the main direction
     low = np.min(j[:, list(ANKLES), 1], axis=1)
