@@ -264,7 +264,7 @@ def compile_package() -> str:
 
     An editable install writes its ``__pycache__`` on first import, unless ``PYTHONDONTWRITEBYTECODE``
     is set: then every ``mocanet-anim`` process compiles each module it imports from source again
-    (about 0.1 CPU second of start-up a user of the wheel does not pay).
+    (0.1-0.2 CPU seconds of start-up that a user of the wheel does not pay).
     """
     import compileall
     import importlib

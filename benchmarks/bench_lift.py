@@ -118,12 +118,15 @@ def camera(heading: float, yaw_deg: float, elev_deg: float) -> np.ndarray:
     return view @ face
 
 
+def limb_dirs(joints: np.ndarray) -> np.ndarray:
+    """Unit directions ``(T, 9, 3)`` of the :data:`LIMBS` of ``(T, 15, 3)`` joints."""
+    d = np.stack([joints[:, J[c]] - joints[:, J[p]] for p, c in LIMBS], axis=1)
+    return d / (np.linalg.norm(d, axis=-1, keepdims=True) + 1e-9)
+
+
 def limb_error(pred: np.ndarray, true: np.ndarray, up: np.ndarray) -> float:
     """Mean limb-direction angle (degrees) of ``(T, 15, 3)`` after the best rotation about ``up``."""
-    a = np.stack([pred[:, J[c]] - pred[:, J[p]] for p, c in LIMBS], axis=1)  # (T, 9, 3)
-    b = np.stack([true[:, J[c]] - true[:, J[p]] for p, c in LIMBS], axis=1)
-    a = a / (np.linalg.norm(a, axis=-1, keepdims=True) + 1e-9)
-    b = b / (np.linalg.norm(b, axis=-1, keepdims=True) + 1e-9)
+    a, b = limb_dirs(pred), limb_dirs(true)
     k = up / np.linalg.norm(up)
     kxa = np.cross(k, a)
     ka = (a @ k)[..., None]
@@ -220,11 +223,7 @@ def world_frame_limb_error(pred: np.ndarray, true: np.ndarray) -> float:
     the up axis and the facing the chain recovers count."""
     from mocanet_anim.motion.world import facing_yaw, rot_y
 
-    t = true @ rot_y(facing_yaw(true, 15)).T
-    a = np.stack([pred[:, J[c]] - pred[:, J[p]] for p, c in LIMBS], axis=1)
-    b = np.stack([t[:, J[c]] - t[:, J[p]] for p, c in LIMBS], axis=1)
-    a = a / (np.linalg.norm(a, axis=-1, keepdims=True) + 1e-9)
-    b = b / (np.linalg.norm(b, axis=-1, keepdims=True) + 1e-9)
+    a, b = limb_dirs(pred), limb_dirs(true @ rot_y(facing_yaw(true, 15)).T)
     return float(np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0))).mean())
 
 

@@ -46,7 +46,7 @@ def window_samples(lifter, clips, train_cfg, batches: int, batch_size: int, seed
         b = source.batch(step, batch_size, stream=STREAM)
         if len(b["R_view"]) == 0:
             continue
-        _, f = lifter._forward(b["x2d"][: len(b["R_view"])])
+        _, f = lifter.lift_features(b["x2d"][: len(b["R_view"])])
         feats.append(f)
         ups.append(b["R_view"][:, :, 1].astype(np.float64))  # the view maps Y up to the camera frame
     if not feats:

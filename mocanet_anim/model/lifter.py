@@ -200,7 +200,7 @@ class NumpyLifter:
 
     def __call__(self, x2d: np.ndarray) -> np.ndarray:
         """``(N, T, 15, 2)`` -> ``(N, T, 15, 3)`` float64, root-relative, in the input's units."""
-        return self._forward(x2d)[0]
+        return self.lift_features(x2d)[0]
 
     def lift_up(self, x2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The lift (as :meth:`__call__`) and each window's up direction ``(N, 3)`` (not normalised).
@@ -210,11 +210,11 @@ class NumpyLifter:
         """
         if self.up_head is None:
             raise ModelError(f"lifter file '{self.path}' has no up head")
-        out, feat = self._forward(x2d)
+        out, feat = self.lift_features(x2d)
         w, b = self.up_head
         return out, feat @ w.T + b
 
-    def _forward(self, x2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def lift_features(self, x2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The lift ``(N, T, 15, 3)`` and the last block's features averaged over each window ``(N, channels)``."""
         x = np.asarray(x2d, dtype=np.float64)
         rel = x - x[:, :, skeleton.ROOT : skeleton.ROOT + 1]

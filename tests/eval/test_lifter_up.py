@@ -57,7 +57,7 @@ def test_the_fitted_head_is_written_into_a_copy_of_the_lifter_and_read_back(tmp_
     x = np.random.default_rng(1).normal(0, 0.3, (2, 32, 15, 2))
     joints, up = got.lift_up(x)
     np.testing.assert_array_equal(joints, lifter(x))  # the network itself is unchanged
-    _, f = lifter._forward(x)
+    _, f = lifter.lift_features(x)
     np.testing.assert_allclose(up, f @ weight.T + bias, rtol=1e-5, atol=1e-6)  # as fitted (float32 file)
     assert json.loads(got.meta["up_head"]) == {"ridge": 1.0}
     torch_net, _ = lf.load_lifter(out)  # the torch loader leaves the head out
