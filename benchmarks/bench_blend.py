@@ -10,6 +10,11 @@ exported foot (the rig's ankle) moves over the ground (median, cm/s), how far it
 planted height (median of the absolute difference from the rig's rest ankle height, cm), the share
 of those foot-frames the export locked, and the share of the locked foot-frames that are planted.
 
+``--others`` also renders every other test-split motion (the views cycle over them the same way)
+and prints the MPJPE table for those clips and for all of them: the default blend weights
+(``mocanet_anim.pipeline.POSE3D_WEIGHT``) are chosen on the others, so that the 6 clips stay a
+check the choice never saw.
+
 Usage::
 
     .venv/bin/python benchmarks/bench_blend.py --clips 6 --model shipped=builtin \\
@@ -39,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", action="append", default=[], metavar="NAME=PATH")
     ap.add_argument("--weights", default="0,0.5")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_blend_cache"))
+    ap.add_argument("--others", action="store_true", help="also score every other test clip")
     args = ap.parse_args(argv)
 
     from mocanet_anim import formats, pipeline, render, skeleton
@@ -52,13 +58,20 @@ def main(argv: list[str] | None = None) -> int:
     rig = load_rig("mixamo")
     views = [(20.0, 8.0), (-60.0, 15.0), (120.0, 5.0)]
     args.cache.mkdir(parents=True, exist_ok=True)
-    clips = []  # (name, track, gt_rig, baseline)
-    for i, bvh in enumerate(be.test_clips(args.clips)):
+    protocol = be.test_clips(args.clips)
+    entries = [(f"{i}_", i, bvh) for i, bvh in enumerate(protocol)]
+    if args.others:
+        names = {p.name for p in protocol}
+        others = [p for p in be.test_clips(10**6) if p.name not in names]
+        entries += [(f"other{j}_", j, bvh) for j, bvh in enumerate(others)]
+    clips = []  # (name, track, gt_rig, baseline, planted)
+    in_protocol = []
+    for prefix, i, bvh in entries:
         gt3 = load_mocap(bvh, fps=30.0, end=args.seconds)
         if gt3.num_frames < 24:
             continue
         yaw, pitch = views[i % len(views)]
-        key = args.cache / f"{i}_{bvh.stem}_{args.seconds:g}"
+        key = args.cache / f"{prefix}{bvh.stem}_{args.seconds:g}"
         if not (key.with_suffix(".track.npz").is_file() and key.with_suffix(".base.npy").is_file()):
             with tempfile.TemporaryDirectory() as tmp:
                 cam = render.fit_camera(gt3.joints, 384, 384, yaw=yaw, pitch=pitch)
@@ -76,10 +89,32 @@ def main(argv: list[str] | None = None) -> int:
         gtj = gtj @ rot_y(facing_yaw(gtj, 15)).T
         gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
         clips.append((bvh.name, track, gt_rig, base, detect_contacts(gt_rig, 30.0)))
+        in_protocol.append(not prefix.startswith("other"))
         print(f"  clip {bvh.name} yaw {yaw:.0f}: {gt3.num_frames} frames", flush=True)
 
+    extra = [c for c, p in zip(clips, in_protocol) if not p]  # --others
+    clips = [c for c, p in zip(clips, in_protocol) if p]
     weights = [float(w) for w in args.weights.split(",")]
     h = rig.height
+
+    def export_errors(model, w: float, group: list) -> tuple[list[float], list[np.ndarray]]:
+        """MPJPE / height per clip and the limb-direction errors of ``group`` exported at weight ``w``."""
+        errs, angs = [], []
+        with tempfile.TemporaryDirectory() as tmp:
+            for _cname, track, gt_rig, _base, _planted in group:
+                res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
+                out = Path(tmp) / "c.glb"
+                formats.write(res.animation, out, rig=rig)
+                pred = animation_joints(formats.read(out), rig)
+                n = min(len(pred), len(gt_rig))
+                errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
+                angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
+        return errs, angs
+
+    def cell(errs: list[float], angs: list[np.ndarray]) -> str:
+        return f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})"
+
+    other_lines: dict[str, list[str]] = {"others": [], "all": []}
     ankles = [skeleton.R_ANKLE, skeleton.L_ANKLE]
 
     def feet(pred: np.ndarray, planted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             model = load_export_lifter(None if path == "lifter" else path)
         else:
             model = load_export_model(None if path in ("", "builtin") else path)
-        cells, foot_cells = [], []
+        cells, foot_cells, other_cells, all_cells = [], [], [], []
         for w in weights:
             errs, angs, slide, off, hit, found, truth = [], [], [], [], 0, 0, 0
             with tempfile.TemporaryDirectory() as tmp:
@@ -141,7 +176,15 @@ def main(argv: list[str] | None = None) -> int:
                 f" / {100 * hit / max(truth, 1):.0f} % / {100 * hit / max(found, 1):.0f} %"
             )
             print(f"  {name} weight {w:g}: {cells[-1]}", flush=True)
+            if extra:
+                e_errs, e_angs = export_errors(model, w, extra)
+                other_cells.append(cell(e_errs, e_angs))
+                all_cells.append(cell(errs + e_errs, angs + e_angs))
+                print(f"  {name} weight {w:g}: others {other_cells[-1]}, all {all_cells[-1]}", flush=True)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if extra:
+            other_lines["others"].append(f"| {name} | " + " | ".join(other_cells) + " |")
+            other_lines["all"].append(f"| {name} | " + " | ".join(all_cells) + " |")
         foot_lines.append(f"| {name} | " + " | ".join(foot_cells) + " |")
     lines.append(f"| MediaPipe world + IK (baseline) | {base_m:.4f} ({base_a:.1f}) |" + " |" * (len(weights) - 1))
     for label, rows in (
@@ -163,6 +206,22 @@ def main(argv: list[str] | None = None) -> int:
         "|" + "---|" * (len(weights) + 1),
         *foot_lines,
     ]
+    for label, group, rows in (
+        (f"the {len(extra)} other test clips", extra, other_lines["others"]),
+        (f"all {len(clips) + len(extra)} test clips", clips + extra, other_lines["all"]),
+    ):
+        if not extra:
+            break
+        b_m = np.mean([be.mpjpe(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in group])
+        lines += [
+            "",
+            f"MPJPE / rig height (median limb-direction error, degrees) on {label}:",
+            "",
+            "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
+            "|" + "---|" * (len(weights) + 1),
+            *rows,
+            f"| MediaPipe world + IK (baseline) | {b_m:.4f} |" + " |" * (len(weights) - 1),
+        ]
     print("\n".join(lines))
     return 0
 

@@ -506,8 +506,8 @@ def accuracy(args) -> None:
     base_m = float(np.mean([r[4] for r in rows]))
     alone_m = float(np.mean([r[5] for r in rows]))
     print(
-        f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight 0.5) "
-        f"{ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
+        f"MPJPE (hip-aligned, / rig height) over {len(rows)} test clips: export (default, --pose3d-weight "
+        f"{res.world['pose3d_weight']:g}) {ours_m:.4f}; model alone (--pose3d-weight 0) {alone_m:.4f}; baseline MediaPipe world + IK {base_m:.4f}; "
         f"ratio export/baseline {ours_m / base_m:.3f} (target < 1), model alone/baseline {alone_m / base_m:.3f}"
     )
     med = {k: float(np.median(np.concatenate(v))) for k, v in angles.items()}

@@ -84,6 +84,12 @@ PIPELINE_STAGES = ("model", "world", "feet+smooth", "ik")
 #: the pipeline's stages, the file written (``preview`` follows when a preview video is asked for).
 STAGES = ("pose", *PIPELINE_STAGES, "write")
 
+#: The default weight of the pose estimator's own 3D landmarks in the blend, per lift
+#: (``PipelineOptions.pose3d_weight=None``). Chosen on 31 rendered test clips outside
+#: ``benchmarks/bench_blend.py``'s 6: the lifter's export MPJPE is flat from 0.2 to 0.3 and 4 % lower
+#: at 0.25 than at 0.5; MoCaNet's is lowest at 0.5 (docs/RESULTS_lift.md, "The blend weight").
+POSE3D_WEIGHT: dict[str, float] = {"lifter": 0.25, "mocanet": 0.5}
+
 #: ``stage(name, seconds)``: called after each stage of :func:`run_pipeline`.
 StageFn = Callable[[str, float], None]
 
@@ -110,6 +116,8 @@ class PipelineOptions:
             (:func:`steady_limbs`): planted feet are found, stay on the floor and slide less.
         pose3d_weight: weight in [0, 1] of the pose estimator's own 3D landmarks, when the track
             has them, in each bone's direction (:func:`blend_pose3d`); 0 uses the model alone.
+            None: the weight chosen for the lift (:data:`POSE3D_WEIGHT`: 0.25 with the lifter, 0.5
+            with MoCaNet; docs/RESULTS_lift.md, "The blend weight").
     """
 
     root_motion: str = "full"
@@ -123,10 +131,10 @@ class PipelineOptions:
     contact_height: float = 0.08
     depth_flips: bool = True
     steady_limbs: bool = True
-    pose3d_weight: float = 0.5
+    pose3d_weight: float | None = None
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.pose3d_weight <= 1.0:
+        if self.pose3d_weight is not None and not 0.0 <= self.pose3d_weight <= 1.0:
             raise InputError(f"--pose3d-weight must be between 0 and 1, got {self.pose3d_weight}")
         if self.root_motion not in ROOT_MOTION_MODES:
             raise InputError(f"--root-motion must be one of {', '.join(ROOT_MOTION_MODES)}, got {self.root_motion!r}")
@@ -225,7 +233,10 @@ def run_pipeline(
         )
         cam = retarget_windows(model, at_model_rate(src2d, fps, model_fps), s_tgt, opts.window, opts.overlap)
     cam = from_model_rate(cam, model_fps, fps, src2d.shape[0])
-    pose3d = opts.pose3d_weight if track.landmarks_3d is not None else 0.0
+    weight = opts.pose3d_weight
+    if weight is None:
+        weight = POSE3D_WEIGHT["lifter" if isinstance(model, NumpyLifter) else "mocanet"]
+    pose3d = weight if track.landmarks_3d is not None else 0.0
     if pose3d > 0:
         cam = blend_pose3d(cam, track.landmarks_3d, pose3d)
     if opts.depth_flips:

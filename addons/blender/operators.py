@@ -44,7 +44,17 @@ FORMAT_ITEMS = [
     ("GLB", "glTF Binary (.glb)", "Write a .glb file and import it with Blender's glTF importer"),
     ("FBX", "FBX (.fbx)", "Write a .fbx file (Z up, metres) and import it with Blender's FBX importer"),
 ]
-DIALOG = ("rig", "output_format", "root_motion", "foot_lock", "pose3d_weight", "mesh", "target_video", "model_path")
+DIALOG = (
+    "rig",
+    "output_format",
+    "root_motion",
+    "foot_lock",
+    "pose3d_auto",
+    "pose3d_weight",
+    "mesh",
+    "target_video",
+    "model_path",
+)
 
 #: Blender's FBX importer, set to give back exactly the animation the CLI wrote, as the GLB path does.
 FBX_IMPORT_OPTIONS = {
@@ -335,9 +345,15 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         name="Format", items=FORMAT_ITEMS, default="GLB", description="File the CLI writes and Blender imports"
     )
     mesh: BoolProperty(name="Body Mesh", default=True, description="Import a body mesh skinned to the armature")
+    pose3d_auto: BoolProperty(
+        name="Default MediaPipe 3D",
+        default=True,
+        description="Blend MediaPipe's own 3D with the weight chosen for the network (0.25 with the lifter, "
+        "0.5 with MoCaNet); off: the weight below",
+    )
     pose3d_weight: FloatProperty(
         name="MediaPipe 3D",
-        default=0.5,
+        default=0.25,
         min=0.0,
         max=1.0,
         description="Weight of MediaPipe's own 3D landmarks in each bone's direction (0: the model alone)",
@@ -409,7 +425,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             root_motion=self.root_motion,
             foot_lock=self.foot_lock,
             mesh=self.mesh and not apply_to,
-            pose3d_weight=self.pose3d_weight,
+            pose3d_weight=None if self.pose3d_auto else self.pose3d_weight,
             preset=preset,
         )
         cli = runner.CliJob(args, folder / "mocanet-anim.log")
@@ -466,7 +482,9 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
         layout = self.layout
         layout.use_property_split = True
         for name in DIALOG:
-            layout.prop(self, name)
+            row = layout.row()
+            row.enabled = name != "pose3d_weight" or not self.pose3d_auto
+            row.prop(self, name)
 
 
 class MOCANET_OT_cancel(bpy.types.Operator):

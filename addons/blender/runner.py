@@ -90,16 +90,17 @@ def export_command(
     root_motion: str = "full",
     foot_lock: bool = True,
     mesh: bool = True,
-    pose3d_weight: float = 0.5,
+    pose3d_weight: float | None = None,
     preset: str = "",
 ) -> list[str]:
     """The argument list of one ``mocanet-anim export`` run (JSON progress on).
 
-    ``preset`` is passed as ``--preset`` when given (see :data:`OUTPUT_FORMATS`).
+    ``pose3d_weight`` is passed as ``--pose3d-weight`` when given (None: the CLI's default for the
+    lift), ``preset`` as ``--preset`` (see :data:`OUTPUT_FORMATS`).
     """
     if root_motion not in ROOT_MOTIONS:
         raise ValueError(f"root motion must be one of {', '.join(ROOT_MOTIONS)}, got {root_motion!r}")
-    if not 0.0 <= pose3d_weight <= 1.0:
+    if pose3d_weight is not None and not 0.0 <= pose3d_weight <= 1.0:
         raise ValueError(f"the MediaPipe 3D weight must be between 0 and 1, got {pose3d_weight}")
     args = [
         executable,
@@ -111,10 +112,10 @@ def export_command(
         str(output),
         "--root-motion",
         root_motion,
-        "--pose3d-weight",
-        f"{pose3d_weight:g}",
         "--json",
     ]
+    if pose3d_weight is not None:
+        args += ["--pose3d-weight", f"{pose3d_weight:g}"]
     if model:
         args += ["--model", str(model)]
     if target_video:

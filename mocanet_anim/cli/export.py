@@ -161,7 +161,11 @@ def _job(
     if embed:
         for p in plan:
             check_embed(rig, p.output)
+    from mocanet_anim.pipeline import POSE3D_WEIGHT  # noqa: PLC0415
+
     lift = resolve_lift(lift, model_path, target_video is not None)
+    if options.pose3d_weight is None:  # the lift's own default, written out (the options hash, the workers)
+        options = dataclasses.replace(options, pose3d_weight=POSE3D_WEIGHT[lift])
     model = load_for_export(lift, model_path)  # numpy or onnxruntime: no torch
     target = None
     if target_video is not None:
@@ -293,9 +297,9 @@ def _print_batch(run: Iterator[dict[str, Any]], inputs: int, as_json: bool) -> N
 @click.option(
     "--pose3d-weight",
     type=float,
-    default=0.5,
-    show_default=True,
-    help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the model alone).",
+    default=None,
+    help="Weight of the pose estimator's own 3D landmarks in each bone's direction (0: the network alone). "
+    "Default: 0.25 with the lifter, 0.5 with MoCaNet.",
 )
 @click.option(
     "--preview",
@@ -348,7 +352,7 @@ def export_command(
     root_motion: str,
     no_foot_lock: bool,
     smooth: float,
-    pose3d_weight: float,
+    pose3d_weight: float | None,
     no_mesh: bool,
     jobs: int,
     cluster: str | None,

@@ -53,6 +53,7 @@ def test_export_command_has_every_option():
     plain = runner.export_command("mocanet-anim", "in.mp4", "out.glb", "smpl")
     assert "--no-foot-lock" not in plain and "--model" not in plain and "--target-video" not in plain
     assert "--preset" not in plain
+    assert "--pose3d-weight" not in plain  # the CLI's default for the lift
     fbx = runner.export_command("mocanet-anim", "in.mp4", "out.fbx", "smpl", preset="blender")
     assert fbx[fbx.index("--preset") :][:2] == ["--preset", "blender"] and fbx[fbx.index("-o") + 1] == "out.fbx"
     with pytest.raises(ValueError, match="root motion"):

@@ -72,7 +72,7 @@ def test_video_to_glb_with_preview_report_and_json(tmp_path, cli_runner, model_f
     q = report["quality"]
     assert q["detection_coverage"] == 1.0 and q["nan_free"] and q["upright"]
     assert q["checks"]["read_back"] == "ok"
-    assert report["pose3d_weight"] == 0.5  # the video's track carries MediaPipe's 3D landmarks
+    assert report["pose3d_weight"] == 0.5  # the video's track carries MediaPipe's 3D landmarks: MoCaNet's weight
     for key in ("jitter_cm", "foot_skate_cm", "bone_length_drift", "max_rotation_step_deg"):
         assert key in q
     import imageio.v3 as iio
@@ -460,6 +460,7 @@ def test_real_videos_with_the_shipped_model(shared_data, tmp_path, cli_runner):
         report = json.loads(rep.read_text())
         q = report["quality"]
         assert report["fps"] == 30.0 and report["source_fps"] in (5.0, 12.0)  # both clips are slow
+        assert report["pose3d_weight"] == 0.25  # the default lifter's blend with MediaPipe's 3D
         assert q["checks"] == {"read_back": "ok", "gltf_validator": "ok"} and q["upright"] and q["nan_free"]
         assert q["rotation_jumps"] == [], (rel, q["max_rotation_step_deg"])
         import imageio.v3 as iio

@@ -43,8 +43,21 @@ def test_pipeline_uses_the_tracks_3d_landmarks_only_when_present(raw_model):
     off = run_pipeline(
         with_lm, raw_model, rig, PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.0), ik=False
     )
-    assert plain.world["pose3d_weight"] == 0.0 and fused.world["pose3d_weight"] == 0.5
+    assert plain.world["pose3d_weight"] == 0.0 and fused.world["pose3d_weight"] == 0.5  # MoCaNet's default
     assert np.allclose(off.joints, plain.joints)
+    from mocanet_anim.model.lifter import load_export_lifter
+    from mocanet_anim.pipeline import POSE3D_WEIGHT
+
+    lifted = run_pipeline(with_lm, load_export_lifter(None), rig, opts, ik=False)
+    half = run_pipeline(
+        with_lm,
+        load_export_lifter(None),
+        rig,
+        PipelineOptions(foot_lock=False, smooth=0.0, pose3d_weight=0.5),
+        ik=False,
+    )
+    assert lifted.world["pose3d_weight"] == POSE3D_WEIGHT["lifter"] == 0.25 and half.world["pose3d_weight"] == 0.5
+    assert not np.allclose(lifted.joints, half.joints)
 
     def err(res):  # camera-frame bone directions against the truth's (x right, y up, z toward)
         true_cam = landmarks * np.array([1.0, -1.0, -1.0])
