@@ -97,18 +97,22 @@ def main(argv: list[str] | None = None) -> int:
     weights = [float(w) for w in args.weights.split(",")]
     h = rig.height
 
+    def exported(model, w: float, group: list):
+        """Each clip of ``group`` exported at weight ``w`` and read back from the GLB: (clip, result, rig joints)."""
+        with tempfile.TemporaryDirectory() as tmp:
+            for c in group:
+                res = pipeline.run_pipeline(c[1], model, rig, pipeline.PipelineOptions(pose3d_weight=w))
+                out = Path(tmp) / "c.glb"
+                formats.write(res.animation, out, rig=rig)
+                yield c, res, animation_joints(formats.read(out), rig)
+
     def export_errors(model, w: float, group: list) -> tuple[list[float], list[np.ndarray]]:
         """MPJPE / height per clip and the limb-direction errors of ``group`` exported at weight ``w``."""
         errs, angs = [], []
-        with tempfile.TemporaryDirectory() as tmp:
-            for _cname, track, gt_rig, _base, _planted in group:
-                res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
-                out = Path(tmp) / "c.glb"
-                formats.write(res.animation, out, rig=rig)
-                pred = animation_joints(formats.read(out), rig)
-                n = min(len(pred), len(gt_rig))
-                errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
-                angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
+        for c, _res, pred in exported(model, w, group):
+            n = min(len(pred), len(c[2]))
+            errs.append(be.mpjpe(pred[:n], c[2][:n], h))
+            angs.append(be.bone_angles(pred[:n], c[2][:n]).ravel())
         return errs, angs
 
     def cell(errs: list[float], angs: list[np.ndarray]) -> str:
@@ -154,22 +158,17 @@ def main(argv: list[str] | None = None) -> int:
         cells, foot_cells, other_cells, all_cells = [], [], [], []
         for w in weights:
             errs, angs, slide, off, hit, found, truth = [], [], [], [], 0, 0, 0
-            with tempfile.TemporaryDirectory() as tmp:
-                for _cname, track, gt_rig, _base, planted in clips:
-                    res = pipeline.run_pipeline(track, model, rig, pipeline.PipelineOptions(pose3d_weight=w))
-                    out = Path(tmp) / "c.glb"
-                    formats.write(res.animation, out, rig=rig)
-                    pred = animation_joints(formats.read(out), rig)
-                    n = min(len(pred), len(gt_rig))
-                    errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
-                    angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
-                    sp, of = feet(pred, planted)
-                    m = min(len(res.contacts), len(planted))
-                    hit += int((res.contacts[:m] & planted[:m]).sum())
-                    found += int(res.contacts[:m].sum())
-                    truth += int(planted[:m].sum())
-                    slide.append(sp)
-                    off.append(of)
+            for (_cname, _track, gt_rig, _base, planted), res, pred in exported(model, w, clips):
+                n = min(len(pred), len(gt_rig))
+                errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
+                angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
+                sp, of = feet(pred, planted)
+                m = min(len(res.contacts), len(planted))
+                hit += int((res.contacts[:m] & planted[:m]).sum())
+                found += int(res.contacts[:m].sum())
+                truth += int(planted[:m].sum())
+                slide.append(sp)
+                off.append(of)
             cells.append(f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})")
             foot_cells.append(
                 f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}"
