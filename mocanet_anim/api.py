@@ -224,8 +224,9 @@ def lift(
     use) the model's motion and per-frame view come from ``track``, the body (structure) from
     ``target``. When the track has MediaPipe's 3D landmarks (``landmarks_3d``, as ``extract``
     writes), each bone's direction is blended with theirs (``pose3d_weight``: 0.25 with the lifter,
-    0.5 with MoCaNet by default; 0 for the network alone); the root path is recovered from the 2D hip track, the ground and facing are
-    found, planted feet are held and the result is smoothed (:mod:`mocanet_anim.pipeline`).
+    0.5 with MoCaNet by default; 0 for the network alone); the root path is recovered from the 2D
+    hip track, the ground and facing are found, planted feet are held and the result is smoothed
+    (:mod:`mocanet_anim.pipeline`).
 
     Args:
         track: the source's pose track (pixels, x right, y down).

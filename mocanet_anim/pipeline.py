@@ -85,9 +85,10 @@ PIPELINE_STAGES = ("model", "world", "feet+smooth", "ik")
 STAGES = ("pose", *PIPELINE_STAGES, "write")
 
 #: The default weight of the pose estimator's own 3D landmarks in the blend, per lift
-#: (``PipelineOptions.pose3d_weight=None``). Chosen on 31 rendered test clips outside
-#: ``benchmarks/bench_blend.py``'s 6: the lifter's export MPJPE is flat from 0.2 to 0.3 and 4 % lower
-#: at 0.25 than at 0.5; MoCaNet's is lowest at 0.5 (docs/RESULTS_lift.md, "The blend weight").
+#: (``PipelineOptions.pose3d_weight=None``). Chosen on the 32 rendered test clips outside
+#: ``benchmarks/bench_blend.py``'s 6 (``--others``): the lifter's export MPJPE is flat from 0.15 to
+#: 0.25 and 6 % lower at 0.25 than at 0.5; MoCaNet's is flat from 0.35 to 0.5 and lowest at 0.5 on
+#: the 6 and on all 38 (docs/RESULTS_lift.md, "The blend weight").
 POSE3D_WEIGHT: dict[str, float] = {"lifter": 0.25, "mocanet": 0.5}
 
 #: ``stage(name, seconds)``: called after each stage of :func:`run_pipeline`.
