@@ -22,7 +22,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from . import bonemap, runner
+from . import bonemap, importing, runner
 
 ADDON = __package__
 TICK_SECONDS = 0.2
@@ -55,29 +55,6 @@ DIALOG = (
     "target_video",
     "model_path",
 )
-
-#: Blender's FBX importer, set to give back exactly the animation the CLI wrote, as the GLB path does.
-FBX_IMPORT_OPTIONS = {
-    # the file's own axes and units (the 'blender' preset: Z up, metres): no rotation or scale on the
-    # armature object, the same armature as from glTF
-    "use_manual_orientation": False,
-    "global_scale": 1.0,
-    "bake_space_transform": False,
-    "use_anim": True,
-    # the first key (time 0) on frame 0, where the glTF importer puts it (the FBX importer's default is 1)
-    "anim_offset": 0.0,
-    # the rig's end bones (head top, finger tips) are bones of the rig, not length markers
-    "ignore_leaf_bones": False,
-    # each bone keeps the rest frame written in the file, so its keys are the file's rotations
-    # (automatic orientation would re-aim the bones at their children and re-express every key)
-    "automatic_bone_orientation": False,
-    "primary_bone_axis": "Y",
-    "secondary_bone_axis": "X",
-    # connecting children would move their heads onto the parents' tails, i.e. off the joints
-    "force_connect_children": False,
-    # FBX's own pre/post rotations apply (the writer writes none; True is what the format means)
-    "use_prepost_rot": True,
-}
 
 
 def prefs() -> bpy.types.AddonPreferences | None:
@@ -224,16 +201,6 @@ def _finish(job: ImportJob, st: runner.JobState) -> None:
     )
 
 
-def _new_ids(before: dict[str, set[int]]) -> dict[str, list[bpy.types.ID]]:
-    out = {}
-    for coll in before:
-        out[coll] = [i for i in getattr(bpy.data, coll) if i.session_uid not in before[coll]]
-    return out
-
-
-_COLLECTIONS = ("objects", "armatures", "meshes", "materials", "actions", "images", "textures", "collections")
-
-
 def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
     """Import the written animation (GLB or FBX); sets scene fps and frame range, names armature and action.
 
@@ -244,13 +211,13 @@ def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
     if not path.is_file():
         raise FileNotFoundError(f"the CLI reported {path}, which does not exist")
     fps = float(result.get("fps") or 30.0)
-    before = {c: {i.session_uid for i in getattr(bpy.data, c)} for c in _COLLECTIONS}
+    before = {c: {i.session_uid for i in getattr(bpy.data, c)} for c in importing.COLLECTIONS}
     fps_was = (scene.render.fps, scene.render.fps_base)
     try:
         scene.render.fps = max(1, round(fps))
         scene.render.fps_base = scene.render.fps / fps
-        _import_file(path)
-        new = _new_ids(before)
+        importing.import_file(path)
+        new = importing.new_ids(before)
         arms = [o for o in new["objects"] if o.type == "ARMATURE"]
         if not arms:
             raise RuntimeError(f"{path.name} holds no armature")
@@ -276,53 +243,14 @@ def import_result(job: ImportJob, result: dict) -> bpy.types.Object:
                     "WARNING",
                     f"{len(res.unmapped)} bones of '{target.name}' not matched: {', '.join(res.unmapped[:12])}",
                 )
-            _remove(_new_ids(before), keep=res.action)  # the helper import, all of it
+            importing.remove(importing.new_ids(before), keep=res.action)  # the helper import, all of it
             res.action.name = stem
             return target
         return arm
     except BaseException:
         scene.render.fps, scene.render.fps_base = fps_was
-        _remove(_new_ids(before))
+        importing.remove(importing.new_ids(before))
         raise
-
-
-#: the importer each output format needs, and the Blender add-on that provides it.
-IMPORTERS = {"GLB": ("IMPORT_SCENE_OT_gltf", "glTF 2.0 format"), "FBX": ("IMPORT_SCENE_OT_fbx", "FBX format")}
-
-
-def importer_missing(fmt: str) -> str:
-    """Why Blender cannot import ``fmt`` now (its importer add-on is disabled), or an empty string."""
-    op, addon = IMPORTERS[fmt]
-    if hasattr(bpy.types, op):
-        return ""
-    return (
-        f"Blender's {fmt} importer is not enabled: enable '{addon}' in Preferences > Add-ons, or choose another format"
-    )
-
-
-def _import_file(path: Path) -> None:
-    """Import one animation file with Blender's importer for its extension (raises if it does not finish)."""
-    try:
-        if path.suffix.lower() == ".fbx":
-            done = bpy.ops.import_scene.fbx(filepath=str(path), **FBX_IMPORT_OPTIONS)
-        else:
-            done = bpy.ops.import_scene.gltf(filepath=str(path))
-    except RuntimeError as exc:  # the importer's own report, "Error: ...\n": one line of it
-        raise RuntimeError(" ".join(str(exc).split()).removeprefix("Error: ")) from None
-    if "FINISHED" not in done:
-        raise RuntimeError(f"Blender's importer did not finish reading {path.name}")
-
-
-def _remove(ids: dict[str, list[bpy.types.ID]], keep: bpy.types.ID | None = None) -> None:
-    """Delete the given datablocks (objects first), except ``keep``."""
-    for coll in _COLLECTIONS:
-        for i in ids.get(coll, []):
-            try:
-                if keep is not None and i == keep:
-                    continue
-                getattr(bpy.data, coll).remove(i)
-            except (ReferenceError, RuntimeError):
-                pass
 
 
 class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
@@ -385,7 +313,7 @@ class MOCANET_OT_import_video(bpy.types.Operator, ImportHelper):
             self.report({"ERROR"}, f"Video not found: {video}")
             return {"CANCELLED"}
         p = prefs()
-        missing = importer_missing(self.output_format)
+        missing = importing.importer_missing(self.output_format)
         if missing:
             report("ERROR", missing)
             self.report({"ERROR"}, missing)

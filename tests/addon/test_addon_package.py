@@ -14,7 +14,15 @@ def test_zip_holds_the_package_and_its_manifest(addon_zip, addon_dir):
     with zipfile.ZipFile(addon_zip) as zf:
         names = set(zf.namelist())
         manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
-    assert {"blender_manifest.toml", "__init__.py", "runner.py", "operators.py", "panel.py", "preferences.py"} <= names
+    assert {
+        "blender_manifest.toml",
+        "__init__.py",
+        "runner.py",
+        "operators.py",
+        "importing.py",
+        "panel.py",
+        "preferences.py",
+    } <= names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
     assert names == {
         p.relative_to(addon_dir).as_posix()

@@ -54,7 +54,7 @@ def test_the_bone_naming_conventions_are_built_in_rigs():
 def test_the_output_formats_are_written_in_blenders_axes():
     formats = _constant("runner.py", "OUTPUT_FORMATS")
     assert [item[0] for item in _constant("operators.py", "FORMAT_ITEMS")] == list(formats) == ["GLB", "FBX"]
-    assert list(_constant("operators.py", "IMPORTERS")) == list(formats)
+    assert list(_constant("importing.py", "IMPORTERS")) == list(formats)
     for ext, preset in formats.values():
         assert ext in extensions(writable=True)
         if preset:
