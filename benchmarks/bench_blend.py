@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     entries = [(f"{i}_", i, bvh) for i, bvh in enumerate(protocol)]
     if args.others:
         names = {p.name for p in protocol}
-        others = [p for p in be.test_clips(10**6) if p.name not in names]
+        others = [p for p in be.test_clips(10**6) if p.name not in names]  # every test clip, less the 6
         entries += [(f"other{j}_", j, bvh) for j, bvh in enumerate(others)]
     clips = []  # (name, track, gt_rig, baseline, planted)
     in_protocol = []
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                 truth += int(planted[:m].sum())
                 slide.append(sp)
                 off.append(of)
-            cells.append(f"{np.mean(errs):.4f} ({np.median(np.concatenate(angs)):.1f})")
+            cells.append(cell(errs, angs))
             foot_cells.append(
                 f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}"
                 f" / {100 * hit / max(truth, 1):.0f} % / {100 * hit / max(found, 1):.0f} %"
@@ -208,9 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, group, rows in (
         (f"the {len(extra)} other test clips", extra, other_lines["others"]),
         (f"all {len(clips) + len(extra)} test clips", clips + extra, other_lines["all"]),
-    ):
-        if not extra:
-            break
+    )[: 2 if extra else 0]:
         b_m = np.mean([be.mpjpe(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in group])
         lines += [
             "",
