@@ -197,7 +197,9 @@ def train_lifter(
 
     The 2D inputs are :class:`mocanet_anim.train.data.BatchSource` batches of ``train_cfg``: its
     window length, augmentation, views, and its video-like options (``persp_prob``, ``noise_std``,
-    ``gap_prob``, ``swap_prob``, ``speed``), the same distribution the model trains on.
+    ``gap_prob``, ``swap_prob``, ``speed``), the same distribution the model trains on. With
+    ``detector_share`` > 0, that share of each batch is windows of ``detector_tracks``: real detector
+    2D of rendered training motion and its true 3D (:class:`mocanet_anim.eval.detector_tracks.DetectorWindows`).
 
     Args:
         clips: training clips (:class:`mocanet_anim.train.data.Clip`, 3D).
@@ -224,6 +226,12 @@ def train_lifter(
         raise InputError("the lifter needs mocap (3D) training clips")
     torch.manual_seed(seed)
     source = BatchSource(clips, train_cfg, seed)
+    share = float(getattr(train_cfg, "detector_share", 0.0))
+    detector = None
+    if share > 0:
+        from mocanet_anim.eval.detector_tracks import DetectorWindows
+
+        detector = DetectorWindows(list(train_cfg.detector_tracks), train_cfg.seq_len, train_cfg.mirror_prob)
     if init is not None:
         net = load_lifter(init)[0]
     else:
@@ -268,6 +276,12 @@ def train_lifter(
     net.train()
     for step in range(start, steps):
         b = source.batch(step, batch_size, stream=5)
+        if detector is not None:  # the batch's last windows: real detector 2D and its true 3D
+            m = int(round(share * batch_size))
+            if m:
+                x2d_d, x3d_d = detector.windows(source.rng(step, stream=6), m)
+                b["x2d"][batch_size - m :] = x2d_d
+                b["x3d"][batch_size - m :] = x3d_d
         x3d = torch.from_numpy(b["x3d"])
         pred = net(torch.from_numpy(b["x2d"]))
         loss = mpjpe_loss(pred, x3d)

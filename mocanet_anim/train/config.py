@@ -62,6 +62,9 @@ class TrainConfig:
     sample_by: str = (
         "window"  # "window": every window start equally likely; "clip": every clip (short takes count as much)
     )
+    # real detector 2D paired with true 3D (the lifter's fine-tune only; mocanet_anim.eval.detector_tracks)
+    detector_tracks: list[str] = field(default_factory=list)  # folders of rendered-and-posed training pairs
+    detector_share: float = 0.0  # share of each lifter batch drawn from detector_tracks (the rest as above)
     # ---- losses (paper weights; rec_aux: the official code's extra reconstructions of x_s and x_r)
     K: int = 3  # random smooth rotations per sample
     rot_knots: int = 4  # knots of each rotation trajectory (linear interpolation between them)
@@ -232,7 +235,7 @@ def validate(cfg: TrainConfig) -> None:
     ):
         if getattr(cfg, key) < (2 if key == "rot_knots" else 1):
             bad(f"{key} must be at least {2 if key == 'rot_knots' else 1}, got {getattr(cfg, key)}")
-    for key in ("persp_prob", "gap_prob", "swap_prob", "corrupt_prob"):
+    for key in ("persp_prob", "gap_prob", "swap_prob", "corrupt_prob", "detector_share"):
         if not 0.0 <= getattr(cfg, key) <= 1.0:
             bad(f"{key} must be in [0, 1], got {getattr(cfg, key)}")
     if cfg.noise_std < 0 or cfg.persp_offset < 0 or cfg.drift_std < 0 or cfg.drift_frames <= 0:
@@ -247,6 +250,8 @@ def validate(cfg: TrainConfig) -> None:
         bad("val_fraction + test_fraction must be in [0, 1)")
     if cfg.num_threads < 0:
         bad(f"num_threads must be >= 0, got {cfg.num_threads}")
+    if cfg.detector_share > 0 and not cfg.detector_tracks:
+        bad("detector_share > 0 needs detector_tracks (folders of mocanet_anim.eval.detector_tracks pairs)")
     if cfg.sample_by not in ("window", "clip"):
         bad(f"sample_by must be 'window' or 'clip', got {cfg.sample_by!r}")
 
