@@ -15,6 +15,11 @@ and prints the MPJPE table for those clips and for all of them: the default blen
 (``mocanet_anim.pipeline.POSE3D_WEIGHT``) are chosen on the others, so that the 6 clips stay a
 check the choice never saw.
 
+``--style outside`` renders the figure with colours and sizes outside the ranges the lifter's
+real-detector training pairs are rendered with (``mocanet_anim.eval.detector_tracks``), into its
+own cache entries: whether what the lifter learnt of MediaPipe's errors holds for a figure it never
+saw drawn.
+
 Usage::
 
     .venv/bin/python benchmarks/bench_blend.py --clips 6 --model shipped=builtin \\
@@ -36,6 +41,28 @@ sys.path.insert(0, str(HERE.parent))
 
 import bench_export as be  # noqa: E402
 
+#: ``--style``: the renderer's figure. "outside" is beyond the colour (+-60 per channel) and size
+#: (-15..+25 %) ranges of the pairs ``mocanet_anim.eval.detector_tracks`` renders for the lifter's
+#: fine-tune: dark clothes on a dark wall, thinner limbs, a wider torso, a larger head.
+STYLES: dict[str, dict] = {
+    "default": {},
+    "outside": {
+        "skin": (120, 80, 60),
+        "hair": (20, 20, 20),
+        "shirt": (30, 110, 40),
+        "trousers": (20, 20, 25),
+        "shoes": (230, 230, 230),
+        "wall": (90, 85, 80),
+        "floor": (60, 70, 90),
+        "head_radius": 0.15,
+        "torso_radius": 0.17,
+        "upper_arm_radius": 0.036,
+        "forearm_radius": 0.028,
+        "thigh_radius": 0.055,
+        "shin_radius": 0.04,
+    },
+}
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -45,6 +72,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--weights", default="0,0.5")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_blend_cache"))
     ap.add_argument("--others", action="store_true", help="also score every other test clip")
+    ap.add_argument(
+        "--style",
+        choices=sorted(STYLES),
+        default="default",
+        help="the rendered figure: the renderer's default, or 'outside' (colours and sizes outside the range the"
+        " lifter's real-detector pairs were rendered with: a transfer check)",
+    )
     args = ap.parse_args(argv)
 
     from mocanet_anim import formats, pipeline, render, skeleton
@@ -71,12 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         if gt3.num_frames < 24:
             continue
         yaw, pitch = views[i % len(views)]
-        key = args.cache / f"{prefix}{bvh.stem}_{args.seconds:g}"
+        key = args.cache / f"{'' if args.style == 'default' else args.style + '_'}{prefix}{bvh.stem}_{args.seconds:g}"
         if not (key.with_suffix(".track.npz").is_file() and key.with_suffix(".base.npy").is_file()):
             with tempfile.TemporaryDirectory() as tmp:
                 cam = render.fit_camera(gt3.joints, 384, 384, yaw=yaw, pitch=pitch)
                 clip = Path(tmp) / f"c{i}.mp4"
-                render.render_video(gt3, clip, cam, 30.0)
+                render.render_video(gt3, clip, cam, 30.0, style=render.Style(**STYLES[args.style]))
                 track, _ = extract_track(clip)
                 track.save(key.with_suffix(".track.npz"))
                 mpw = be.mediapipe_world(clip)[: gt3.num_frames]

@@ -259,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--windows", type=int, default=4, help="at most this many 64-frame windows per clip")
     ap.add_argument("--quick", action="store_true", help="1 window per clip, elevations 0 and 30, 2 inputs")
+    ap.add_argument("--inputs", default=None, help=f"comma-separated inputs of {','.join(INPUTS)} [default: all]")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown here")
     ap.add_argument("--chain", action="store_true", help="also score each row after the export chain")
@@ -280,6 +281,10 @@ def main(argv: list[str] | None = None) -> int:
     windows = load_windows(args.data, args.subjects.split(","), 1 if args.quick else args.windows)
     elevs = [0, 30] if args.quick else ELEVATIONS
     inputs = ["ortho", "persp+det"] if args.quick else INPUTS
+    if args.inputs:
+        inputs = [i for i in args.inputs.split(",") if i]
+        if not set(inputs) <= set(INPUTS):
+            raise SystemExit(f"--inputs: unknown input(s) {sorted(set(inputs) - set(INPUTS))}; choose from {INPUTS}")
     rows: dict[str, object] = {"zero depth": zero_depth}
     chained: dict[str, object] = {}  # row -> the network export runs
     for spec in args.lifter:
