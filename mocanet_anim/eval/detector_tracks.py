@@ -16,7 +16,8 @@ as ``export`` poses a video. Each segment is written as ``NNNNN.npz``:
 
 Only clips of the training split of ``split`` are rendered (and never one of a group the built-in
 split holds out for testing, which the export benchmarks render). The lifter's fine-tune reads the
-folder with ``detector_tracks`` (:class:`DetectorWindows`).
+folder with ``detector_tracks`` (:class:`DetectorWindows`); what such a fine-tune does on rendered
+and real clips: ``docs/RESULTS_lift.md``, "Real detector 2D in the lifter's fine-tune".
 
 Usage::
 
@@ -37,6 +38,7 @@ import numpy as np
 
 from mocanet_anim import skeleton
 from mocanet_anim.errors import InputError
+from mocanet_anim.model.lifter import mirror_2d
 
 
 def camera_frame(joints: np.ndarray, cam) -> np.ndarray:
@@ -197,8 +199,7 @@ class DetectorWindows:
             dist = -X[:, skeleton.ROOT, 2].mean()
             x2d[i], x3d[i] = uv * dist, X
             if flips[i]:
-                x2d[i] = x2d[i][:, list(skeleton.MIRROR)] * np.array([-1.0, 1.0])
-                x3d[i] = x3d[i][:, list(skeleton.MIRROR)] * np.array([-1.0, 1.0, 1.0])
+                x2d[i], x3d[i] = mirror_2d(x2d[i]), mirror_2d(x3d[i])
         return x2d, x3d
 
 
