@@ -21,15 +21,14 @@ and real clips: ``docs/RESULTS_lift.md``, "Real detector 2D in the lifter's fine
 
 Usage::
 
-    python -m mocanet_anim.eval.detector_tracks --config configs/lifter_det.toml -o TRACKS \\
-        --seconds 6 --max-frames 60000 --shard 0/2     # and --shard 1/2 beside it
+    python -m mocanet_anim.eval.detector_tracks --config configs/lifter_real.toml -o TRACKS \\
+        --seconds 6 --max-frames 100000 --shard 0/2     # and --shard 1/2 beside it
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from mocanet_anim import skeleton
+from mocanet_anim._fsutil import atomic_path
 from mocanet_anim.errors import InputError
 from mocanet_anim.model.lifter import mirror_2d
 
@@ -141,17 +141,16 @@ def build(
         if track.keypoints.shape[0] != seg.shape[0]:
             log(f"{i:05d} {name}: skipped ({track.keypoints.shape[0]} posed frames for {seg.shape[0]})")
             continue
-        tmp_path = path.with_suffix(".tmp.npz")
-        np.savez_compressed(
-            tmp_path,
-            uv=normalised_uv(track.keypoints, cam).astype(np.float32),
-            x3d=camera_frame(seg, cam).astype(np.float32),
-            truth_uv=normalised_uv(render.project(seg, cam), cam).astype(np.float32),
-            conf=np.asarray(track.confidence, dtype=np.float32),
-            fps=np.float32(fps),
-            name=np.str_(name),
-        )
-        os.replace(tmp_path, path)
+        with atomic_path(path) as tmp_path:  # a killed run leaves no half-written pair
+            np.savez_compressed(
+                tmp_path,
+                uv=normalised_uv(track.keypoints, cam).astype(np.float32),
+                x3d=camera_frame(seg, cam).astype(np.float32),
+                truth_uv=normalised_uv(render.project(seg, cam), cam).astype(np.float32),
+                conf=np.asarray(track.confidence, dtype=np.float32),
+                fps=np.float32(fps),
+                name=np.str_(name),
+            )
         written += 1
         if written % 10 == 0:
             log(f"{written} segments in {time.perf_counter() - t0:.0f} s (segment {i + 1} of {len(segs)})")
