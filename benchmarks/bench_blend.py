@@ -41,9 +41,10 @@ sys.path.insert(0, str(HERE.parent))
 
 import bench_export as be  # noqa: E402
 
-#: ``--style``: the renderer's figure. "outside" is beyond the colour (+-60 per channel) and size
-#: (-15..+25 %) ranges of the pairs ``mocanet_anim.eval.detector_tracks`` renders for the lifter's
-#: fine-tune: dark clothes on a dark wall, thinner limbs, a wider torso, a larger head.
+#: ``--style``: the renderer's figure. "outside" puts every size and every colour but the hair's
+#: beyond the ranges (-15..+25 %, +-60 per channel) of the pairs ``mocanet_anim.eval.detector_tracks``
+#: renders for the lifter's fine-tune: dark clothes on a dark wall, thinner limbs, a wider torso, a
+#: larger head.
 STYLES: dict[str, dict] = {
     "default": {},
     "outside": {
