@@ -41,6 +41,7 @@ Usage::
     .venv/bin/python benchmarks/bench_export.py --in-process         # the old in-process stage timing
     .venv/bin/python benchmarks/bench_export.py --accuracy [--model M.safetensors] [--clips 6]
     .venv/bin/python benchmarks/bench_export.py --lifts lifter mocanet  # both lifts, in one run
+    .venv/bin/python benchmarks/bench_export.py --short --install checkout wheel  # + as a pip install runs it
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -172,18 +174,21 @@ def _tree_rss_kb(pid: int, decoding: list[bool] | None = None) -> int:
     return total
 
 
-def run_export(clip: Path, out: Path, extra: list[str] | None = None, exe: list[str] | None = None) -> dict:
+def run_export(
+    clip: Path, out: Path, extra: list[str] | None = None, exe: list[str] | None = None, env: dict | None = None
+) -> dict:
     """``mocanet-anim export CLIP --rig mixamo -o OUT --json`` as a user runs it: wall, CPU, stages, RSS,
     when the pose loop started (its first frame decoder) and when the pose stage ended.
 
-    ``exe``: the command that runs ``mocanet-anim`` (default: the console script beside this Python).
+    ``exe``: the command that runs ``mocanet-anim`` (default: the console script beside this Python);
+    ``env``: its environment (default: this one).
     """
     import threading
 
     exe = exe or [str(Path(sys.executable).with_name("mocanet-anim"))]
     cmd = [*exe, "export", str(clip), "--rig", "mixamo", "-o", str(out), "--json", *(extra or [])]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peak = [0]
     decoding = [False]
     pose_start: list[float] = []
@@ -230,6 +235,7 @@ def run_export(clip: Path, out: Path, extra: list[str] | None = None, exe: list[
         "stages": stages,
         "frames": done.get("frames"),
         "cpu": usage.ru_utime + usage.ru_stime,  # the process and every child it waited for (workers, ffmpeg)
+        "validator": done.get("quality", {}).get("checks", {}).get("gltf_validator", "-"),
         "rss_main_mb": usage.ru_maxrss / 1024,
         "rss_tree_mb": peak[0] / 1024,
     }
@@ -257,6 +263,52 @@ def run_bare(clip: Path) -> tuple[int, float, float]:
     out = subprocess.run([sys.executable, "-c", BARE, str(clip)], capture_output=True, text=True, check=True)
     n, secs, cpu = out.stdout.split()
     return int(n), float(secs), float(cpu)
+
+
+def wheel_install(tmp: Path) -> tuple[list[str], dict[str, str], str]:
+    """The checkout built as a wheel and installed by pip into a folder of its own (bytecode compiled,
+    console script written), beside this Python's other packages: ``mocanet-anim`` as a user who ran
+    ``pip install`` has it. A wheel holds no ``formats/conformance``, so its exports skip the Khronos
+    validator's verdict, as a pip install's do. Returns the command, its environment and a line that
+    says what was installed where."""
+    wheels, site, src = tmp / "wheel", tmp / "site", tmp / "src"
+    # built from a copy of the source files (tracked, and untracked but not ignored): setuptools builds
+    # in the tree it is given (build/, egg-info), and a stale build/ would go into the wheel
+    listed = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=REPO,
+        capture_output=True,
+        check=True,
+    ).stdout.split(b"\0")
+    for name in filter(None, (n.decode() for n in listed)):
+        if (REPO / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO / name, src / name)
+    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
+    for step in (
+        ["wheel", "--no-deps", "-w", str(wheels), str(src)],
+        ["install", "--no-deps", "--target", str(site)],
+    ):
+        if step[0] == "install":
+            step.append(str(next(wheels.glob("mocanet_anim-*.whl"))))
+        done = subprocess.run([*pip, *step], capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise SystemExit(f"pip {step[0]} failed: {done.stderr.strip()[-2000:]}")
+    wheel = next(wheels.glob("mocanet_anim-*.whl"))
+    env = dict(os.environ, PYTHONPATH=str(site))
+    where = subprocess.run(
+        [sys.executable, "-c", "import mocanet_anim, pathlib; print(pathlib.Path(mocanet_anim.__file__).parent)"],
+        env=env,
+        cwd=tmp,  # as the console script: not this checkout on sys.path
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    if Path(where) != site / "mocanet_anim":
+        raise SystemExit(f"the wheel's package is not the one imported ({where}); uninstall other copies first")
+    compiled = any((site / "mocanet_anim" / "__pycache__").glob("*.pyc"))
+    line = f"wheel: {wheel.name} installed with pip --target (bytecode {'compiled' if compiled else 'NOT compiled'})"
+    return [str(site / "bin" / "mocanet-anim")], env, line
 
 
 def compile_package() -> str:
@@ -299,21 +351,31 @@ def processes(args) -> None:
                     loop_clip(real, t / "real.mp4", secs, (720, 1280)),
                 )
             )
+        installs: dict[str, tuple[list[str] | None, dict | None]] = {"checkout": (None, None)}
+        wheel_line = None
+        if "wheel" in args.install:
+            exe, env, wheel_line = wheel_install(t)
+            installs["wheel"] = (exe, env)
         load0 = os.getloadavg()[0]
         for name, clip in clips:
             n_bare, bare_loop, bare_cpu = run_bare(clip)  # the same frames, in the same run
             for _ in range(args.repeat):
-                for w in args.workers:
-                    for lift in args.lifts:
-                        extra = ([] if w == "default" else ["--workers", w]) + ["--lift", lift]
-                        r = run_export(clip, t / "out.glb", extra)
-                        rows.append((name, w, lift, r, n_bare, bare_loop, bare_cpu))
-                        print(f"  done: {name}, --workers {w} --lift {lift}: {r['wall']:.2f} s", file=sys.stderr)
+                for inst in args.install:  # interleaved, so that both see the same load
+                    exe, env = installs[inst]
+                    for w in args.workers:
+                        for lift in args.lifts:
+                            extra = ([] if w == "default" else ["--workers", w]) + ["--lift", lift]
+                            r = run_export(clip, t / "out.glb", extra, exe=exe, env=env)
+                            label = name if args.install == ["checkout"] else f"{name}, {inst}"
+                            rows.append((label, w, lift, r, n_bare, bare_loop, bare_cpu))
+                            print(f"  done: {label}, --workers {w} --lift {lift}: {r['wall']:.2f} s", file=sys.stderr)
     print(machine_line())
     print(
         f"load average at the start {load0:.1f}, at the end {os.getloadavg()[0]:.1f} (other processes share the cores)"
     )
     print(compiled)
+    if wheel_line:
+        print(wheel_line)
     print(
         "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json [--workers N] --lift L  (a new process each time; "
         "stages from its --json events)"
@@ -321,7 +383,7 @@ def processes(args) -> None:
     hdr = (
         f"{'clip':<44}{'N':>3}{'lift':>8}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
         f"{'start+after %':>14}{'RSS MB':>8}{'tree MB':>8}{'bare fr/s':>10}{'ours/bare':>10}"
-        f"{'CPU s':>7}{'bare CPU s':>11}{'pose up':>8}{'fixed %':>8}"
+        f"{'CPU s':>7}{'bare CPU s':>11}{'pose up':>8}{'fixed %':>8}  validator"
     )
     print(hdr)
     for name, w, lift, r, n_bare, bare_loop, bare_cpu in rows:
@@ -339,6 +401,7 @@ def processes(args) -> None:
             f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
             f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
             f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}{_opt(r['pose_start']):>8}{_opt(fixed_share(r), '.1f'):>7}%"
+            f"  {_short_verdict(r['validator'])}"
         )
     print(
         "N: --workers (def: left out, the usable cores); x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
@@ -348,8 +411,14 @@ def processes(args) -> None:
         "grow with the load average, CPU seconds much less); pose up: process start to the first frame decoder "
         "of a pose loop (its detector is loaded: the first frame is posed next; sampled every 20 ms); "
         "fixed: start-up + after pose = wall - (end of the pose stage - pose up), the pose workers' own "
-        "start counted as start-up, the model and rig loading while they pose not counted"
+        "start counted as start-up, the model and rig loading while they pose not counted; validator: the "
+        "glTF validator's verdict in the export's checks (not run: no node or no formats/conformance, as "
+        "in a pip install); install: checkout = this checkout's package, wheel = a wheel of it installed by pip"
     )
+
+
+def _short_verdict(v: str) -> str:
+    return "not run" if v.startswith("not run") else v
 
 
 def fixed_share(r: dict) -> float | None:
@@ -540,6 +609,14 @@ def main() -> None:
         "--lifts", nargs="+", default=["lifter"], choices=["lifter", "mocanet"], help="--lift values to run"
     )
     ap.add_argument("--repeat", type=int, default=1, help="whole processes: runs of each clip and --workers value")
+    ap.add_argument(
+        "--install",
+        nargs="+",
+        default=["checkout"],
+        choices=["checkout", "wheel"],
+        help="whole processes: the package this checkout's install runs (checkout), and/or a wheel of it "
+        "installed by pip into a folder of its own (wheel: no glTF validator, as a pip install), interleaved",
+    )
     ap.add_argument(
         "--no-bytecode",
         action="store_true",
