@@ -36,6 +36,10 @@ class GltfValidator:
     """
 
     def __init__(self, node: str | None = None) -> None:
+        if not (CONFORMANCE_DIR / "package.json").is_file():  # a wheel holds no formats/conformance
+            raise ValidatorUnavailable(
+                "gltf-validator comes with a source checkout (formats/conformance); this install has none"
+            )
         node = node or shutil.which("node")
         if node is None:
             raise ValidatorUnavailable("node is not on PATH")
