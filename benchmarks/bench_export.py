@@ -380,8 +380,9 @@ def processes(args) -> None:
         "command: mocanet-anim export CLIP --rig mixamo -o out.glb --json [--workers N] --lift L  (a new process each time; "
         "stages from its --json events)"
     )
+    cw = max([44] + [len(row[0]) + 1 for row in rows])  # the clip column, wide enough for every label
     hdr = (
-        f"{'clip':<44}{'N':>3}{'lift':>8}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
+        f"{'clip':<{cw}}{'N':>3}{'lift':>8}{'wall s':>8}{'x rt':>6}{'fr/s':>7}{'1st fr':>7}{'pose':>7}{'model':>7}{'rest':>6}"
         f"{'start+after %':>14}{'RSS MB':>8}{'tree MB':>8}{'bare fr/s':>10}{'ours/bare':>10}"
         f"{'CPU s':>7}{'bare CPU s':>11}{'pose up':>8}{'fixed %':>8}  validator"
     )
@@ -397,7 +398,7 @@ def processes(args) -> None:
         bare_fps = n_bare / bare_loop
         dur = n / 30.0
         print(
-            f"{name:<44}{'def' if w == 'default' else w:>3}{lift:>8}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
+            f"{name:<{cw}}{'def' if w == 'default' else w:>3}{lift:>8}{r['wall']:>8.2f}{dur / r['wall']:>6.2f}{fps:>7.1f}{r['first_frame'] or 0:>7.2f}"
             f"{pose:>7.2f}{model:>7.2f}{rest:>6.2f}{100 * start_after / r['wall']:>13.1f}%"
             f"{r['rss_main_mb']:>8.0f}{r['rss_tree_mb']:>8.0f}{bare_fps:>10.1f}{fps / bare_fps:>10.2f}"
             f"{r['cpu']:>7.1f}{bare_cpu:>11.1f}{_opt(r['pose_start']):>8}{_opt(fixed_share(r), '.1f'):>7}%"
