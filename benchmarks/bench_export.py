@@ -284,17 +284,15 @@ def wheel_install(tmp: Path) -> tuple[list[str], dict[str, str], str]:
         if (REPO / name).is_file():
             (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / name, src / name)
-    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
-    for step in (
-        ["wheel", "--no-deps", "-w", str(wheels), str(src)],
-        ["install", "--no-deps", "--target", str(site)],
-    ):
-        if step[0] == "install":
-            step.append(str(next(wheels.glob("mocanet_anim-*.whl"))))
-        done = subprocess.run([*pip, *step], capture_output=True, text=True, check=False)
+
+    def pip(*args: str) -> None:
+        done = subprocess.run([sys.executable, "-m", "pip", "-q", *args], capture_output=True, text=True, check=False)
         if done.returncode != 0:
-            raise SystemExit(f"pip {step[0]} failed: {done.stderr.strip()[-2000:]}")
+            raise SystemExit(f"pip {args[0]} failed: {done.stderr.strip()[-2000:]}")
+
+    pip("wheel", "--no-deps", "-w", str(wheels), str(src))
     wheel = next(wheels.glob("mocanet_anim-*.whl"))
+    pip("install", "--no-deps", "--target", str(site), str(wheel))
     env = dict(os.environ, PYTHONPATH=str(site))
     where = subprocess.run(
         [sys.executable, "-c", "import mocanet_anim, pathlib; print(pathlib.Path(mocanet_anim.__file__).parent)"],
