@@ -154,24 +154,51 @@ def loop_clip(src: Path, out: Path, seconds: float, size: tuple[int, int] | None
     return out
 
 
-def _tree_rss_kb(pid: int, decoding: list[bool] | None = None) -> int:
-    """Memory of a process and all its descendants (kB): the sum of their PSS (shared pages counted
-    once, split between the processes sharing them), from /proc. ``decoding[0]`` is set when one of
-    them is a frame decoder (an ffmpeg writing raw frames: a pose loop has its detector ready)."""
-    total, todo = 0, [pid]
+def _tree(pid: int) -> list[int]:
+    """A process and all its descendants, from /proc (cheap: no page tables are read)."""
+    out, todo = [], [pid]
     while todo:
         p = todo.pop()
+        out.append(p)
         try:
-            with open(f"/proc/{p}/smaps_rollup") as fh:
-                total += next((int(line.split()[1]) for line in fh if line.startswith("Pss:")), 0)
-            if decoding is not None and not decoding[0]:
-                with open(f"/proc/{p}/cmdline", "rb") as fh:
-                    decoding[0] = b"\0rawvideo\0" in fh.read()
             with open(f"/proc/{p}/task/{p}/children") as fh:
                 todo += [int(c) for c in fh.read().split()]
         except (OSError, ValueError):
             continue
+    return out
+
+
+def _decoding(pids: list[int]) -> bool:
+    """Whether one of ``pids`` is a frame decoder (an ffmpeg writing raw frames: a pose loop has its
+    detector ready)."""
+    for p in pids:
+        try:
+            with open(f"/proc/{p}/cmdline", "rb") as fh:
+                if b"\0rawvideo\0" in fh.read():
+                    return True
+        except OSError:
+            continue
+    return False
+
+
+def _tree_rss_kb(pid: int) -> int:
+    """Memory of a process and all its descendants (kB): the sum of their PSS (shared pages counted
+    once, split between the processes sharing them), from /proc. Reading a process's PSS walks its
+    page tables: about 20 ms of CPU for an export's whole tree mid-pose, so it is sampled sparingly."""
+    total = 0
+    for p in _tree(pid):
+        try:
+            with open(f"/proc/{p}/smaps_rollup") as fh:
+                total += next((int(line.split()[1]) for line in fh if line.startswith("Pss:")), 0)
+        except (OSError, ValueError):
+            continue
     return total
+
+
+#: Seconds between two samples of the tree's PSS. Each costs ~20 ms of CPU mid-pose, CPU the export
+#: would otherwise have: sampled every 50 ms (and every 20 ms until the pose began), as before, it took
+#: about a third of a core from the export it measured.
+PSS_EVERY = 1.0
 
 
 def run_export(
@@ -190,16 +217,18 @@ def run_export(
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peak = [0]
-    decoding = [False]
     pose_start: list[float] = []
     stop = threading.Event()
 
     def sample() -> None:
+        last_pss = -PSS_EVERY
         while not stop.is_set():
-            peak[0] = max(peak[0], _tree_rss_kb(proc.pid, decoding))
-            if decoding[0] and not pose_start:
+            if time.perf_counter() - t0 - last_pss >= PSS_EVERY:
+                peak[0] = max(peak[0], _tree_rss_kb(proc.pid))
+                last_pss = time.perf_counter() - t0
+            if not pose_start and _decoding(_tree(proc.pid)):
                 pose_start.append(time.perf_counter() - t0)
-            stop.wait(0.02 if not pose_start else 0.05)
+            stop.wait(0.01 if not pose_start else 0.05)
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
@@ -405,10 +434,10 @@ def processes(args) -> None:
     print(
         "N: --workers (def: left out, the usable cores); x rt: clip seconds / wall seconds; 1st fr: process start to the first posed frame; "
         "rest: world + feet + IK + write; start+after: wall - pose; RSS: peak of the main process, tree: peak PSS sum "
-        "of it, its pose workers and ffmpeg (sampled every 50 ms); bare: imageio decode + mp.solutions.pose on every frame, one process, loop only "
+        f"of it, its pose workers and ffmpeg (sampled every {PSS_EVERY:g} s); bare: imageio decode + mp.solutions.pose on every frame, one process, loop only "
         "(no start-up); CPU s: user + sys of the whole process tree (this machine is shared: wall times "
         "grow with the load average, CPU seconds much less); pose up: process start to the first frame decoder "
-        "of a pose loop (its detector is loaded: the first frame is posed next; sampled every 20 ms); "
+        "of a pose loop (its detector is loaded: the first frame is posed next; sampled every 10 ms); "
         "fixed: start-up + after pose = wall - (end of the pose stage - pose up), the pose workers' own "
         "start counted as start-up, the model and rig loading while they pose not counted; validator: the "
         "glTF validator's verdict in the export's checks (not run: no node or no formats/conformance, as "
