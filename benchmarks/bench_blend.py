@@ -80,6 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         help="the rendered figure: the renderer's default, or 'outside' (colours and sizes outside the range the"
         " lifter's real-detector pairs were rendered with: a transfer check)",
     )
+    ap.add_argument(
+        "--facing",
+        action="store_true",
+        help="also how much of the MPJPE is the body's facing: after the best yaw of each clip and of each frame",
+    )
     args = ap.parse_args(argv)
 
     from mocanet_anim import formats, pipeline, render, skeleton
@@ -165,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         return speed[c[1:] & c[:-1]], off[c]
 
     foot_lines: list[str] = []
+    facing_lines: list[str] = []
     lines = [
         f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
         "(median limb-direction error, degrees)",
@@ -190,12 +196,14 @@ def main(argv: list[str] | None = None) -> int:
             model = load_export_lifter(None if path == "lifter" else path)
         else:
             model = load_export_model(None if path in ("", "builtin") else path)
-        cells, foot_cells, other_cells, all_cells = [], [], [], []
+        cells, foot_cells, other_cells, all_cells, facing_cells = [], [], [], [], []
         for w in weights:
-            errs, angs, slide, off, hit, found, truth = [], [], [], [], 0, 0, 0
+            errs, angs, slide, off, hit, found, truth, facing = [], [], [], [], 0, 0, 0, []
             for (_cname, _track, gt_rig, _base, planted), res, pred in exported(model, w, clips):
                 n = min(len(pred), len(gt_rig))
                 errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
+                if args.facing:
+                    facing.append(be.facing_errors(pred[:n], gt_rig[:n], h))
                 angs.append(be.bone_angles(pred[:n], gt_rig[:n]).ravel())
                 sp, of = feet(pred, planted)
                 m = min(len(res.contacts), len(planted))
@@ -209,6 +217,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"{np.median(np.concatenate(slide)):.1f} / {np.median(np.concatenate(off)):.1f}"
                 f" / {100 * hit / max(truth, 1):.0f} % / {100 * hit / max(found, 1):.0f} %"
             )
+            if facing:
+                f = np.array(facing)
+                facing_cells.append(
+                    f"{np.mean(errs):.4f} / {f[:, 0].mean():.4f} / {f[:, 1].mean():.4f} ({np.median(np.abs(f[:, 2])):.1f})"
+                )
             print(f"  {name} weight {w:g}: {cells[-1]}", flush=True)
             if extra:
                 e_errs, e_angs = export_errors(model, w, extra)
@@ -220,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
             other_lines["others"].append(f"| {name} | " + " | ".join(other_cells) + " |")
             other_lines["all"].append(f"| {name} | " + " | ".join(all_cells) + " |")
         foot_lines.append(f"| {name} | " + " | ".join(foot_cells) + " |")
+        if facing_cells:
+            facing_lines.append(f"| {name} | " + " | ".join(facing_cells) + " |")
     lines.append(f"| MediaPipe world + IK (baseline) | {base_m:.4f} ({base_a:.1f}) |" + " |" * (len(weights) - 1))
     for label, rows in (
         ("MediaPipe world + IK (baseline)", [c[3] for c in clips]),
@@ -240,6 +255,21 @@ def main(argv: list[str] | None = None) -> int:
         "|" + "---|" * (len(weights) + 1),
         *foot_lines,
     ]
+    if facing_lines:
+        bf = np.array([be.facing_errors(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in clips])
+        facing_lines.append(
+            f"| MediaPipe world + IK (baseline) | {base_m:.4f} / {bf[:, 0].mean():.4f} / {bf[:, 1].mean():.4f} "
+            f"({np.median(np.abs(bf[:, 2])):.1f}) |" + " |" * (len(weights) - 1)
+        )
+        lines += [
+            "",
+            "The body's facing: MPJPE / rig height as exported / after the one yaw (about the vertical) that "
+            "fits each clip best / after the best yaw of each frame (median |best clip yaw|, degrees)",
+            "",
+            "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
+            "|" + "---|" * (len(weights) + 1),
+            *facing_lines,
+        ]
     for label, group, rows in (
         (f"the {len(extra)} other test clips", extra, other_lines["others"]),
         (f"all {len(clips) + len(extra)} test clips", clips + extra, other_lines["all"]),

@@ -530,6 +530,35 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     return float(np.linalg.norm(p - g, axis=-1).mean() / height)
 
 
+def best_yaw(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, float]:
+    """``pred`` hip-aligned and turned about the vertical by the one angle that brings its joints
+    closest to ``gt``'s (hip-aligned; least squares, closed form), and that angle in degrees."""
+    from mocanet_anim import skeleton
+
+    p = pred - pred[:, skeleton.ROOT : skeleton.ROOT + 1]
+    g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
+    a = float((p[..., 0] * g[..., 0] + p[..., 2] * g[..., 2]).sum())
+    b = float((p[..., 2] * g[..., 0] - p[..., 0] * g[..., 2]).sum())
+    th = np.arctan2(b, a)
+    c, s = np.cos(th), np.sin(th)
+    return p @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]).T, float(np.degrees(th))
+
+
+def facing_errors(pred: np.ndarray, gt: np.ndarray, height: float) -> tuple[float, float, float]:
+    """How much of :func:`mpjpe` is the body's facing: MPJPE / ``height`` after the best yaw of the
+    whole clip, after the best yaw of each frame, and the whole clip's best yaw (degrees)."""
+    from mocanet_anim import skeleton
+
+    turned, yaw = best_yaw(pred, gt)
+    g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
+    clip = float(np.linalg.norm(turned - g, axis=-1).mean() / height)
+    frames = [
+        np.linalg.norm(best_yaw(pred[t : t + 1], gt[t : t + 1])[0] - g[t : t + 1], axis=-1).mean()
+        for t in range(len(pred))
+    ]
+    return clip, float(np.mean(frames) / height), yaw
+
+
 def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """Angles in degrees between the 14 limb directions of ``(T, 15, 3)`` joints, ``(T, 14)``."""
     from mocanet_anim import skeleton
