@@ -530,18 +530,32 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     return float(np.linalg.norm(p - g, axis=-1).mean() / height)
 
 
+def _yaws(p: np.ndarray, g: np.ndarray, axis: tuple[int, ...]) -> np.ndarray:
+    """Angles about the vertical (radians) that turn hip-aligned ``p`` closest to ``g`` (least
+    squares, closed form), one per entry left after summing over ``axis``."""
+    a = (p[..., 0] * g[..., 0] + p[..., 2] * g[..., 2]).sum(axis=axis)
+    b = (p[..., 2] * g[..., 0] - p[..., 0] * g[..., 2]).sum(axis=axis)
+    return np.arctan2(b, a)
+
+
+def _turn(p: np.ndarray, th: float | np.ndarray) -> np.ndarray:
+    """``(T, J, 3)`` joints turned about the vertical by ``th`` (one angle, or ``(T,)``: one per frame)."""
+    th = np.asarray(th, dtype=np.float64)
+    c, s = np.cos(th), np.sin(th)
+    if th.ndim:
+        c, s = c[:, None], s[:, None]
+    return np.stack([c * p[..., 0] + s * p[..., 2], p[..., 1], -s * p[..., 0] + c * p[..., 2]], axis=-1)
+
+
 def best_yaw(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, float]:
     """``pred`` hip-aligned and turned about the vertical by the one angle that brings its joints
-    closest to ``gt``'s (hip-aligned; least squares, closed form), and that angle in degrees."""
+    closest to ``gt``'s (hip-aligned), and that angle in degrees."""
     from mocanet_anim import skeleton
 
     p = pred - pred[:, skeleton.ROOT : skeleton.ROOT + 1]
     g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
-    a = float((p[..., 0] * g[..., 0] + p[..., 2] * g[..., 2]).sum())
-    b = float((p[..., 2] * g[..., 0] - p[..., 0] * g[..., 2]).sum())
-    th = np.arctan2(b, a)
-    c, s = np.cos(th), np.sin(th)
-    return p @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]).T, float(np.degrees(th))
+    th = float(_yaws(p, g, (0, 1)))
+    return _turn(p, th), float(np.degrees(th))
 
 
 def facing_errors(pred: np.ndarray, gt: np.ndarray, height: float) -> tuple[float, float, float]:
@@ -550,13 +564,11 @@ def facing_errors(pred: np.ndarray, gt: np.ndarray, height: float) -> tuple[floa
     from mocanet_anim import skeleton
 
     turned, yaw = best_yaw(pred, gt)
+    p = pred - pred[:, skeleton.ROOT : skeleton.ROOT + 1]
     g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
     clip = float(np.linalg.norm(turned - g, axis=-1).mean() / height)
-    frames = [
-        np.linalg.norm(best_yaw(pred[t : t + 1], gt[t : t + 1])[0] - g[t : t + 1], axis=-1).mean()
-        for t in range(len(pred))
-    ]
-    return clip, float(np.mean(frames) / height), yaw
+    frames = float(np.linalg.norm(_turn(p, _yaws(p, g, (1,))) - g, axis=-1).mean() / height)
+    return clip, frames, yaw
 
 
 def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
