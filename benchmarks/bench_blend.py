@@ -81,6 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         " lifter's real-detector pairs were rendered with: a transfer check)",
     )
     ap.add_argument(
+        "--exact",
+        action="store_true",
+        help="also each row from the render camera's exact 2D projection of the motion capture instead of "
+        "MediaPipe's track (lifted as a detector's track): how much of the error is MediaPipe's 2D",
+    )
+    ap.add_argument(
         "--facing",
         action="store_true",
         help="also how much of the MPJPE is the body's facing: after the best yaw of each clip and of each frame",
@@ -112,9 +118,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         yaw, pitch = views[i % len(views)]
         key = args.cache / f"{'' if args.style == 'default' else args.style + '_'}{prefix}{bvh.stem}_{args.seconds:g}"
+        cam = render.fit_camera(gt3.joints, 384, 384, yaw=yaw, pitch=pitch)
         if not (key.with_suffix(".track.npz").is_file() and key.with_suffix(".base.npy").is_file()):
             with tempfile.TemporaryDirectory() as tmp:
-                cam = render.fit_camera(gt3.joints, 384, 384, yaw=yaw, pitch=pitch)
                 clip = Path(tmp) / f"c{i}.mp4"
                 render.render_video(gt3, clip, cam, 30.0, style=render.Style(**STYLES[args.style]))
                 track, _ = extract_track(clip)
@@ -128,7 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         gtj = gt3.joints.astype(np.float64)
         gtj = gtj @ rot_y(facing_yaw(gtj, 15)).T
         gt_rig = animation_joints(solve_ik(Joints3D(gtj.astype(np.float32), 30.0), rig), rig)
-        clips.append((bvh.name, track, gt_rig, base, detect_contacts(gt_rig, 30.0)))
+        exact = render.project(gt3.joints, cam).astype(np.float32)  # what the render drew, without MediaPipe
+        # confidence under 1: export lifts it as a detector's track (the default lifter), not as exact 2D
+        exact_track = PoseTrack2D(exact, np.full(exact.shape[:2], 0.99, np.float32), 30.0, (384, 384))
+        clips.append((bvh.name, track, gt_rig, base, detect_contacts(gt_rig, 30.0), exact_track))
         in_protocol.append(not prefix.startswith("other"))
         print(f"  clip {bvh.name} yaw {yaw:.0f}: {gt3.num_frames} frames", flush=True)
 
@@ -171,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
 
     foot_lines: list[str] = []
     facing_lines: list[str] = []
+    exact_lines: list[str] = []
     lines = [
         f"bench_blend: {len(clips)} rendered test clips ({args.seconds:g} s each), rig mixamo, MPJPE / rig height "
         "(median limb-direction error, degrees)",
@@ -199,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         cells, foot_cells, other_cells, all_cells, facing_cells = [], [], [], [], []
         for w in weights:
             errs, angs, slide, off, hit, found, truth, facing = [], [], [], [], 0, 0, 0, []
-            for (_cname, _track, gt_rig, _base, planted), res, pred in exported(model, w, clips):
+            for (_cname, _track, gt_rig, _base, planted, _exact), res, pred in exported(model, w, clips):
                 n = min(len(pred), len(gt_rig))
                 errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
                 if args.facing:
@@ -229,6 +239,18 @@ def main(argv: list[str] | None = None) -> int:
                 all_cells.append(cell(errs + e_errs, angs + e_angs))
                 print(f"  {name} weight {w:g}: others {other_cells[-1]}, all {all_cells[-1]}", flush=True)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if args.exact:  # no MediaPipe 3D to blend with: one figure whatever the weight
+            ex = [(c[0], c[5], *c[2:]) for c in clips]  # the exact track in the track's place
+            e_errs, e_faces = [], []
+            for (_cname, _track, gt_rig, *_), _res, pred in exported(model, 0.0, ex):
+                n = min(len(pred), len(gt_rig))
+                e_errs.append(be.mpjpe(pred[:n], gt_rig[:n], h))
+                e_faces.append(be.facing_errors(pred[:n], gt_rig[:n], h))
+            f = np.array(e_faces)
+            exact_lines.append(
+                f"| {name} | {np.mean(e_errs):.4f} / {f[:, 0].mean():.4f} / {f[:, 1].mean():.4f} "
+                f"({np.median(np.abs(f[:, 2])):.1f}) |"
+            )
         if extra:
             other_lines["others"].append(f"| {name} | " + " | ".join(other_cells) + " |")
             other_lines["all"].append(f"| {name} | " + " | ".join(all_cells) + " |")
@@ -269,6 +291,17 @@ def main(argv: list[str] | None = None) -> int:
             "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
             "|" + "---|" * (len(weights) + 1),
             *facing_lines,
+        ]
+    if exact_lines:
+        lines += [
+            "",
+            "From exact 2D (the render camera's projection of the motion capture, lifted as a detector's track; "
+            "no MediaPipe): MPJPE / rig height as exported / after the best yaw of each clip / of each frame "
+            "(median |best clip yaw|, degrees)",
+            "",
+            "| row | exact 2D |",
+            "|---|---|",
+            *exact_lines,
         ]
     for label, group, rows in (
         (f"the {len(extra)} other test clips", extra, other_lines["others"]),
