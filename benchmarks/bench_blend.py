@@ -146,6 +146,11 @@ def main(argv: list[str] | None = None) -> int:
     weights = [float(w) for w in args.weights.split(",")]
     h = rig.height
 
+    def table(caption: str, rows: list[str], columns: list[str] | None = None) -> list[str]:
+        """A captioned Markdown table, one column per ``--weights`` value unless ``columns`` says otherwise."""
+        cols = columns if columns is not None else [f"--pose3d-weight {w:g}" for w in weights]
+        return ["", caption, "", "| row | " + " | ".join(cols) + " |", "|" + "---|" * (len(cols) + 1), *rows]
+
     def exported(model, w: float, group: list):
         """Each clip of ``group`` exported at weight ``w`` and read back from the GLB: (clip, result, rig joints)."""
         with tempfile.TemporaryDirectory() as tmp:
@@ -267,56 +272,40 @@ def main(argv: list[str] | None = None) -> int:
             f"| {label} | {np.median(np.concatenate(sp)):.1f} / {np.median(np.concatenate(of)):.1f} |"
             + " |" * (len(weights) - 1)
         )
-    lines += [
-        "",
+    lines += table(
         "Planted feet (the frames where the motion capture has a foot planted): ground speed cm/s / "
         "distance from the planted height cm, medians / share of those foot-frames the export locked "
         "(recall) / share of the locked foot-frames that are planted (precision)",
-        "",
-        "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
-        "|" + "---|" * (len(weights) + 1),
-        *foot_lines,
-    ]
+        foot_lines,
+    )
     if facing_lines:
         bf = np.array([be.facing_errors(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in clips])
         facing_lines.append(
             f"| MediaPipe world + IK (baseline) | {base_m:.4f} / {bf[:, 0].mean():.4f} / {bf[:, 1].mean():.4f} "
             f"({np.median(np.abs(bf[:, 2])):.1f}) |" + " |" * (len(weights) - 1)
         )
-        lines += [
-            "",
+        lines += table(
             "The body's facing: MPJPE / rig height as exported / after the one yaw (about the vertical) that "
             "fits each clip best / after the best yaw of each frame (median |best clip yaw|, degrees)",
-            "",
-            "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
-            "|" + "---|" * (len(weights) + 1),
-            *facing_lines,
-        ]
+            facing_lines,
+        )
     if exact_lines:
-        lines += [
-            "",
+        lines += table(
             "From exact 2D (the render camera's projection of the motion capture, lifted as a detector's track; "
             "no MediaPipe): MPJPE / rig height as exported / after the best yaw of each clip / of each frame "
             "(median |best clip yaw|, degrees)",
-            "",
-            "| row | exact 2D |",
-            "|---|---|",
-            *exact_lines,
-        ]
+            exact_lines,
+            ["exact 2D"],
+        )
     for label, group, rows in (
         (f"the {len(extra)} other test clips", extra, other_lines["others"]),
         (f"all {len(clips) + len(extra)} test clips", clips + extra, other_lines["all"]),
     )[: 2 if extra else 0]:
         b_m = np.mean([be.mpjpe(c[3][: len(c[2])], c[2][: len(c[3])], h) for c in group])
-        lines += [
-            "",
+        lines += table(
             f"MPJPE / rig height (median limb-direction error, degrees) on {label}:",
-            "",
-            "| row | " + " | ".join(f"--pose3d-weight {w:g}" for w in weights) + " |",
-            "|" + "---|" * (len(weights) + 1),
-            *rows,
-            f"| MediaPipe world + IK (baseline) | {b_m:.4f} |" + " |" * (len(weights) - 1),
-        ]
+            [*rows, f"| MediaPipe world + IK (baseline) | {b_m:.4f} |" + " |" * (len(weights) - 1)],
+        )
     print("\n".join(lines))
     return 0
 
