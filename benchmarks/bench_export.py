@@ -530,45 +530,27 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     return float(np.linalg.norm(p - g, axis=-1).mean() / height)
 
 
-def _yaws(p: np.ndarray, g: np.ndarray, axis: tuple[int, ...]) -> np.ndarray:
-    """Angles about the vertical (radians) that turn hip-aligned ``p`` closest to ``g`` (least
-    squares, closed form), one per entry left after summing over ``axis``."""
-    a = (p[..., 0] * g[..., 0] + p[..., 2] * g[..., 2]).sum(axis=axis)
-    b = (p[..., 2] * g[..., 0] - p[..., 0] * g[..., 2]).sum(axis=axis)
-    return np.arctan2(b, a)
-
-
-def _turn(p: np.ndarray, th: float | np.ndarray) -> np.ndarray:
-    """``(T, J, 3)`` joints turned about the vertical by ``th`` (one angle, or ``(T,)``: one per frame)."""
-    th = np.asarray(th, dtype=np.float64)
-    c, s = np.cos(th), np.sin(th)
-    if th.ndim:
-        c, s = c[:, None], s[:, None]
-    return np.stack([c * p[..., 0] + s * p[..., 2], p[..., 1], -s * p[..., 0] + c * p[..., 2]], axis=-1)
-
-
-def best_yaw(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, float]:
-    """``pred`` hip-aligned and turned about the vertical by the one angle that brings its joints
-    closest to ``gt``'s (hip-aligned), and that angle in degrees."""
-    from mocanet_anim import skeleton
-
-    p = pred - pred[:, skeleton.ROOT : skeleton.ROOT + 1]
-    g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
-    th = float(_yaws(p, g, (0, 1)))
-    return _turn(p, th), float(np.degrees(th))
-
-
 def facing_errors(pred: np.ndarray, gt: np.ndarray, height: float) -> tuple[float, float, float]:
-    """How much of :func:`mpjpe` is the body's facing: MPJPE / ``height`` after the best yaw of the
-    whole clip, after the best yaw of each frame, and the whole clip's best yaw (degrees)."""
+    """How much of :func:`mpjpe` is the body's facing: MPJPE / ``height`` of ``(T, 15, 3)`` joints after
+    the one yaw (about the vertical) that brings ``pred`` closest to ``gt`` over the whole clip, after
+    the best yaw of each frame (both least squares, closed form, hip-aligned), and the clip's yaw in
+    degrees (the turn that brings ``pred`` onto ``gt``)."""
     from mocanet_anim import skeleton
+    from mocanet_anim.motion.world import rot_y
 
-    turned, yaw = best_yaw(pred, gt)
     p = pred - pred[:, skeleton.ROOT : skeleton.ROOT + 1]
     g = gt - gt[:, skeleton.ROOT : skeleton.ROOT + 1]
-    clip = float(np.linalg.norm(turned - g, axis=-1).mean() / height)
-    frames = float(np.linalg.norm(_turn(p, _yaws(p, g, (1,))) - g, axis=-1).mean() / height)
-    return clip, frames, yaw
+
+    def yaws(axis: tuple[int, ...]) -> np.ndarray:
+        a = (p[..., 0] * g[..., 0] + p[..., 2] * g[..., 2]).sum(axis=axis)
+        b = (p[..., 2] * g[..., 0] - p[..., 0] * g[..., 2]).sum(axis=axis)
+        return np.arctan2(b, a)
+
+    th = float(yaws((0, 1)))
+    clip = float(np.linalg.norm(p @ rot_y(th).T - g, axis=-1).mean() / height)
+    each = np.stack([rot_y(t) for t in yaws((1,))])  # (T, 3, 3)
+    frames = float(np.linalg.norm(np.einsum("tij,tkj->tki", each, p) - g, axis=-1).mean() / height)
+    return clip, frames, float(np.degrees(th))
 
 
 def bone_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:

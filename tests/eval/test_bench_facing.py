@@ -1,4 +1,4 @@
-"""``bench_blend --facing``'s measure (``benchmarks/bench_export.py``: ``best_yaw``, ``facing_errors``):
+"""``bench_blend --facing``'s measure (``benchmarks/bench_export.py``: ``facing_errors``):
 the yaw it finds is the one a motion was turned by, and what it removes is only that turn."""
 
 from __future__ import annotations
